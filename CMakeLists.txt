@@ -1,0 +1,75 @@
+cmake_minimum_required(VERSION 3.20)
+project(revdmp VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+option(REVDMP_BUILD_TESTS "Build the unit tests" ON)
+option(REVDMP_BUILD_BENCH "Build the Google Benchmark suite" ON)
+option(REVDMP_SANITIZE "Build with AddressSanitizer + UBSan" OFF)
+
+if(REVDMP_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(SUNDIALS REQUIRED COMPONENTS cvode)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
+
+# --- core: models, learning, fixed-step integration (no solver libraries) ---
+file(GLOB REVDMP_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/revdmp/*.cpp)
+add_library(revdmp_core STATIC ${REVDMP_CORE_SOURCES})
+target_include_directories(revdmp_core PUBLIC ${CMAKE_SOURCE_DIR}/src)
+target_link_libraries(revdmp_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json)
+
+# --- I/O: CSV, MAT (matio), model JSON ---
+file(GLOB REVDMP_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/io/*.cpp)
+add_library(revdmp_io STATIC ${REVDMP_IO_SOURCES})
+target_include_directories(revdmp_io PUBLIC ${CMAKE_SOURCE_DIR}/src)
+target_link_libraries(revdmp_io PUBLIC revdmp_core PkgConfig::MATIO)
+
+# --- solver adapters ---
+file(GLOB REVDMP_CVODE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/solvers/cvode/*.cpp)
+add_library(revdmp_cvode STATIC ${REVDMP_CVODE_SOURCES})
+target_include_directories(revdmp_cvode PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/solvers)
+target_link_libraries(revdmp_cvode PUBLIC revdmp_core SUNDIALS::cvode)
+
+# --- application layer: rollout driver, CLI commands ---
+file(GLOB REVDMP_APP_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/app/*.cpp)
+add_library(revdmp_app STATIC ${REVDMP_APP_SOURCES})
+target_include_directories(revdmp_app PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/solvers)
+target_link_libraries(revdmp_app PUBLIC revdmp_core revdmp_io revdmp_cvode)
+
+add_executable(revdmp ${CMAKE_SOURCE_DIR}/src/cli/main.cpp)
+target_link_libraries(revdmp PRIVATE revdmp_app)
+
+if(REVDMP_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  file(GLOB REVDMP_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/*.cpp)
+  add_executable(revdmp_tests ${REVDMP_TEST_SOURCES})
+  target_link_libraries(revdmp_tests PRIVATE revdmp_app GTest::gtest GTest::gtest_main)
+  target_compile_definitions(revdmp_tests PRIVATE
+    REVDMP_CLI_PATH="$<TARGET_FILE:revdmp>"
+    REVDMP_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  add_dependencies(revdmp_tests revdmp)
+  include(GoogleTest)
+  gtest_discover_tests(revdmp_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endif()
+
+if(REVDMP_BUILD_BENCH AND EXISTS ${CMAKE_SOURCE_DIR}/bench/CMakeLists.txt)
+  find_package(benchmark QUIET)
+  if(benchmark_FOUND)
+    add_subdirectory(bench)
+  endif()
+endif()

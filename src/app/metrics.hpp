@@ -1,0 +1,33 @@
+// Error metrics of a rollout against a demonstration, per DOF, in the DOF's
+// units and in % of the DOF's demonstrated range.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "app/rollout.hpp"
+#include "revdmp/demonstration.hpp"
+
+namespace revdmp {
+
+struct DofErrors {
+  std::string name;
+  double range = 0.0;
+  double rmse = 0.0, max_abs = 0.0, end_abs = 0.0;
+  double rmse_pct() const { return 100.0 * rmse / range; }
+  double max_pct() const { return 100.0 * max_abs / range; }
+  double end_pct() const { return 100.0 * end_abs / range; }
+};
+
+/// Demonstrated range of each DOF (max - min; 1 if constant).
+Eigen::VectorXd DofRanges(const Demonstration& demo);
+
+/// `positions` holds the rollout at the demonstration's time stamps (K x D).
+std::vector<DofErrors> CompareToDemonstration(const Demonstration& demo, const Eigen::MatrixXd& positions);
+
+/// Rolls `system` out at the demonstration's own time stamps (lambda = 1,
+/// demonstrated start and goal) and compares. `base` supplies the integrator.
+std::vector<DofErrors> ReproductionErrors(MovementSystem& system, const Demonstration& demo,
+                                          const RolloutOptions& base);
+
+}  // namespace revdmp

@@ -1,0 +1,37 @@
+// Preparing a demonstration for learning: loading, then the glitch policy.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "io/demo_io.hpp"
+#include "revdmp/demonstration.hpp"
+
+namespace revdmp {
+
+/// What to do with single-sample glitches found in a demonstration.
+///  kError   (default) refuse, listing every glitch (source, DOF, sample, size)
+///  kRepair  replace each glitched sample by interpolation of its neighbours
+///  kExclude drop the glitched samples
+///  kIgnore  learn from the data as it is (the glitches are still reported)
+enum class GlitchPolicy { kError, kRepair, kExclude, kIgnore };
+std::string ToString(GlitchPolicy v);
+bool FromString(const std::string& s, GlitchPolicy* v);
+
+struct PrepareOptions {
+  DemoLoadOptions load;
+  GlitchPolicy glitches = GlitchPolicy::kError;
+  GlitchOptions glitch_detection;
+};
+
+/// Loads and applies the glitch policy. `notes` receives one line per
+/// glitch handled. Throws InputError (kError: listing the glitches and the
+/// --glitches options).
+Demonstration PrepareDemonstration(const std::string& path, const PrepareOptions& options,
+                                   std::vector<std::string>* notes);
+
+/// Applies the glitch policy to a loaded demonstration.
+Demonstration ApplyGlitchPolicy(const Demonstration& demo, const PrepareOptions& options,
+                                std::vector<std::string>* notes);
+
+}  // namespace revdmp

@@ -1,0 +1,41 @@
+// Normalised Gaussian radial basis on a scalar phase variable.
+//
+//   psi_i(q) = exp(-h_i (q - c_i)^2)                      (4)
+//   Phi_i(q) = psi_i(q) / sum_k psi_k(q)                  (normalised weights)
+//   Phi(q)·w = sum_i psi_i w_i / sum_i psi_i              (as in (3) and (19))
+//
+// The normalisation is invariant to a common factor, so Evaluate() subtracts
+// the smallest exponent before exponentiating: the sum never underflows, even
+// far outside the span of the centres.
+#pragma once
+
+#include <Eigen/Core>
+
+namespace revdmp {
+
+class GaussianBasis {
+ public:
+  GaussianBasis() = default;
+  GaussianBasis(Eigen::VectorXd centres, Eigen::VectorXd widths);
+
+  /// Centres placed at the phase values `centres` (increasing or decreasing),
+  /// widths h_i = 4 ln 2 / d_i^2 where d_i is the distance to the next centre
+  /// (the previous one for the last): neighbouring kernels cross at 1/2.
+  static GaussianBasis FromCentres(const Eigen::VectorXd& centres);
+
+  int size() const { return static_cast<int>(centres_.size()); }
+  const Eigen::VectorXd& centres() const { return centres_; }
+  const Eigen::VectorXd& widths() const { return widths_; }
+
+  /// phi = normalised weights at q (size N). Allocation-free.
+  void Evaluate(double q, Eigen::Ref<Eigen::VectorXd> phi) const;
+  /// phi and dphi/dq. Allocation-free.
+  void EvaluateWithDerivative(double q, Eigen::Ref<Eigen::VectorXd> phi,
+                              Eigen::Ref<Eigen::VectorXd> dphi) const;
+
+ private:
+  Eigen::VectorXd centres_;
+  Eigen::VectorXd widths_;
+};
+
+}  // namespace revdmp

@@ -1,0 +1,66 @@
+// Linear regression of forcing-term weights (learning targets (5) and (22)).
+//
+// Both models' forcing terms have the form  f(q_k) = Phi(q_k)·w · m_k  with
+// normalised basis weights Phi (K x N), a known per-sample multiplier m_k
+// (gating times amplitude, or x times amplitude) and a target f_k.
+#pragma once
+
+#include <Eigen/Core>
+#include <string>
+#include <vector>
+
+#include "revdmp/demonstration.hpp"
+
+namespace revdmp {
+
+enum class RegressionMethod {
+  kLwr,           // locally weighted regression (Ijspeert et al. 2013, eq. 2.14)
+  kLeastSquares,  // regularised batch least squares on the normalised basis
+};
+std::string ToString(RegressionMethod m);
+bool FromString(const std::string& s, RegressionMethod* m);
+
+struct RegressionOptions {
+  RegressionMethod method = RegressionMethod::kLeastSquares;
+  /// Tikhonov regularisation for least squares, relative to the mean
+  /// diagonal of the normal matrix: (A'A + ridge * tr(A'A)/N I) w = A'f.
+  /// The default removes the null space of basis functions that no sample
+  /// excites without measurably biasing the fit.
+  double ridge = 1e-9;
+};
+
+/// Fits w (size N). `phi`: K x N normalised basis values, `multiplier` and
+/// `target`: size K. Throws NumericalError if the system is singular or the
+/// solution is not finite, naming `what`.
+Eigen::VectorXd FitWeights(const Eigen::MatrixXd& phi, const Eigen::VectorXd& multiplier,
+                           const Eigen::VectorXd& target, const RegressionOptions& options,
+                           const std::string& what);
+
+/// Where learning takes the demonstration's velocities from.
+enum class VelocitySource {
+  kAuto,              // supplied ones if consistent with the positions, else finite differences
+  kSupplied,          // the supplied ones (an error if none)
+  kFiniteDifference,  // finite differences of the positions
+};
+std::string ToString(VelocitySource v);
+bool FromString(const std::string& s, VelocitySource* v);
+
+/// Supplied velocities count as consistent with the positions if their
+/// trapezoidal integral stays within this fraction of each DOF's range of the
+/// positions over the whole demonstration. The models are judged on
+/// positions, and reproduce them to ~0.02 % of the range from consistent
+/// velocities: a drift above 0.05 % would dominate the error. (Measured: the
+/// LASA files' `vel` drifts by 0.17-0.30 %, the robot3d files' by 2.5-33 %.)
+constexpr double kVelocityConsistency = 5e-4;
+
+/// Velocities for learning (K x D). `notes` receives a line explaining a
+/// fallback to finite differences.
+Eigen::MatrixXd LearningVelocities(const Demonstration& demo, VelocitySource source,
+                                   std::vector<std::string>* notes);
+
+/// Default number of basis functions for a demonstration of `duration`
+/// seconds with `samples` samples: 15 per second, at least 10, at most 100,
+/// and at most one per 4 samples.
+int DefaultBasisCount(double duration, int samples);
+
+}  // namespace revdmp

@@ -1,0 +1,418 @@
+// Reversible DMP: learning and execution. Equations in rdmp.hpp.
+#include "revdmp/rdmp.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+#include "revdmp/error.hpp"
+
+namespace revdmp {
+
+std::string ToString(Stabilisation v) { return v == Stabilisation::kStabilised ? "stabilised" : "raw"; }
+std::string ToString(LdeForm v) { return v == LdeForm::kNormalised ? "normalised" : "printed"; }
+std::string ToString(ForcingTerms v) { return v == ForcingTerms::kSingle ? "single" : "two"; }
+std::string ToString(GatingSupport v) { return v == GatingSupport::kAsymptotic ? "asymptotic" : "phase-end"; }
+bool FromString(const std::string& s, GatingSupport* v) {
+  if (s == "asymptotic") { *v = GatingSupport::kAsymptotic; return true; }
+  if (s == "phase-end") { *v = GatingSupport::kPhaseEnd; return true; }
+  return false;
+}
+bool FromString(const std::string& s, Stabilisation* v) {
+  if (s == "stabilised") { *v = Stabilisation::kStabilised; return true; }
+  if (s == "raw") { *v = Stabilisation::kRaw; return true; }
+  return false;
+}
+bool FromString(const std::string& s, LdeForm* v) {
+  if (s == "normalised") { *v = LdeForm::kNormalised; return true; }
+  if (s == "printed") { *v = LdeForm::kPrinted; return true; }
+  return false;
+}
+bool FromString(const std::string& s, ForcingTerms* v) {
+  if (s == "single") { *v = ForcingTerms::kSingle; return true; }
+  if (s == "two") { *v = ForcingTerms::kTwo; return true; }
+  return false;
+}
+
+namespace {
+
+template <typename T>
+bool Violated(std::string* error, const char* name, T value, const char* constraint) {
+  if (error) {
+    std::ostringstream os;
+    os << name << " = " << value << ". Violated constraint: " << constraint;
+    *error = os.str();
+  }
+  return false;
+}
+
+}  // namespace
+
+bool RdmpOptions::IsValid(std::string* error) const {
+  if (basis_count < 0) return Violated(error, "basis_count", basis_count, "basis_count >= 0");
+  if (!(epsilon > 0.0 && epsilon < 1.0)) return Violated(error, "epsilon", epsilon, "0 < epsilon < 1");
+  if (!(alpha_z >= 0.0) || !std::isfinite(alpha_z)) return Violated(error, "alpha_z", alpha_z, "alpha_z >= 0 (0 = from epsilon)");
+  if (!(alpha_y >= 0.0) || !std::isfinite(alpha_y)) return Violated(error, "alpha_y", alpha_y, "alpha_y >= 0 (0 = from alpha_y_times_duration)");
+  if (!(alpha_y_times_duration > 0.0) || !std::isfinite(alpha_y_times_duration))
+    return Violated(error, "alpha_y_times_duration", alpha_y_times_duration, "alpha_y_times_duration > 0");
+  if (!(gating_m > 0.0) || !std::isfinite(gating_m)) return Violated(error, "gating_m", gating_m, "gating_m > 0");
+  if (!(amplitude.degenerate_threshold >= 0.0 && amplitude.degenerate_threshold <= 1.0))
+    return Violated(error, "degenerate_threshold", amplitude.degenerate_threshold, "0 <= degenerate_threshold <= 1");
+  if (!(amplitude.min_scale > 0.0 && amplitude.min_scale <= 1.0))
+    return Violated(error, "min_scale", amplitude.min_scale, "0 < min_scale <= 1");
+  if (!(regression.ridge >= 0.0) || !std::isfinite(regression.ridge)) return Violated(error, "ridge", regression.ridge, "ridge >= 0");
+  if (!(escape_bound > 1.0)) return Violated(error, "escape_bound", escape_bound, "escape_bound > 1");
+  return true;
+}
+
+void Gating(double z, double w, double m, double* v, double* dv_times_w) {
+  // q = 1 - |z|^(2m) = 1 - (1 - w)^m, computed as -expm1(m log1p(-w)).
+  if (!(w > 0.0)) {
+    *v = 0.0;
+    *dv_times_w = 0.0;
+    return;
+  }
+  if (w > 1.0) w = 1.0;  // rounding; 1 - z^2 <= 1
+  const double q = -std::expm1(m * std::log1p(-w));
+  *v = std::pow(q, 1.0 / (2.0 * m));
+  // v'(z) = -sign(z) |z|^(2m-1) q^(1/(2m) - 1)  =>  v' w = -sign(z)|z|^(2m-1) v (w/q)
+  const double az = std::abs(z);
+  const double zp = az > 0.0 ? std::pow(az, 2.0 * m - 1.0) : (2.0 * m - 1.0 > 0.0 ? 0.0 : 1.0);
+  *dv_times_w = -(z < 0.0 ? -1.0 : 1.0) * zp * (*v) * (w / q);
+}
+
+void PhaseGating(const RdmpOptions& o, double s, double s_end, double* v, double* dv_ds) {
+  const double z = std::tanh(s);
+  const double c = std::cosh(s);
+  const double w = 1.0 / (c * c);  // 1 - z^2 without cancellation
+  if (o.gating_support == GatingSupport::kAsymptotic) {
+    Gating(z, w, o.gating_m, v, dv_ds);  // v'(z) dz/ds = v'(z) (1 - z^2)
+    return;
+  }
+  // zeta = z / z1, z1 = tanh(s_end); 1 - zeta^2 = sinh(s_end - s) sinh(s_end + s) / (sinh^2 s_end cosh^2 s).
+  if (!(std::abs(s) < s_end)) {
+    *v = 0.0;
+    *dv_ds = 0.0;
+    return;
+  }
+  const double z1 = std::tanh(s_end);
+  const double sh = std::sinh(s_end);
+  const double wz = std::min(1.0, std::sinh(s_end - s) * std::sinh(s_end + s) / (sh * sh * c * c));
+  double dVw;
+  Gating(z / z1, wz, o.gating_m, v, &dVw);
+  // dv/ds = V'(zeta) dzeta/ds = [V'(zeta) wz] * (1 - z^2) / (z1 wz)
+  *dv_ds = wz > 0.0 ? dVw * w / (z1 * wz) : 0.0;
+}
+
+void RdmpModel::Validate() const {
+  std::string err;
+  if (!options.IsValid(&err)) throw InputError("model options: " + err);
+  const int D = dofs();
+  if (D < 1) throw InputError("model has no DOF");
+  const int N = basis.size();
+  if (N < 1) throw InputError("model has no basis function");
+  if (options.basis_count != N)
+    throw InputError("model basis_count = " + std::to_string(options.basis_count) + " but " +
+                     std::to_string(N) + " centres");
+  if (static_cast<int>(amplitude.size()) != D)
+    throw InputError("model: expected " + std::to_string(D) + " DOF amplitudes, got " +
+                     std::to_string(amplitude.size()));
+  if (w_fwd.rows() != D || w_fwd.cols() != N || w_rev.rows() != D || w_rev.cols() != N)
+    throw InputError("model: weights must be " + std::to_string(D) + " x " + std::to_string(N));
+  if (!w_fwd.allFinite() || !w_rev.allFinite()) throw InputError("model: weights not finite");
+  if (!(duration > 0.0) || !std::isfinite(duration)) throw InputError("model: duration must be > 0");
+  if (!(options.alpha_z > 0.0) || !(options.alpha_y > 0.0))
+    throw InputError("model: alpha_z and alpha_y must be resolved (> 0)");
+  if (!std::isfinite(s_start)) throw InputError("model: phase start not finite");
+  for (int j = 0; j < D; ++j) {
+    const DofAmplitude& a = amplitude[static_cast<size_t>(j)];
+    if (!std::isfinite(a.y0) || !std::isfinite(a.g) || !(a.range > 0.0) || !std::isfinite(a.range) ||
+        !(a.amplitude != 0.0) || !std::isfinite(a.amplitude))
+      throw InputError("model: amplitude of DOF '" + dof_names[static_cast<size_t>(j)] + "' is invalid");
+  }
+}
+
+namespace {
+
+// The LDE coefficient kappa (see rdmp.hpp) for DOF amplitude a and scale S.
+inline double Kappa(LdeForm form, double amplitude, double S) {
+  return form == LdeForm::kNormalised ? 1.0 / amplitude : S / std::abs(amplitude);
+}
+
+// Sign flip of the stabilised LDE (13)-(15), +1 inside the stable region.
+inline double Flip(Stabilisation st, double lambda, double ybar, double y0, double g, double amplitude) {
+  if (st == Stabilisation::kRaw) return 1.0;
+  const double sa = amplitude < 0.0 ? -1.0 : 1.0;
+  if (lambda >= 0.0) return (ybar - y0) * sa >= 0.0 ? 1.0 : -1.0;
+  return (ybar - g) * sa <= 0.0 ? 1.0 : -1.0;
+}
+
+}  // namespace
+
+RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
+  std::string err;
+  if (!options.IsValid(&err)) throw InputError("invalid options: " + err);
+  ValidateDemonstration(demo, 5);
+  const int K = demo.samples();
+  const int D = demo.dofs();
+  const double T = demo.duration();
+
+  RdmpModel model;
+  model.options = options;
+  model.dof_names = demo.dof_names;
+  model.duration = T;
+  RdmpOptions& o = model.options;
+  if (o.basis_count == 0) o.basis_count = DefaultBasisCount(T, K);
+  if (o.basis_count > K) {
+    throw InputError(demo.source + ": " + std::to_string(K) + " samples are fewer than the " +
+                     std::to_string(o.basis_count) + " basis functions");
+  }
+  const double s_end = std::atanh(1.0 - o.epsilon);
+  if (o.alpha_z == 0.0) o.alpha_z = 2.0 * s_end / T;
+  if (o.alpha_y == 0.0) o.alpha_y = o.alpha_y_times_duration / T;
+  model.s_start = -s_end;
+  const int N = o.basis_count;
+
+  // Centres evenly spaced in time, mapped to the phase.
+  Eigen::VectorXd centres(N);
+  for (int i = 0; i < N; ++i) {
+    const double ti = N > 1 ? T * i / (N - 1) : 0.5 * T;
+    centres(i) = std::tanh(model.s_start + o.alpha_z * ti);
+  }
+  model.basis = GaussianBasis::FromCentres(centres);
+
+  const Eigen::MatrixXd yd = LearningVelocities(demo, o.velocities, &model.info.notes);
+  model.amplitude.resize(static_cast<size_t>(D));
+  for (int j = 0; j < D; ++j) {
+    const double range = demo.y.col(j).maxCoeff() - demo.y.col(j).minCoeff();
+    model.amplitude[static_cast<size_t>(j)] =
+        MakeDofAmplitude(demo.y(0, j), demo.y(K - 1, j), range, o.amplitude, demo.dof_names[static_cast<size_t>(j)]);
+  }
+
+  // Phase, gating and basis at every sample.
+  Eigen::MatrixXd phi(K, N);
+  Eigen::VectorXd gate(K);
+  Eigen::VectorXd row(N);
+  for (int k = 0; k < K; ++k) {
+    const double s = model.s_start + o.alpha_z * (demo.t(k) - demo.t(0));
+    const double z = std::tanh(s);
+    double v, dv;
+    PhaseGating(o, s, -model.s_start, &v, &dv);
+    gate(k) = v;
+    model.basis.Evaluate(z, row);
+    phi.row(k) = row.transpose();
+  }
+
+  model.w_fwd.resize(D, N);
+  model.w_rev.resize(D, N);
+  model.info.source = demo.source;
+  model.info.samples = K;
+  model.info.regression = ToString(o.regression.method);
+  Eigen::VectorXd target_fwd(K), target_rev(K), mult(K);
+  for (int j = 0; j < D; ++j) {
+    const DofAmplitude& a = model.amplitude[static_cast<size_t>(j)];
+    const double kappa = Kappa(o.lde_form, a.amplitude, 1.0);
+    for (int k = 0; k < K; ++k) {
+      const double y = demo.y(k, j);
+      const double L = o.alpha_y * kappa * (a.g - y) * (y - a.y0);
+      const double F_fwd = Flip(o.stabilisation, 1.0, y, a.y0, a.g, a.amplitude) * L;      // lambda = +1
+      const double F_rev = -Flip(o.stabilisation, -1.0, y, a.y0, a.g, a.amplitude) * L;    // lambda = -1
+      target_fwd(k) = yd(k, j) - F_fwd;
+      // Backward along the demonstration: dy/dt' = -yd = F_rev + c(-1) f_rev.
+      target_rev(k) = o.speed_scales_forcing ? F_rev + yd(k, j) : -yd(k, j) - F_rev;
+      mult(k) = gate(k) * a.amplitude;
+    }
+    const std::string what = demo.source + " DOF '" + demo.dof_names[static_cast<size_t>(j)] + "'";
+    model.w_fwd.row(j) = FitWeights(phi, mult, target_fwd, o.regression, what + " (forward)").transpose();
+    if (o.forcing_terms == ForcingTerms::kTwo) {
+      model.w_rev.row(j) = FitWeights(phi, mult, target_rev, o.regression, what + " (reverse)").transpose();
+    } else {
+      model.w_rev.row(j) = model.w_fwd.row(j);
+    }
+    const Eigen::VectorXd fit = (phi * model.w_fwd.row(j).transpose()).cwiseProduct(mult);
+    model.info.target_rms.push_back(std::sqrt(target_fwd.squaredNorm() / K));
+    model.info.residual_rms.push_back(std::sqrt((fit - target_fwd).squaredNorm() / K));
+  }
+  model.Validate();
+  return model;
+}
+
+// ---------------------------------------------------------------------------
+
+RdmpSystem::RdmpSystem(const RdmpModel& model) : model_(model), dofs_(model.dofs()) {
+  model_.Validate();
+  const int N = model.basis.size();
+  phi_.resize(N);
+  dphi_.resize(N);
+  f_.resize(dofs_);
+  df_.resize(dofs_);
+  start_.resize(dofs_);
+  goal_.resize(dofs_);
+  for (int j = 0; j < dofs_; ++j) {
+    start_(j) = model.amplitude[static_cast<size_t>(j)].y0;
+    goal_(j) = model.amplitude[static_cast<size_t>(j)].g;
+  }
+  maps_.resize(static_cast<size_t>(dofs_));
+  UpdateMaps();
+}
+
+void RdmpSystem::UpdateMaps() {
+  for (int j = 0; j < dofs_; ++j) {
+    maps_[static_cast<size_t>(j)] =
+        MakeDofMap(model_.amplitude[static_cast<size_t>(j)], start_(j), goal_(j), model_.options.amplitude.min_scale);
+  }
+}
+
+static void CheckInput(const ConstVecRef& v, int n, const char* what) {
+  if (v.size() != n) {
+    throw InputError(std::string(what) + " has " + std::to_string(v.size()) + " values; expected " +
+                     std::to_string(n) + " (one per DOF)");
+  }
+  for (Eigen::Index i = 0; i < v.size(); ++i) {
+    if (!std::isfinite(v(i))) throw InputError(std::string(what) + " value " + std::to_string(i + 1) + " is not finite");
+  }
+}
+
+void RdmpSystem::SetStart(const ConstVecRef& y0) {
+  CheckInput(y0, dofs_, "start");
+  start_ = y0;
+  UpdateMaps();
+}
+
+void RdmpSystem::SetGoal(const ConstVecRef& g) {
+  CheckInput(g, dofs_, "goal");
+  goal_ = g;
+  UpdateMaps();
+}
+
+void RdmpSystem::InitialState(VecRef x) const {
+  x(0) = model_.s_start;
+  x.tail(dofs_) = start_;
+}
+
+void RdmpSystem::FinalState(VecRef x) const {
+  x(0) = -model_.s_start;
+  x.tail(dofs_) = goal_;
+}
+
+double RdmpSystem::PhaseOf(const ConstVecRef& x) const { return std::tanh(x(0)); }
+
+double RdmpSystem::DemoFrame(int j, const ConstVecRef& x) const {
+  const DofMap& m = maps_[static_cast<size_t>(j)];
+  const double z = std::tanh(x(0));
+  const double sigma = 0.5 * (1.0 + z);
+  return model_.amplitude[static_cast<size_t>(j)].y0 + (x(1 + j) - m.y0 - m.delta * sigma) / m.S;
+}
+
+void RdmpSystem::Derivatives(double /*t*/, const ConstVecRef& x, VecRef xdot) {
+  const RdmpOptions& o = model_.options;
+  const double s = x(0);
+  const double z = std::tanh(s);
+  const double c = std::cosh(s);
+  const double w = 1.0 / (c * c);  // 1 - z^2, without cancellation
+  double v, dv_ds;
+  PhaseGating(o, s, -model_.s_start, &v, &dv_ds);
+  model_.basis.Evaluate(z, phi_);
+  const bool fwd = lambda_ >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
+  f_.noalias() = (fwd ? model_.w_fwd : model_.w_rev) * phi_;
+  const double cl = o.speed_scales_forcing ? lambda_ : 1.0;
+  const double sigma = 0.5 * (1.0 + z);
+  xdot(0) = lambda_ * o.alpha_z;
+  for (int j = 0; j < dofs_; ++j) {
+    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
+    const DofMap& m = maps_[static_cast<size_t>(j)];
+    const double ybar = a.y0 + (x(1 + j) - m.y0 - m.delta * sigma) / m.S;
+    const double L = o.alpha_y * Kappa(o.lde_form, a.amplitude, m.S) * (a.g - ybar) * (ybar - a.y0);
+    const double F = lambda_ * Flip(o.stabilisation, lambda_, ybar, a.y0, a.g, a.amplitude) * L;
+    const double p = cl * f_(j) * v * a.amplitude;
+    xdot(1 + j) = m.S * (F + p) + m.delta * lambda_ * o.alpha_z * 0.5 * w;
+  }
+}
+
+void RdmpSystem::Jacobian(double /*t*/, const ConstVecRef& x, MatRef J) {
+  const RdmpOptions& o = model_.options;
+  const double s = x(0);
+  const double z = std::tanh(s);
+  const double c = std::cosh(s);
+  const double w = 1.0 / (c * c);
+  double v, dv_ds;
+  PhaseGating(o, s, -model_.s_start, &v, &dv_ds);
+  model_.basis.EvaluateWithDerivative(z, phi_, dphi_);
+  const bool fwd = lambda_ >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
+  const Eigen::MatrixXd& W = fwd ? model_.w_fwd : model_.w_rev;
+  f_.noalias() = W * phi_;
+  df_.noalias() = W * dphi_;
+  const double cl = o.speed_scales_forcing ? lambda_ : 1.0;
+  const double sigma = 0.5 * (1.0 + z);
+  J.setZero();
+  for (int j = 0; j < dofs_; ++j) {
+    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
+    const DofMap& m = maps_[static_cast<size_t>(j)];
+    const double ybar = a.y0 + (x(1 + j) - m.y0 - m.delta * sigma) / m.S;
+    const double flip = Flip(o.stabilisation, lambda_, ybar, a.y0, a.g, a.amplitude);
+    const double dF_dybar = lambda_ * flip * o.alpha_y * Kappa(o.lde_form, a.amplitude, m.S) * (a.g + a.y0 - 2.0 * ybar);
+    // d/dy: ybar' = 1/S, times the outer S.
+    J(1 + j, 1 + j) = dF_dybar;
+    // d/ds: through ybar (goal offset), the forcing, and the offset term.
+    const double dybar_ds = -m.delta * 0.5 * w / m.S;
+    const double dp_ds = cl * a.amplitude * (df_(j) * v * w + f_(j) * dv_ds);
+    J(1 + j, 0) = m.S * (dF_dybar * dybar_ds + dp_ds) + m.delta * lambda_ * o.alpha_z * (-z * w);
+  }
+}
+
+void RdmpSystem::Roots(double /*t*/, const ConstVecRef& x, VecRef g) {
+  const RdmpOptions& o = model_.options;
+  // The phase's ends, where a phase-end gating switches the forcing off.
+  g(2 * dofs_) = x(0) + model_.s_start;
+  g(2 * dofs_ + 1) = x(0) - model_.s_start;
+  for (int j = 0; j < dofs_; ++j) {
+    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
+    const double ybar = DemoFrame(j, x);
+    if (o.stabilisation == Stabilisation::kStabilised) {
+      // The kinks of (13) and (14): ybar = y0_d and ybar = g_d.
+      g(2 * j) = (ybar - a.y0) / a.range;
+      g(2 * j + 1) = (ybar - a.g) / a.range;
+    } else {
+      // Raw LDE: the escape bounds on either side.
+      const double mid = 0.5 * (a.y0 + a.g);
+      g(2 * j) = (ybar - mid) / a.range + o.escape_bound;
+      g(2 * j + 1) = o.escape_bound - (ybar - mid) / a.range;
+    }
+  }
+}
+
+void RdmpSystem::StateScale(VecRef scale) const {
+  scale(0) = 1.0;
+  for (int j = 0; j < dofs_; ++j) {
+    const DofMap& m = maps_[static_cast<size_t>(j)];
+    scale(1 + j) = std::abs(m.S) * model_.amplitude[static_cast<size_t>(j)].range + std::abs(m.delta);
+  }
+}
+
+std::string RdmpSystem::CheckState(double t, const ConstVecRef& x) const {
+  for (Eigen::Index i = 0; i < x.size(); ++i) {
+    if (!std::isfinite(x(i))) {
+      std::ostringstream os;
+      os << "state not finite at t = " << t << " (component " << i << ")";
+      return os.str();
+    }
+  }
+  if (model_.options.stabilisation == Stabilisation::kRaw) {
+    for (int j = 0; j < dofs_; ++j) {
+      const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
+      const double ybar = DemoFrame(j, x);
+      const double mid = 0.5 * (a.y0 + a.g);
+      if (std::abs(ybar - mid) >= model_.options.escape_bound * a.range * (1.0 - 1e-9)) {
+        std::ostringstream os;
+        os << "finite escape of the raw LDE (10): DOF '" << model_.dof_names[static_cast<size_t>(j)]
+           << "' reached y = " << x(1 + j) << " at t = " << t << ", beyond " << model_.options.escape_bound
+           << " ranges from [y0, g]; the raw LDE is unstable outside [y0, g] (use stabilisation "
+              "'stabilised')";
+        return os.str();
+      }
+    }
+  }
+  return {};
+}
+
+}  // namespace revdmp

@@ -1,0 +1,174 @@
+// Reversible DMP (Iturrate et al., IROS 2019), eqs. (8)-(22), with the open
+// choices A-F of FORMULATION.md as options.
+//
+// Per DOF, in the demonstration's frame (ybar; see amplitude.hpp for the map
+// to the executed position y):
+//
+//   LDE term     L(ybar)  = alpha_y * kappa * (g_d - ybar)(ybar - y0_d)    (10)
+//                kappa    = 1/A_d (option A, "normalised": attractor at g for
+//                           either sign of g - y0, exact spatial scaling) or
+//                           S/|A_d| ("printed": the paper's form as printed,
+//                           gain normalised for units)
+//   stabilised   F(ybar)  = lambda * phi(ybar) * L(ybar),  phi = +-1        (13)-(15)
+//                phi = -1 outside R_fwd = {(ybar - y0_d)/A_d > 0} when lambda >= 0,
+//                outside R_rev = {(ybar - g_d)/A_d < 0} when lambda < 0;
+//                phi = +1 always for the raw LDE (10), whose finite escape is
+//                detected and reported.
+//   forcing      p = c(lambda) * f_dir(z),  c = lambda (option B, default:
+//                lambda is an exact time scale) or 1                       (17),(21)
+//                f_dir(z) = Phi(z) . w_dir * v(z) * A_d                     (19)
+//                dir = fwd if lambda >= 0 else rev (two terms, option F), or
+//                always fwd (single term)
+//   gating       v(z) = (1 - |z|^(2m))^(1/(2m))                             (20)
+//   phase        z = tanh(s),  ds/dt = lambda * alpha_z                     (18)
+//                (s = atanh z is integrated: linear in time, no loss of
+//                precision near z = +-1; z(t) = tanh(lambda alpha_z t + atanh z0))
+//   executed     dy/dt = S * (F + p) + Delta * lambda * alpha_z * (1 - z^2) / 2
+//                (the last term is d/dt [Delta * (1 + z)/2], the goal offset
+//                of degenerate DOFs carried along the phase; 0 otherwise)
+//
+// State x = [s, y_1, ..., y_D]. Learning targets (22): f_fwd from the
+// demonstration with lambda = 1, f_rev from the time-inverted demonstration
+// with lambda = -1.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "revdmp/amplitude.hpp"
+#include "revdmp/basis.hpp"
+#include "revdmp/demonstration.hpp"
+#include "revdmp/learning.hpp"
+#include "revdmp/movement_system.hpp"
+
+namespace revdmp {
+
+enum class Stabilisation { kStabilised, kRaw };
+enum class LdeForm { kNormalised, kPrinted };
+enum class ForcingTerms { kSingle, kTwo };
+/// Where the gating (20) vanishes: kAsymptotic, at z = +-1 as printed (the
+/// forcing decays only like exp(-alpha_z t / m) after the phase reaches
+/// z(T) = 1 - epsilon); kPhaseEnd, at z = +-(1 - epsilon), i.e. exactly at
+/// t = 0 and t = T: v(z) = V(z / (1 - epsilon)), zero beyond (the forcing is
+/// off outside the demonstrated interval, so nothing lingers after T).
+enum class GatingSupport { kAsymptotic, kPhaseEnd };
+std::string ToString(GatingSupport v);
+bool FromString(const std::string& s, GatingSupport* v);
+std::string ToString(Stabilisation v);
+std::string ToString(LdeForm v);
+std::string ToString(ForcingTerms v);
+bool FromString(const std::string& s, Stabilisation* v);
+bool FromString(const std::string& s, LdeForm* v);
+bool FromString(const std::string& s, ForcingTerms* v);
+
+struct RdmpOptions {
+  /// Number of basis functions; 0 = DefaultBasisCount(duration, samples).
+  int basis_count = 0;
+  /// Phase start offset (option D): z(0) = -1 + epsilon, z(T) = 1 - epsilon.
+  double epsilon = 1e-2;
+  /// Phase rate [1/s]; 0 = 2 atanh(1 - epsilon) / T (option D).
+  double alpha_z = 0.0;
+  /// LDE gain [1/s]; 0 = alpha_y_times_duration / T.
+  double alpha_y = 0.0;
+  double alpha_y_times_duration = 4.0;
+  /// Gating exponent m (option E), > 0.
+  double gating_m = 3.0;
+  GatingSupport gating_support = GatingSupport::kPhaseEnd;
+  /// Option B: p = lambda f(z) (true) or p = f(z).
+  bool speed_scales_forcing = true;
+  Stabilisation stabilisation = Stabilisation::kStabilised;
+  LdeForm lde_form = LdeForm::kNormalised;
+  ForcingTerms forcing_terms = ForcingTerms::kTwo;
+  AmplitudeOptions amplitude;
+  RegressionOptions regression;
+  VelocitySource velocities = VelocitySource::kAuto;
+  /// Raw LDE only: |ybar - (y0_d + g_d)/2| > escape_bound * range is an escape.
+  double escape_bound = 100.0;
+
+  bool IsValid(std::string* error) const;
+};
+
+/// How a model was learned (stored in the model file).
+struct LearnInfo {
+  std::string source;
+  int samples = 0;
+  std::string regression;
+  std::vector<double> target_rms;    // per DOF: RMS of the fwd learning target
+  std::vector<double> residual_rms;  // per DOF: RMS residual of the fwd target fit
+  std::vector<std::string> notes;    // e.g. glitches repaired
+};
+
+struct RdmpModel {
+  RdmpOptions options;  // resolved: basis_count, alpha_z, alpha_y filled in
+  std::vector<std::string> dof_names;
+  double duration = 0.0;  // T [s]
+  double s_start = 0.0;   // atanh(-1 + epsilon)
+  GaussianBasis basis;    // on z
+  std::vector<DofAmplitude> amplitude;
+  Eigen::MatrixXd w_fwd;  // D x N
+  Eigen::MatrixXd w_rev;  // D x N (equal to w_fwd for a single forcing term)
+  LearnInfo info;
+
+  int dofs() const { return static_cast<int>(dof_names.size()); }
+  /// Throws InputError naming the first inconsistency (sizes, non-finite
+  /// values, invalid options).
+  void Validate() const;
+};
+
+/// Learns from one demonstration (velocities by finite differences unless
+/// supplied). Throws InputError / NumericalError with a clear message.
+RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options);
+
+/// Executes an RdmpModel. Holds the execution inputs and all scratch; one per
+/// thread. Derivatives(), Jacobian(), Roots() and the setters never allocate.
+class RdmpSystem final : public MovementSystem {
+ public:
+  explicit RdmpSystem(const RdmpModel& model);
+
+  int state_size() const override { return 1 + dofs_; }
+  void Derivatives(double t, const ConstVecRef& x, VecRef xdot) override;
+  bool HasJacobian() const override { return true; }
+  void Jacobian(double t, const ConstVecRef& x, MatRef J) override;
+  int num_roots() const override { return 2 * dofs_ + 2; }
+  void Roots(double t, const ConstVecRef& x, VecRef g) override;
+  void StateScale(VecRef scale) const override;
+  std::string CheckState(double t, const ConstVecRef& x) const override;
+
+  int dofs() const override { return dofs_; }
+  const std::vector<std::string>& dof_names() const override { return model_.dof_names; }
+  double nominal_duration() const override { return model_.duration; }
+  void SetSpeed(double lambda) override { lambda_ = lambda; }
+  double speed() const override { return lambda_; }
+  void SetStart(const ConstVecRef& y0) override;
+  void SetGoal(const ConstVecRef& g) override;
+  const VectorXd& start() const override { return start_; }
+  const VectorXd& goal() const override { return goal_; }
+  void InitialState(VecRef x) const override;
+  void FinalState(VecRef x) const override;
+  void PositionsOf(const ConstVecRef& x, VecRef y) const override { y = x.tail(dofs_); }
+  double PhaseOf(const ConstVecRef& x) const override;
+
+  const RdmpModel& model() const { return model_; }
+  const DofMap& map(int j) const { return maps_[static_cast<size_t>(j)]; }
+  /// Demonstration-frame position of DOF j at state x.
+  double DemoFrame(int j, const ConstVecRef& x) const;
+
+ private:
+  void UpdateMaps();
+  const RdmpModel& model_;
+  int dofs_;
+  double lambda_ = 1.0;
+  VectorXd start_, goal_;
+  std::vector<DofMap> maps_;
+  VectorXd phi_, dphi_, f_, df_;  // scratch
+};
+
+/// Gating v(z) = (1 - |z|^(2m))^(1/(2m)) computed from w = 1 - z^2 without
+/// cancellation; also returns v'(z) * (1 - z^2) (finite at z = +-1).
+void Gating(double z, double w, double m, double* v, double* dv_times_w);
+
+/// The gating as a function of the phase state s = atanh z for the options'
+/// support: v and dv/ds. `s_end` = atanh(1 - epsilon).
+void PhaseGating(const RdmpOptions& o, double s, double s_end, double* v, double* dv_ds);
+
+}  // namespace revdmp
