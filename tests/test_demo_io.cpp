@@ -1,17 +1,14 @@
 // Tests of src/io/demo_io.cpp: strict CSV reading (every class of bad input,
 // limits, random bytes), MAT reading (synthetic files written with matio, and
 // every real LASA and robot3d file), and atomic writing.
-#include "io/demo_io.hpp"
-
 #include <fcntl.h>
+#include <gtest/gtest.h>
 #include <matio.h>
 #include <signal.h>
 #include <sys/resource.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
-
-#include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cmath>
@@ -26,6 +23,7 @@
 #include <string>
 #include <vector>
 
+#include "io/demo_io.hpp"
 #include "revdmp/error.hpp"
 #include "test_util.hpp"
 
@@ -42,7 +40,8 @@ std::string ExpectInputError(Fn&& fn, const std::vector<std::string>& parts) {
     ADD_FAILURE() << "no InputError thrown";
   } catch (const InputError& e) {
     const std::string msg = e.what();
-    for (const auto& p : parts) EXPECT_NE(msg.find(p), std::string::npos) << "'" << p << "' not in: " << msg;
+    for (const auto& p : parts)
+      EXPECT_NE(msg.find(p), std::string::npos) << "'" << p << "' not in: " << msg;
     return msg;
   }
   return {};
@@ -114,7 +113,8 @@ TEST_F(DemoIoCsv, HappyPathNonUniformTime) {
 }
 
 TEST_F(DemoIoCsv, CrlfBomTimeNameAndColumnOrder) {
-  const std::string p = Write("crlf.csv", "\xEF\xBB\xBFx,time,z\r\n1,0,4\r\n2,0.5,5\r\n3,2,6\r\n\r\n");
+  const std::string p =
+      Write("crlf.csv", "\xEF\xBB\xBFx,time,z\r\n1,0,4\r\n2,0.5,5\r\n3,2,6\r\n\r\n");
   const Demonstration d = LoadCsv(p);
   ASSERT_EQ(d.samples(), 3);
   EXPECT_EQ(d.dof_names, (std::vector<std::string>{"x", "z"}));
@@ -197,7 +197,8 @@ TEST_F(DemoIoCsv, NonNumericAndEmptyValues) {
                    {":2:2: column 2 (`x`): empty value"});
   // An embedded NUL byte is shown, not silently cut.
   const std::string nul = std::string("t,x\n0,1") + '\0' + "5\n";
-  const std::string msg = ExpectInputError([&] { LoadCsv(Write("nul.csv", nul)); }, {":2:2:", "\\x00"});
+  const std::string msg =
+      ExpectInputError([&] { LoadCsv(Write("nul.csv", nul)); }, {":2:2:", "\\x00"});
   (void)msg;
 }
 
@@ -231,8 +232,9 @@ TEST_F(DemoIoCsv, Limits) {
   ExpectInputError([&] { LoadCsv(Write("wide.csv", header + "\n")); },
                    {":1: 1001 columns; at most 1000"});
   // A single line of several MB.
-  ExpectInputError([&] { LoadCsv(Write("longline.csv", "t,x\n0," + std::string(3 << 20, '1') + "\n")); },
-                   {":2: line longer than"});
+  ExpectInputError(
+      [&] { LoadCsv(Write("longline.csv", "t,x\n0," + std::string(3 << 20, '1') + "\n")); },
+      {":2: line longer than"});
   // 10,000,001 samples (20 MB): refused at the first sample beyond the limit.
   std::string many = "x\n";
   many.reserve(2 + 2 * 10'000'001);
@@ -255,7 +257,8 @@ TEST_F(DemoIoCsv, RandomBytesNeverCrash) {
     std::string s;
     if (iter % 3 == 0) {
       const int n = std::uniform_int_distribution<int>(0, 64)(rng);
-      for (int i = 0; i < n; ++i) s += static_cast<char>(std::uniform_int_distribution<int>(0, 255)(rng));
+      for (int i = 0; i < n; ++i)
+        s += static_cast<char>(std::uniform_int_distribution<int>(0, 255)(rng));
     } else {
       s = seed;
       const int edits = std::uniform_int_distribution<int>(1, 4)(rng);
@@ -263,13 +266,22 @@ TEST_F(DemoIoCsv, RandomBytesNeverCrash) {
         const size_t pos = std::uniform_int_distribution<size_t>(0, s.size())(rng);
         const char c = alphabet[std::uniform_int_distribution<size_t>(0, alphabet.size() - 1)(rng)];
         switch (std::uniform_int_distribution<int>(0, 2)(rng)) {
-          case 0: s.insert(s.begin() + pos, c); break;
-          case 1: if (pos < s.size()) s.erase(pos, 1); break;
-          default: if (pos < s.size()) s[pos] = c; break;
+          case 0:
+            s.insert(s.begin() + pos, c);
+            break;
+          case 1:
+            if (pos < s.size()) s.erase(pos, 1);
+            break;
+          default:
+            if (pos < s.size()) s[pos] = c;
+            break;
         }
       }
     }
-    { std::ofstream f(p, std::ios::binary | std::ios::trunc); f << s; }
+    {
+      std::ofstream f(p, std::ios::binary | std::ios::trunc);
+      f << s;
+    }
     DemoLoadOptions o;
     o.rate_hz = (iter % 2) ? 10.0 : 0.0;
     try {
@@ -279,7 +291,8 @@ TEST_F(DemoIoCsv, RandomBytesNeverCrash) {
     } catch (const InputError& e) {
       EXPECT_GT(std::string(e.what()).size(), 0u);
     } catch (const std::exception& e) {
-      ADD_FAILURE() << "unexpected exception " << e.what() << " for input of " << s.size() << " bytes";
+      ADD_FAILURE() << "unexpected exception " << e.what() << " for input of " << s.size()
+                    << " bytes";
     }
   }
   EXPECT_GT(loaded, 0);  // some mutations stay valid
@@ -313,16 +326,22 @@ TEST_F(DemoIoWrite, RefusesBadNamesAndValuesWithoutWriting) {
   for (const std::string bad : {"", "a,b", "t", "time", "#x", " x", "a\nb", "q\""}) {
     ExpectInputError([&] { WriteTrajectoryCsv(p, {bad}, t, y); }, {p, "DOF name"});
   }
-  ExpectInputError([&] { WriteTrajectoryCsv(p, {"x", "x"}, t, Eigen::MatrixXd::Zero(2, 2)); }, {"DOF name"});
+  ExpectInputError(
+      [&] {
+        WriteTrajectoryCsv(p, {"x", "x"}, t, Eigen::MatrixXd::Zero(2, 2));
+      },
+      {"DOF name"});
   y(1, 0) = std::nan("");
-  ExpectInputError([&] { WriteTrajectoryCsv(p, {"x"}, t, y); }, {p, "DOF `x` at sample 2 (1-based)", "not finite"});
+  ExpectInputError([&] { WriteTrajectoryCsv(p, {"x"}, t, y); },
+                   {p, "DOF `x` at sample 2 (1-based)", "not finite"});
   EXPECT_THROW(WriteTrajectoryCsv(p, {"x"}, t, Eigen::MatrixXd::Zero(3, 1)), std::invalid_argument);
   EXPECT_TRUE(Entries().empty());
 }
 
 TEST_F(DemoIoWrite, MissingDirectoryThrowsAndLeavesNothing) {
   const std::string p = Path("no/such/dir/out.csv");
-  ExpectInputError([&] { WriteFileAtomically(p, "hello\n"); }, {"cannot write " + p, "No such file or directory"});
+  ExpectInputError([&] { WriteFileAtomically(p, "hello\n"); },
+                   {"cannot write " + p, "No such file or directory"});
   Eigen::VectorXd t(2);
   t << 0, 1;
   ExpectInputError([&] { WriteTrajectoryCsv(p, {"x"}, t, Eigen::MatrixXd::Zero(2, 1)); }, {p});
@@ -351,7 +370,8 @@ TEST_F(DemoIoWrite, RelativePathAndTargetThatIsADirectory) {
   fs::current_path(old);
   EXPECT_EQ(Read(Path("rel.txt")), "x");
   fs::create_directory(Path("sub"));
-  ExpectInputError([&] { WriteFileAtomically(Path("sub"), "x"); }, {"cannot write " + Path("sub"), "rename"});
+  ExpectInputError([&] { WriteFileAtomically(Path("sub"), "x"); },
+                   {"cannot write " + Path("sub"), "rename"});
   ExpectInputError([&] { WriteFileAtomically(dir_ + "/", "x"); }, {"not a file name"});
   EXPECT_EQ(Entries(), (std::vector<std::string>{"rel.txt", "sub"}));
 }
@@ -365,7 +385,9 @@ TEST_F(DemoIoWrite, WriteErrorRemovesTemporaryAndKeepsOldTarget) {
   ASSERT_GE(pid, 0);
   if (pid == 0) {
     ::signal(SIGXFSZ, SIG_IGN);
-    struct rlimit lim {4096, 4096};
+    struct rlimit lim {
+      4096, 4096
+    };
     ::setrlimit(RLIMIT_FSIZE, &lim);
     try {
       WriteFileAtomically(p, std::string(1 << 20, 'z'));
@@ -393,19 +415,23 @@ TEST_F(DemoIoWrite, WriteErrorRemovesTemporaryAndKeepsOldTarget) {
 /// Builds MAT-files with matio for the tests; owns nothing after Write().
 class MatBuilder {
  public:
-  static matvar_t* Double(const char* name, size_t rows, size_t cols, const std::vector<double>& v) {
+  static matvar_t* Double(const char* name, size_t rows, size_t cols,
+                          const std::vector<double>& v) {
     size_t dims[2] = {rows, cols};
-    return Mat_VarCreate(name, MAT_C_DOUBLE, MAT_T_DOUBLE, 2, dims, const_cast<double*>(v.data()), 0);
+    return Mat_VarCreate(name, MAT_C_DOUBLE, MAT_T_DOUBLE, 2, dims, const_cast<double*>(v.data()),
+                         0);
   }
   static matvar_t* Single(const char* name, size_t rows, size_t cols, const std::vector<float>& v) {
     size_t dims[2] = {rows, cols};
-    return Mat_VarCreate(name, MAT_C_SINGLE, MAT_T_SINGLE, 2, dims, const_cast<float*>(v.data()), 0);
+    return Mat_VarCreate(name, MAT_C_SINGLE, MAT_T_SINGLE, 2, dims, const_cast<float*>(v.data()),
+                         0);
   }
   static matvar_t* Text(const char* name, const std::string& s) {
     size_t dims[2] = {1, s.size()};
     return Mat_VarCreate(name, MAT_C_CHAR, MAT_T_UINT8, 2, dims, const_cast<char*>(s.data()), 0);
   }
-  static matvar_t* Cell(const char* name, size_t rows, size_t cols, const std::vector<matvar_t*>& items) {
+  static matvar_t* Cell(const char* name, size_t rows, size_t cols,
+                        const std::vector<matvar_t*>& items) {
     size_t dims[2] = {rows, cols};
     matvar_t* c = Mat_VarCreate(name, MAT_C_CELL, MAT_T_CELL, 2, dims, nullptr, 0);
     for (size_t i = 0; i < items.size(); ++i) Mat_VarSetCell(c, static_cast<int>(i), items[i]);
@@ -415,7 +441,8 @@ class MatBuilder {
     size_t dims[2] = {1, 1};
     std::vector<const char*> names;
     for (const auto& f : fields) names.push_back(f.first);
-    matvar_t* s = Mat_VarCreateStruct(nullptr, 2, dims, names.data(), static_cast<unsigned>(names.size()));
+    matvar_t* s =
+        Mat_VarCreateStruct(nullptr, 2, dims, names.data(), static_cast<unsigned>(names.size()));
     for (const auto& f : fields) Mat_VarSetStructFieldByName(s, f.first, 0, f.second);
     return s;
   }
@@ -443,9 +470,14 @@ std::vector<double> Fill(size_t rows, size_t cols, F f) {
 /// A LASA-like demonstration struct: pos DxN, t 1xN, vel DxN, dt.
 matvar_t* LasaStruct(size_t d, size_t n, double dt, bool with_t = true, bool with_dt = true) {
   std::vector<std::pair<const char*, matvar_t*>> f;
-  f.push_back({"pos", MatBuilder::Double("pos", d, n, Fill(d, n, [](size_t r, size_t c) { return 10.0 * r + c; }))});
-  if (with_t) f.push_back({"t", MatBuilder::Double("t", 1, n, Fill(1, n, [&](size_t, size_t c) { return c * dt; }))});
-  f.push_back({"vel", MatBuilder::Double("vel", d, n, Fill(d, n, [](size_t r, size_t) { return 1.0 + r; }))});
+  f.push_back({"pos", MatBuilder::Double("pos", d, n, Fill(d, n, [](size_t r, size_t c) {
+                                           return 10.0 * r + c;
+                                         }))});
+  if (with_t)
+    f.push_back(
+        {"t", MatBuilder::Double("t", 1, n, Fill(1, n, [&](size_t, size_t c) { return c * dt; }))});
+  f.push_back({"vel", MatBuilder::Double("vel", d, n,
+                                         Fill(d, n, [](size_t r, size_t) { return 1.0 + r; }))});
   if (with_dt) f.push_back({"dt", MatBuilder::Double("dt", 1, 1, {dt})});
   return MatBuilder::Struct(f);
 }
@@ -454,8 +486,9 @@ using DemoIoMatSynthetic = DemoIoTempDir;
 
 TEST_F(DemoIoMatSynthetic, LasaLayoutLoads) {
   const std::string p = Path("lasa.mat");
-  MatBuilder::Write(p, {MatBuilder::Double("dt", 1, 1, {0.5}),
-                        MatBuilder::Cell("demos", 1, 2, {LasaStruct(3, 5, 0.1), LasaStruct(2, 4, 0.2)})});
+  MatBuilder::Write(
+      p, {MatBuilder::Double("dt", 1, 1, {0.5}),
+          MatBuilder::Cell("demos", 1, 2, {LasaStruct(3, 5, 0.1), LasaStruct(2, 4, 0.2)})});
   EXPECT_EQ(CountDemonstrations(p), 2);
   const Demonstration d = LoadMat(p);
   EXPECT_EQ(d.source, p + "#0");
@@ -472,7 +505,8 @@ TEST_F(DemoIoMatSynthetic, LasaLayoutLoads) {
   EXPECT_EQ(e.dofs(), 2);
   EXPECT_EQ(e.samples(), 4);
   o.index = 2;
-  ExpectInputError([&] { LoadMat(p, o); }, {"demonstration index 2 out of range for " + p + " (it holds 2: valid 0..1)"});
+  ExpectInputError([&] { LoadMat(p, o); },
+                   {"demonstration index 2 out of range for " + p + " (it holds 2: valid 0..1)"});
   o.index = -1;
   ExpectInputError([&] { LoadMat(p, o); }, {"demonstration index -1 out of range"});
 }
@@ -481,8 +515,9 @@ TEST_F(DemoIoMatSynthetic, LasaTimeFromDtWhenNoT) {
   // No `t`: the demonstration's own dt wins over the file's; without either, --rate.
   const std::string p = Path("dt.mat");
   MatBuilder::Write(p, {MatBuilder::Double("dt", 1, 1, {0.5}),
-                        MatBuilder::Cell("demos", 1, 2, {LasaStruct(2, 4, 0.1, false, true),
-                                                         LasaStruct(2, 4, 0.1, false, false)})});
+                        MatBuilder::Cell("demos", 1, 2,
+                                         {LasaStruct(2, 4, 0.1, false, true),
+                                          LasaStruct(2, 4, 0.1, false, false)})});
   EXPECT_NEAR(LoadMat(p).t(3), 0.3, 1e-15);
   DemoLoadOptions o;
   o.index = 1;
@@ -502,13 +537,15 @@ TEST_F(DemoIoMatSynthetic, LasaBadContentsNamed) {
     return p;
   };
   const size_t n = 6;
-  auto pos = [&] { return MatBuilder::Double("pos", 2, n, Fill(2, n, [](size_t r, size_t c) { return r + c * 0.5; })); };
+  auto pos = [&] {
+    return MatBuilder::Double("pos", 2, n,
+                              Fill(2, n, [](size_t r, size_t c) { return r + c * 0.5; }));
+  };
   auto tvec = [&](std::vector<double> t) { return MatBuilder::Double("t", 1, t.size(), t); };
   {
     const std::string p = with("dec.mat", {{"pos", pos()}, {"t", tvec({0, 1, 2, 2, 3, 4})}});
-    ExpectInputError([&] { LoadMat(p); },
-                     {p, "`demos`", "demonstration index 0", "field `t`", "not strictly increasing",
-                      "sample 4 (1-based)"});
+    ExpectInputError([&] { LoadMat(p); }, {p, "`demos`", "demonstration index 0", "field `t`",
+                                           "not strictly increasing", "sample 4 (1-based)"});
   }
   {
     const std::string p = with("tlen.mat", {{"pos", pos()}, {"t", tvec({0, 1, 2})}});
@@ -522,14 +559,17 @@ TEST_F(DemoIoMatSynthetic, LasaBadContentsNamed) {
     auto v = Fill(2, n, [](size_t, size_t) { return 1.0; });
     v[2 * 2 + 1] = NAN;  // row 2 (y), column 3
     const std::string p = with("posnan.mat", {{"pos", MatBuilder::Double("pos", 2, n, v)}});
-    ExpectInputError([&] { LoadMat(p); }, {p, "field `pos`", "row 2 (DOF y)", "sample 3 (1-based)", "nan"});
+    ExpectInputError([&] { LoadMat(p); },
+                     {p, "field `pos`", "row 2 (DOF y)", "sample 3 (1-based)", "nan"});
   }
   {
     const std::string p = with("nopos.mat", {{"t", tvec({0, 1, 2, 3, 4, 5})}});
     ExpectInputError([&] { LoadMat(p); }, {p, "has no field `pos`"});
   }
   {
-    const std::string p = with("transposed.mat", {{"pos", MatBuilder::Double("pos", n, 2, std::vector<double>(2 * n, 1.0))}});
+    const std::string p =
+        with("transposed.mat",
+             {{"pos", MatBuilder::Double("pos", n, 2, std::vector<double>(2 * n, 1.0))}});
     ExpectInputError([&] { LoadMat(p); }, {"field `pos` is 6x2", "D x N"});
   }
   {
@@ -537,22 +577,29 @@ TEST_F(DemoIoMatSynthetic, LasaBadContentsNamed) {
     ExpectInputError([&] { LoadMat(p); }, {"field `pos` is a char array", "numeric"});
   }
   {
-    const std::string p = with("vel.mat", {{"pos", pos()}, {"t", tvec({0, 1, 2, 3, 4, 5})}, {"vel", MatBuilder::Double("vel", 2, 3, std::vector<double>(6, 0.0))}});
+    const std::string p =
+        with("vel.mat", {{"pos", pos()},
+                         {"t", tvec({0, 1, 2, 3, 4, 5})},
+                         {"vel", MatBuilder::Double("vel", 2, 3, std::vector<double>(6, 0.0))}});
     ExpectInputError([&] { LoadMat(p); }, {"field `vel` is 2x3", "expected 2x6"});
   }
   {
     const std::string p = Path("notcell.mat");
     MatBuilder::Write(p, {MatBuilder::Double("demos", 1, 1, {1.0})});
-    ExpectInputError([&] { LoadMat(p); }, {p + ": variable `demos` is a double matrix; expected a cell array"});
+    ExpectInputError([&] { LoadMat(p); },
+                     {p + ": variable `demos` is a double matrix; expected a cell array"});
   }
   {
     const std::string p = Path("cellofdouble.mat");
-    MatBuilder::Write(p, {MatBuilder::Cell("demos", 1, 1, {MatBuilder::Double("", 2, 2, {1, 2, 3, 4})})});
-    ExpectInputError([&] { LoadMat(p); }, {"demonstration index 0 is a 2x2 double matrix", "1x1 struct"});
+    MatBuilder::Write(
+        p, {MatBuilder::Cell("demos", 1, 1, {MatBuilder::Double("", 2, 2, {1, 2, 3, 4})})});
+    ExpectInputError([&] { LoadMat(p); },
+                     {"demonstration index 0 is a 2x2 double matrix", "1x1 struct"});
   }
   {
     // Single precision is converted.
-    const std::string p = with("single.mat", {{"pos", MatBuilder::Single("pos", 2, 3, {1, 2, 3, 4, 5, 6})}});
+    const std::string p =
+        with("single.mat", {{"pos", MatBuilder::Single("pos", 2, 3, {1, 2, 3, 4, 5, 6})}});
     DemoLoadOptions o;
     o.rate_hz = 10.0;
     const Demonstration d = LoadMat(p, o);
@@ -564,10 +611,12 @@ TEST_F(DemoIoMatSynthetic, LasaBadContentsNamed) {
 TEST_F(DemoIoMatSynthetic, Robot3dLayout) {
   const size_t n = 5;
   auto cellm = [&](size_t rows) {
-    return MatBuilder::Double("", rows, n, Fill(rows, n, [](size_t r, size_t c) { return r * 100.0 + c; }));
+    return MatBuilder::Double("", rows, n,
+                              Fill(rows, n, [](size_t r, size_t c) { return r * 100.0 + c; }));
   };
   const std::string p = Path("r.mat");
-  MatBuilder::Write(p, {MatBuilder::Cell("data", 2, 1, {cellm(6), cellm(6)}), MatBuilder::Double("dt", 1, 1, {0.01})});
+  MatBuilder::Write(p, {MatBuilder::Cell("data", 2, 1, {cellm(6), cellm(6)}),
+                        MatBuilder::Double("dt", 1, 1, {0.01})});
   EXPECT_EQ(CountDemonstrations(p), 2);
   DemoLoadOptions o;
   o.index = 1;
@@ -588,38 +637,48 @@ TEST_F(DemoIoMatSynthetic, Robot3dLayout) {
   EXPECT_EQ(LoadMat(q, o).t(2), 2 / 50.0);
 
   const std::string r5 = Path("rows5.mat");
-  MatBuilder::Write(r5, {MatBuilder::Cell("data", 1, 1, {cellm(5)}), MatBuilder::Double("dt", 1, 1, {0.01})});
-  ExpectInputError([&] { LoadMat(r5); }, {r5, "`data`", "demonstration index 0 is 5x5", "expected 6xT"});
+  MatBuilder::Write(
+      r5, {MatBuilder::Cell("data", 1, 1, {cellm(5)}), MatBuilder::Double("dt", 1, 1, {0.01})});
+  ExpectInputError([&] { LoadMat(r5); },
+                   {r5, "`data`", "demonstration index 0 is 5x5", "expected 6xT"});
 
   const std::string neg = Path("negdt.mat");
-  MatBuilder::Write(neg, {MatBuilder::Cell("data", 1, 1, {cellm(6)}), MatBuilder::Double("dt", 1, 1, {-0.01})});
+  MatBuilder::Write(
+      neg, {MatBuilder::Cell("data", 1, 1, {cellm(6)}), MatBuilder::Double("dt", 1, 1, {-0.01})});
   ExpectInputError([&] { LoadMat(neg); }, {neg + ": variable `dt` is -0.01", "positive"});
 
   const std::string dt2 = Path("dt2.mat");
-  MatBuilder::Write(dt2, {MatBuilder::Cell("data", 1, 1, {cellm(6)}), MatBuilder::Double("dt", 1, 2, {0.01, 0.02})});
+  MatBuilder::Write(dt2, {MatBuilder::Cell("data", 1, 1, {cellm(6)}),
+                          MatBuilder::Double("dt", 1, 2, {0.01, 0.02})});
   ExpectInputError([&] { LoadMat(dt2); }, {"variable `dt` is 1x2; expected a scalar"});
 
   const std::string txt = Path("txtcell.mat");
-  MatBuilder::Write(txt, {MatBuilder::Cell("data", 1, 1, {MatBuilder::Text("", "abc")}), MatBuilder::Double("dt", 1, 1, {0.01})});
+  MatBuilder::Write(txt, {MatBuilder::Cell("data", 1, 1, {MatBuilder::Text("", "abc")}),
+                          MatBuilder::Double("dt", 1, 1, {0.01})});
   ExpectInputError([&] { LoadMat(txt); }, {"is a char array"});
 
   auto nanm = Fill(6, n, [](size_t, size_t) { return 0.0; });
   nanm[3 * 6 + 4] = INFINITY;  // row 5 = velocity of y, column 4
   const std::string nanf = Path("nan.mat");
-  MatBuilder::Write(nanf, {MatBuilder::Cell("data", 1, 1, {MatBuilder::Double("", 6, n, nanm)}), MatBuilder::Double("dt", 1, 1, {0.01})});
-  ExpectInputError([&] { LoadMat(nanf); }, {"velocity rows", "row 2 (DOF y)", "sample 4 (1-based)", "inf"});
+  MatBuilder::Write(nanf, {MatBuilder::Cell("data", 1, 1, {MatBuilder::Double("", 6, n, nanm)}),
+                           MatBuilder::Double("dt", 1, 1, {0.01})});
+  ExpectInputError([&] { LoadMat(nanf); },
+                   {"velocity rows", "row 2 (DOF y)", "sample 4 (1-based)", "inf"});
 }
 
 TEST_F(DemoIoMatSynthetic, NotADemonstrationFile) {
   const std::string p = Path("other.mat");
-  MatBuilder::Write(p, {MatBuilder::Double("foo", 1, 1, {1.0}), MatBuilder::Double("bar", 1, 1, {2.0})});
-  ExpectInputError([&] { LoadMat(p); }, {p + " holds neither `demos`", "`data`", "variables found: `foo`, `bar`"});
+  MatBuilder::Write(
+      p, {MatBuilder::Double("foo", 1, 1, {1.0}), MatBuilder::Double("bar", 1, 1, {2.0})});
+  ExpectInputError([&] { LoadMat(p); },
+                   {p + " holds neither `demos`", "`data`", "variables found: `foo`, `bar`"});
   ExpectInputError([&] { CountDemonstrations(p); }, {"holds neither"});
   const std::string text = Write("text.mat", "t,x\n0,1\n");
   ExpectInputError([&] { LoadMat(text); }, {"cannot open " + text + " as a MAT-file"});
   const std::string garbage = Write("garbage.mat", std::string(300, '\xAB'));
   ExpectInputError([&] { LoadMat(garbage); }, {garbage});
-  ExpectInputError([&] { LoadMat(Path("missing.mat")); }, {"cannot open " + Path("missing.mat"), "No such file"});
+  ExpectInputError([&] { LoadMat(Path("missing.mat")); },
+                   {"cannot open " + Path("missing.mat"), "No such file"});
   ExpectInputError([&] { LoadMat(dir_); }, {"not a regular file"});
   ExpectInputError([&] { LoadDemonstration(Write("x.txt", "")); }, {"unknown file type `.txt`"});
   ExpectInputError([&] { CountDemonstrations(Path("x.json")); }, {"unknown file type"});
@@ -731,11 +790,13 @@ TEST(DemoIoMatRealData, BadIndexMessage) {
     LoadMat(f, o);
     ADD_FAILURE() << "no throw";
   } catch (const InputError& e) {
-    EXPECT_EQ(std::string(e.what()), "demonstration index 9 out of range for " + f + " (it holds 7: valid 0..6)");
+    EXPECT_EQ(std::string(e.what()),
+              "demonstration index 9 out of range for " + f + " (it holds 7: valid 0..6)");
   }
   const std::string r = revdmp::testing::DataDir() + "/robot3d/3D_viapoint_3.mat";
   o.index = 9;
-  ExpectInputError([&] { LoadMat(r, o); }, {"demonstration index 9 out of range for " + r + " (it holds 9: valid 0..8)"});
+  ExpectInputError([&] { LoadMat(r, o); },
+                   {"demonstration index 9 out of range for " + r + " (it holds 9: valid 0..8)"});
 }
 
 using DemoIoMatRealFiles = DemoIoTempDir;

@@ -1,8 +1,6 @@
 // Tests of src/revdmp/demonstration.cpp: validation, finite differences on
 // non-uniform grids, glitch detection / repair / exclusion, discontinuity
 // detection and time reversal; synthetic data plus the real robot3d data.
-#include "revdmp/demonstration.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -12,6 +10,7 @@
 #include <vector>
 
 #include "io/demo_io.hpp"
+#include "revdmp/demonstration.hpp"
 #include "revdmp/error.hpp"
 #include "test_util.hpp"
 
@@ -26,7 +25,8 @@ void ExpectInputError(Fn&& fn, const std::vector<std::string>& parts) {
     ADD_FAILURE() << "no InputError thrown";
   } catch (const InputError& e) {
     const std::string msg = e.what();
-    for (const auto& p : parts) EXPECT_NE(msg.find(p), std::string::npos) << "'" << p << "' not in: " << msg;
+    for (const auto& p : parts)
+      EXPECT_NE(msg.find(p), std::string::npos) << "'" << p << "' not in: " << msg;
   }
 }
 
@@ -96,7 +96,8 @@ TEST(DemonstrationValidate, ValidationNamesTheProblem) {
   {
     Demonstration d = SmoothDemo(10);
     d.yd(2, 0) = std::nan("");
-    ExpectInputError([&] { ValidateDemonstration(d); }, {"velocity", "DOF 1 'a'", "sample 3 (1-based)"});
+    ExpectInputError([&] { ValidateDemonstration(d); },
+                     {"velocity", "DOF 1 'a'", "sample 3 (1-based)"});
   }
   {
     Demonstration d = SmoothDemo(10);
@@ -219,7 +220,7 @@ TEST(DemonstrationGlitches, InjectedSpikeDetectedExactlyWithItsRatio) {
 
 TEST(DemonstrationGlitches, ThresholdIsRespected) {
   Demonstration d = RampDemo(100, 0.01);
-  d.y(30, 0) -= 0.19;  // 19 x the step
+  d.y(30, 0) -= 0.19;                      // 19 x the step
   EXPECT_TRUE(DetectGlitches(d).empty());  // default threshold 20
   GlitchOptions lower;
   lower.ratio_threshold = 15.0;
@@ -359,6 +360,13 @@ TEST(DemonstrationGlitches, ExcludeDropsWholeSamples) {
   EXPECT_TRUE(DetectGlitches(e).empty());
 }
 
+TEST(DemonstrationGlitches, NonFiniteDataIsAnInputError) {
+  Demonstration d = SmoothDemo(50);
+  d.y(10, 1) = std::nan("");
+  EXPECT_THROW(DetectGlitches(d), InputError);
+  EXPECT_THROW(DetectDiscontinuities(d), InputError);
+}
+
 TEST(DemonstrationGlitches, RepairRejectsGlitchOutsideTheDemonstration) {
   const Demonstration d = SmoothDemo(10);
   Glitch g;
@@ -435,9 +443,8 @@ TEST(DemonstrationTimeReversal, TwiceIsIdentityAndStartsAtZero) {
 
 // -------------------------------------------------- real robot3d glitches ---
 
-const char* const kRobotFiles[] = {"3D_sink.mat",       "3D_Cshape_top.mat",
-                                   "3D_Cshape_bottom.mat", "3D_viapoint_1.mat",
-                                   "3D_viapoint_2.mat", "3D_viapoint_3.mat"};
+const char* const kRobotFiles[] = {"3D_sink.mat",       "3D_Cshape_top.mat", "3D_Cshape_bottom.mat",
+                                   "3D_viapoint_1.mat", "3D_viapoint_2.mat", "3D_viapoint_3.mat"};
 
 Demonstration LoadRobot(const std::string& file, int index) {
   DemoLoadOptions options;
@@ -494,7 +501,8 @@ TEST(DemonstrationRealData, InjectedSpikeFoundAndRepairedInEveryRobotDemo) {
       Demonstration d = clean;
       const int k = d.samples() / 2 + 7, j = i % 3;
       std::vector<double> steps;
-      for (int m = 0; m + 1 < d.samples(); ++m) steps.push_back(std::abs(d.y(m + 1, j) - d.y(m, j)));
+      for (int m = 0; m + 1 < d.samples(); ++m)
+        steps.push_back(std::abs(d.y(m + 1, j) - d.y(m, j)));
       std::nth_element(steps.begin(), steps.begin() + steps.size() / 2, steps.end());
       const double med = steps[steps.size() / 2];
       // Large against the DOF's median step and against the local motion.

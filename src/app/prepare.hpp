@@ -9,10 +9,15 @@
 
 namespace revdmp {
 
-/// What to do with single-sample glitches found in a demonstration.
+/// What to do with glitches found in a demonstration. Two kinds are detected:
+/// spikes (one sample jumps away from its neighbours and back) and jumps (the
+/// position steps by far more than the typical step between two samples and
+/// carries on from there: a gap in the recording, as in the robot3d files).
 ///  kError   (default) refuse, listing every glitch (source, DOF, sample, size)
-///  kRepair  replace each glitched sample by interpolation of its neighbours
-///  kExclude drop the glitched samples
+///  kRepair  spikes: replace the sample by interpolation of its neighbours;
+///           jumps: re-time the gap, i.e. shift the later time stamps so the
+///           step is crossed at the local speed (samples were lost, time passed)
+///  kExclude spikes: drop the sample; jumps: keep the longest jump-free part
 ///  kIgnore  learn from the data as it is (the glitches are still reported)
 enum class GlitchPolicy { kError, kRepair, kExclude, kIgnore };
 std::string ToString(GlitchPolicy v);

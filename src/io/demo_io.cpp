@@ -45,10 +45,10 @@ namespace revdmp {
 namespace {
 
 // ----------------------------------------------------------------- limits ---
-constexpr long kMaxSamples = 10'000'000;     // data rows / time stamps
-constexpr long kMaxColumns = 1000;           // CSV columns, including `t`
-constexpr long kMaxValues = 100'000'000;     // samples x columns (800 MB of doubles)
-constexpr size_t kMaxLineBytes = 1u << 20;   // one CSV line
+constexpr long kMaxSamples = 10'000'000;    // data rows / time stamps
+constexpr long kMaxColumns = 1000;          // CSV columns, including `t`
+constexpr long kMaxValues = 100'000'000;    // samples x columns (800 MB of doubles)
+constexpr size_t kMaxLineBytes = 1u << 20;  // one CSV line
 
 // ---------------------------------------------------------------- helpers ---
 std::string Num(double v) {
@@ -167,8 +167,8 @@ class LineReader {
       got = true;
       const char* start = buf_ + pos_;
       const void* nl = std::memchr(start, '\n', len_ - pos_);
-      const size_t take = nl ? static_cast<size_t>(static_cast<const char*>(nl) - start)
-                             : len_ - pos_;
+      const size_t take =
+          nl ? static_cast<size_t>(static_cast<const char*>(nl) - start) : len_ - pos_;
       if (line.size() + take > kMaxLineBytes) {
         throw InputError(path_ + ":" + std::to_string(number_ + 1) + ": line longer than " +
                          std::to_string(kMaxLineBytes) + " bytes (not a demonstration CSV?)");
@@ -230,9 +230,8 @@ Demonstration LoadCsv(const std::string& path, const DemoLoadOptions& options) {
       if (name.size() >= 2 && name.front() == '"' && name.back() == '"') {
         name = Trim(name.substr(1, name.size() - 2));
       }
-      const std::string where =
-          path + ":" + std::to_string(header_line) + ":" + std::to_string(c + 1) + ": column " +
-          std::to_string(c + 1);
+      const std::string where = path + ":" + std::to_string(header_line) + ":" +
+                                std::to_string(c + 1) + ": column " + std::to_string(c + 1);
       if (name.empty()) throw InputError(where + ": empty column name in the header");
       for (unsigned char ch : name) {
         if (ch < 0x20 || ch == 0x7f || ch == '"') {
@@ -242,8 +241,8 @@ Demonstration LoadCsv(const std::string& path, const DemoLoadOptions& options) {
       }
       for (size_t p = 0; p < names.size(); ++p) {
         if (names[p] == name) {
-          throw InputError(where + ": duplicate column name " + Quote(name) +
-                           " (also column " + std::to_string(p + 1) + ")");
+          throw InputError(where + ": duplicate column name " + Quote(name) + " (also column " +
+                           std::to_string(p + 1) + ")");
         }
       }
       names.emplace_back(name);
@@ -256,8 +255,8 @@ Demonstration LoadCsv(const std::string& path, const DemoLoadOptions& options) {
       if (time_col >= 0) {
         throw InputError(path + ":" + std::to_string(header_line) + ":" + std::to_string(c + 1) +
                          ": two time columns: " + Quote(names[time_col]) + " (column " +
-                         std::to_string(time_col + 1) + ") and " + Quote(names[c]) +
-                         " (column " + std::to_string(c + 1) + ")");
+                         std::to_string(time_col + 1) + ") and " + Quote(names[c]) + " (column " +
+                         std::to_string(c + 1) + ")");
       }
       time_col = c;
     }
@@ -289,8 +288,8 @@ Demonstration LoadCsv(const std::string& path, const DemoLoadOptions& options) {
     }
     if (first_blank != 0) {
       throw InputError(path + ":" + std::to_string(first_blank) +
-                       ": blank line inside the data (data follows at line " +
-                       std::to_string(ln) + "); blank lines are allowed only at the end");
+                       ": blank line inside the data (data follows at line " + std::to_string(ln) +
+                       "); blank lines are allowed only at the end");
     }
     const auto fields = SplitCommas(line);
     if (static_cast<long>(fields.size()) != columns) {
@@ -309,25 +308,30 @@ Demonstration LoadCsv(const std::string& path, const DemoLoadOptions& options) {
                        " columns); refusing to load the file");
     }
     for (long c = 0; c < columns; ++c) {
-      const std::string where = path + ":" + std::to_string(ln) + ":" + std::to_string(c + 1) +
-                                ": column " + std::to_string(c + 1) + " (`" + names[c] + "`)";
+      // "FILE:LINE:COLUMN: column COLUMN (`name`)", built only for a message.
+      auto where = [&] {
+        return path + ":" + std::to_string(ln) + ":" + std::to_string(c + 1) + ": column " +
+               std::to_string(c + 1) + " (" + Quote(names[c]) + ")";
+      };
       const std::string_view f = Trim(fields[c]);
-      if (f.empty()) throw InputError(where + ": empty value");
+      if (f.empty()) throw InputError(where() + ": empty value");
       field.assign(f.data(), f.size());  // NUL-terminated copy for strtod
       char* end = nullptr;
       errno = 0;
       const double v = std::strtod(field.c_str(), &end);
+      const int parse_errno = errno;
       if (end != field.c_str() + field.size()) {
-        throw InputError(where + ": not a number: " + Quote(f));
+        throw InputError(where() + ": not a number: " + Quote(f));
       }
-      if (std::isnan(v)) throw InputError(where + ": NaN is not allowed: " + Quote(f));
+      if (std::isnan(v)) throw InputError(where() + ": NaN is not allowed: " + Quote(f));
       if (!std::isfinite(v)) {
-        throw InputError(where + (errno == ERANGE ? ": value out of range: " : ": infinite value: ") +
+        throw InputError(where() +
+                         (parse_errno == ERANGE ? ": value out of range: " : ": infinite value: ") +
                          Quote(f));
       }
       if (c == time_col) {
         if (rows > 0 && !(v > prev_t)) {
-          throw InputError(where + ": time " + Num(v) + " is not greater than " + Num(prev_t) +
+          throw InputError(where() + ": time " + Num(v) + " is not greater than " + Num(prev_t) +
                            " at line " + std::to_string(prev_t_line) +
                            " (time must be strictly increasing)");
         }
@@ -339,8 +343,8 @@ Demonstration LoadCsv(const std::string& path, const DemoLoadOptions& options) {
     ++rows;
   }
   if (rows == 0) {
-    throw InputError(path + ": no data rows after the header (line " +
-                     std::to_string(header_line) + ")");
+    throw InputError(path + ": no data rows after the header (line " + std::to_string(header_line) +
+                     ")");
   }
 
   Demonstration demo;
@@ -452,23 +456,40 @@ VarPtr ReadOptional(mat_t* mat, const char* name, const std::string& path) {
 
 const char* ClassName(matio_classes c) {
   switch (c) {
-    case MAT_C_CELL: return "cell array";
-    case MAT_C_STRUCT: return "struct";
-    case MAT_C_OBJECT: return "object";
-    case MAT_C_CHAR: return "char array";
-    case MAT_C_SPARSE: return "sparse matrix";
-    case MAT_C_DOUBLE: return "double matrix";
-    case MAT_C_SINGLE: return "single matrix";
-    case MAT_C_INT8: return "int8 matrix";
-    case MAT_C_UINT8: return "uint8 matrix";
-    case MAT_C_INT16: return "int16 matrix";
-    case MAT_C_UINT16: return "uint16 matrix";
-    case MAT_C_INT32: return "int32 matrix";
-    case MAT_C_UINT32: return "uint32 matrix";
-    case MAT_C_INT64: return "int64 matrix";
-    case MAT_C_UINT64: return "uint64 matrix";
-    case MAT_C_FUNCTION: return "function handle";
-    default: return "value of unknown class";
+    case MAT_C_CELL:
+      return "cell array";
+    case MAT_C_STRUCT:
+      return "struct";
+    case MAT_C_OBJECT:
+      return "object";
+    case MAT_C_CHAR:
+      return "char array";
+    case MAT_C_SPARSE:
+      return "sparse matrix";
+    case MAT_C_DOUBLE:
+      return "double matrix";
+    case MAT_C_SINGLE:
+      return "single matrix";
+    case MAT_C_INT8:
+      return "int8 matrix";
+    case MAT_C_UINT8:
+      return "uint8 matrix";
+    case MAT_C_INT16:
+      return "int16 matrix";
+    case MAT_C_UINT16:
+      return "uint16 matrix";
+    case MAT_C_INT32:
+      return "int32 matrix";
+    case MAT_C_UINT32:
+      return "uint32 matrix";
+    case MAT_C_INT64:
+      return "int64 matrix";
+    case MAT_C_UINT64:
+      return "uint64 matrix";
+    case MAT_C_FUNCTION:
+      return "function handle";
+    default:
+      return "value of unknown class";
   }
 }
 
@@ -495,20 +516,28 @@ std::string Shape(const matvar_t* v) {
 Eigen::MatrixXd NumericMatrix(const matvar_t* v, const std::string& what) {
   if (!v) throw InputError(what + " is missing");
   switch (v->class_type) {
-    case MAT_C_DOUBLE: case MAT_C_SINGLE: case MAT_C_INT8: case MAT_C_UINT8:
-    case MAT_C_INT16: case MAT_C_UINT16: case MAT_C_INT32: case MAT_C_UINT32:
-    case MAT_C_INT64: case MAT_C_UINT64:
+    case MAT_C_DOUBLE:
+    case MAT_C_SINGLE:
+    case MAT_C_INT8:
+    case MAT_C_UINT8:
+    case MAT_C_INT16:
+    case MAT_C_UINT16:
+    case MAT_C_INT32:
+    case MAT_C_UINT32:
+    case MAT_C_INT64:
+    case MAT_C_UINT64:
       break;
     default:
-      throw InputError(what + " is a " + ClassName(v->class_type) + "; expected a real numeric matrix");
+      throw InputError(what + " is a " + ClassName(v->class_type) +
+                       "; expected a real numeric matrix");
   }
   if (v->isComplex) throw InputError(what + " is complex; expected a real matrix");
   const long n = Numel2(v);
   if (n < 0) throw InputError(what + " has dimensions " + Shape(v) + "; expected a 2-D matrix");
   const size_t esize = Mat_SizeOf(v->data_type);
-  if (n > 0 && (!v->data || esize == 0 || v->data_size <= 0 ||
-                static_cast<size_t>(v->data_size) != esize ||
-                v->nbytes < static_cast<size_t>(n) * esize)) {
+  if (n > 0 &&
+      (!v->data || esize == 0 || v->data_size <= 0 || static_cast<size_t>(v->data_size) != esize ||
+       v->nbytes < static_cast<size_t>(n) * esize)) {
     throw InputError(what + ": the data could not be read (corrupt or truncated file?)" +
                      MatioDetail());
   }
@@ -520,18 +549,39 @@ Eigen::MatrixXd NumericMatrix(const matvar_t* v, const std::string& what) {
     for (long i = 0; i < n; ++i) m.data()[i] = static_cast<double>(p[i]);
   };
   switch (v->data_type) {
-    case MAT_T_DOUBLE: copy(double{}); break;
-    case MAT_T_SINGLE: copy(float{}); break;
-    case MAT_T_INT8: copy(mat_int8_t{}); break;
-    case MAT_T_UINT8: copy(mat_uint8_t{}); break;
-    case MAT_T_INT16: copy(mat_int16_t{}); break;
-    case MAT_T_UINT16: copy(mat_uint16_t{}); break;
-    case MAT_T_INT32: copy(mat_int32_t{}); break;
-    case MAT_T_UINT32: copy(mat_uint32_t{}); break;
-    case MAT_T_INT64: copy(mat_int64_t{}); break;
-    case MAT_T_UINT64: copy(mat_uint64_t{}); break;
+    case MAT_T_DOUBLE:
+      copy(double{});
+      break;
+    case MAT_T_SINGLE:
+      copy(float{});
+      break;
+    case MAT_T_INT8:
+      copy(mat_int8_t{});
+      break;
+    case MAT_T_UINT8:
+      copy(mat_uint8_t{});
+      break;
+    case MAT_T_INT16:
+      copy(mat_int16_t{});
+      break;
+    case MAT_T_UINT16:
+      copy(mat_uint16_t{});
+      break;
+    case MAT_T_INT32:
+      copy(mat_int32_t{});
+      break;
+    case MAT_T_UINT32:
+      copy(mat_uint32_t{});
+      break;
+    case MAT_T_INT64:
+      copy(mat_int64_t{});
+      break;
+    case MAT_T_UINT64:
+      copy(mat_uint64_t{});
+      break;
     default:
-      if (n > 0) throw InputError(what + ": unsupported element type " + std::to_string(v->data_type));
+      if (n > 0)
+        throw InputError(what + ": unsupported element type " + std::to_string(v->data_type));
   }
   return m;
 }
@@ -577,7 +627,8 @@ long CellCount(const matvar_t* var, const std::string& what) {
 matvar_t* CellAt(matvar_t* var, int index, const std::string& what) {
   if (!var->data) throw InputError(what + ": the cells could not be read" + MatioDetail());
   matvar_t* c = Mat_VarGetCell(var, index);
-  if (!c) throw InputError(what + ": cell at index " + std::to_string(index) + " is empty or unreadable");
+  if (!c)
+    throw InputError(what + ": cell at index " + std::to_string(index) + " is empty or unreadable");
   return c;
 }
 
@@ -623,7 +674,8 @@ Demonstration LoadLasa(mat_t* mat, const VarPtr& demos, const std::string& path,
                      "; expected D x N with D = 1..3 DOF rows and N >= 2 samples");
   }
   const long n = pos.cols();
-  if (n > kMaxSamples) throw InputError(what + ": more than " + std::to_string(kMaxSamples) + " samples");
+  if (n > kMaxSamples)
+    throw InputError(what + ": more than " + std::to_string(kMaxSamples) + " samples");
   CheckFinite(pos, what + ", field `pos`");
 
   Eigen::VectorXd t;
@@ -641,8 +693,8 @@ Demonstration LoadLasa(mat_t* mat, const VarPtr& demos, const std::string& path,
       }
       if (k > 0 && !(t(k) > t(k - 1))) {
         throw InputError(tw + " is not strictly increasing: sample " + std::to_string(k + 1) +
-                         " (1-based) is " + Num(t(k)) + " after " + Num(t(k - 1)) +
-                         " at sample " + std::to_string(k));
+                         " (1-based) is " + Num(t(k)) + " after " + Num(t(k - 1)) + " at sample " +
+                         std::to_string(k));
       }
     }
   } else {
@@ -694,8 +746,10 @@ Demonstration LoadRobot3d(mat_t* mat, const VarPtr& data, const std::string& pat
     throw InputError(what + " is " + Shape(cell) +
                      "; expected 6xT (rows 1-3 position, rows 4-6 velocity)");
   }
-  if (m.cols() < 2) throw InputError(what + " has " + std::to_string(m.cols()) + " samples; need at least 2");
-  if (m.cols() > kMaxSamples) throw InputError(what + ": more than " + std::to_string(kMaxSamples) + " samples");
+  if (m.cols() < 2)
+    throw InputError(what + " has " + std::to_string(m.cols()) + " samples; need at least 2");
+  if (m.cols() > kMaxSamples)
+    throw InputError(what + ": more than " + std::to_string(kMaxSamples) + " samples");
   const long d = m.rows() / 2;
   const Eigen::MatrixXd pos = m.topRows(d);
   const Eigen::MatrixXd vel = m.bottomRows(d);
@@ -796,8 +850,9 @@ void WriteTrajectoryCsv(const std::string& path, const std::vector<std::string>&
 
 void WriteFileAtomically(const std::string& path, const std::string& contents) {
   const size_t slash = path.find_last_of('/');
-  const std::string dir =
-      slash == std::string::npos ? std::string(".") : (slash == 0 ? std::string("/") : path.substr(0, slash));
+  const std::string dir = slash == std::string::npos
+                              ? std::string(".")
+                              : (slash == 0 ? std::string("/") : path.substr(0, slash));
   const std::string base = slash == std::string::npos ? path : path.substr(slash + 1);
   if (base.empty() || base == "." || base == "..") {
     throw InputError("cannot write " + path + ": not a file name");
@@ -810,8 +865,8 @@ void WriteFileAtomically(const std::string& path, const std::string& contents) {
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
   if (fd < 0) {
     const int err = errno;
-    throw InputError("cannot write " + path + ": cannot create a temporary file in " + dir +
-                     ": " + std::strerror(err));
+    throw InputError("cannot write " + path + ": cannot create a temporary file in " + dir + ": " +
+                     std::strerror(err));
   }
   // From here on every failure closes (if still open) and removes the temporary.
   bool fd_open = true;

@@ -27,8 +27,12 @@ Demonstration LoadCsv(const std::string& path, const DemoLoadOptions& options = 
 /// MAT-file level 5 (matio): LASA files (`demos` 1xK cell of structs with
 /// pos 2xN, t 1xN, vel 2xN; `dt`), robot3d files (`data` Kx1 cell of 6xT:
 /// rows 1-3 position [m], rows 4-6 velocity; `dt` optional).
-/// DOF names: "x","y"(,"z"). Throws InputError naming the file and what is
-/// missing or malformed, and the valid index range for a bad index.
+/// DOF names: "x","y"(,"z"). Time: a LASA demonstration's own `t` (it must be
+/// strictly increasing; only if it is absent k*dt from its `dt`, the file's
+/// `dt` or rate_hz); robot3d k*dt with the file's `dt`, else 1/rate_hz (a `dt`
+/// in the file wins over rate_hz). source = "<path>#<index>".
+/// Throws InputError naming the file and what is missing or malformed, and the
+/// valid index range for a bad index.
 Demonstration LoadMat(const std::string& path, const DemoLoadOptions& options = {});
 
 /// Number of demonstrations in a MAT-file (CSV: 1).

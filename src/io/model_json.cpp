@@ -218,6 +218,7 @@ std::string ModelToJson(const Primitive& p) {
     j["basis"] = {{"centres", VecToJson(d.basis.centres())}, {"widths", VecToJson(d.basis.widths())}};
     j["dofs"] = DofsToJson(d.amplitude);
     j["weights"] = MatToJson(d.w);
+    j["initial_velocity"] = VecToJson(d.initial_velocity);
     j["learn_info"] = InfoToJson(d.info);
   }
   return j.dump(1) + "\n";
@@ -292,6 +293,7 @@ Primitive ModelFromJson(const std::string& text, const std::string& origin) {
     m.basis = ReadBasis(root.At("basis"), N);
     m.amplitude = ReadDofs(root.At("dofs"), static_cast<size_t>(D));
     m.w = root.At("weights").Matrix(D, N);
+    m.initial_velocity = root.At("initial_velocity").Vector(D);
     m.info = ReadInfo(root.At("learn_info"));
     try {
       m.Validate();

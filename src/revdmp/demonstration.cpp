@@ -80,8 +80,7 @@ std::vector<std::vector<char>> GlitchMask(const Demonstration& demo,
       throw std::invalid_argument(SourceOf(demo) + ": glitch at DOF index " +
                                   std::to_string(g.dof) + ", sample index " +
                                   std::to_string(g.sample) + " (0-based) is outside the " +
-                                  std::to_string(n) + " x " + std::to_string(d) +
-                                  " demonstration");
+                                  std::to_string(n) + " x " + std::to_string(d) + " demonstration");
     }
     mask[g.dof][g.sample] = 1;
   }
@@ -98,7 +97,8 @@ void RepairColumn(const Eigen::VectorXd& t, Eigen::MatrixXd& m, int col,
   std::vector<int> good;
   for (int k = 0; k < n; ++k)
     if (!bad[k]) good.push_back(k);
-  if (good.empty()) throw InputError(what + ": every sample is marked as a glitch; nothing to repair from");
+  if (good.empty())
+    throw InputError(what + ": every sample is marked as a glitch; nothing to repair from");
   const Eigen::VectorXd orig = m.col(col);
   for (int k = 0; k < n; ++k) {
     if (!bad[k]) continue;
@@ -153,13 +153,13 @@ void ValidateDemonstration(const Demonstration& demo, int min_samples) {
   }
   for (long k = 0; k < n; ++k) {
     if (!std::isfinite(demo.t(k))) {
-      throw InputError(src + ": time stamp of sample " + std::to_string(k + 1) +
-                       " (1-based) is " + Num(demo.t(k)) + " (not finite)");
+      throw InputError(src + ": time stamp of sample " + std::to_string(k + 1) + " (1-based) is " +
+                       Num(demo.t(k)) + " (not finite)");
     }
     if (k > 0 && !(demo.t(k) > demo.t(k - 1))) {
       throw InputError(src + ": time is not strictly increasing: sample " + std::to_string(k + 1) +
-                       " (1-based) has t = " + Num(demo.t(k)) + " after t = " +
-                       Num(demo.t(k - 1)) + " at sample " + std::to_string(k));
+                       " (1-based) has t = " + Num(demo.t(k)) + " after t = " + Num(demo.t(k - 1)) +
+                       " at sample " + std::to_string(k));
     }
   }
   for (long j = 0; j < d; ++j) {
@@ -222,8 +222,7 @@ Eigen::MatrixXd FiniteDifferenceVelocities(const Eigen::VectorXd& t, const Eigen
 
 std::string Glitch::ToString() const {
   std::ostringstream os;
-  os << (source.empty() ? std::string("demonstration") : source) << ": glitch in DOF "
-     << (dof + 1);
+  os << (source.empty() ? std::string("demonstration") : source) << ": glitch in DOF " << (dof + 1);
   if (!dof_name.empty()) os << " '" << dof_name << "'";
   os << " at sample " << (sample + 1) << " (1-based): departs by " << Num(jump) << " = "
      << Num(ratio) << " x the typical step " << Num(typical_step);
@@ -231,10 +230,11 @@ std::string Glitch::ToString() const {
 }
 
 std::vector<Glitch> DetectGlitches(const Demonstration& demo, const GlitchOptions& options) {
+  ValidateDemonstration(demo, 1);  // non-finite data would break the medians
   std::vector<Glitch> out;
   const int n = demo.samples();
   const int d = demo.dofs();
-  if (n < 3 || demo.y.rows() != n) return out;
+  if (n < 3) return out;
   const Eigen::VectorXd& t = demo.t;
   for (int j = 0; j < d; ++j) {
     const auto y = demo.y.col(j);
@@ -284,9 +284,10 @@ std::string Discontinuity::ToString() const {
 
 std::vector<Discontinuity> DetectDiscontinuities(const Demonstration& demo,
                                                  const GlitchOptions& options) {
+  ValidateDemonstration(demo, 1);
   std::vector<Discontinuity> out;
   const int n = demo.samples();
-  if (n < 3 || demo.y.rows() != n) return out;
+  if (n < 3) return out;
   for (int j = 0; j < demo.dofs(); ++j) {
     const auto y = demo.y.col(j);
     const double typical = TypicalStep(y);
@@ -317,8 +318,8 @@ Demonstration RepairGlitches(const Demonstration& demo, const std::vector<Glitch
   Demonstration out = demo;
   if (glitches.empty()) return out;
   const auto mask = GlitchMask(demo, glitches);
-  const bool has_yd = demo.yd.rows() == demo.samples() && demo.yd.cols() == demo.dofs() &&
-                      demo.yd.size() > 0;
+  const bool has_yd =
+      demo.yd.rows() == demo.samples() && demo.yd.cols() == demo.dofs() && demo.yd.size() > 0;
   for (int j = 0; j < demo.dofs(); ++j) {
     if (std::find(mask[j].begin(), mask[j].end(), 1) == mask[j].end()) continue;
     const std::string what = SourceOf(demo) + ": " + DofLabel(demo, j);
@@ -334,7 +335,8 @@ Demonstration ExcludeGlitches(const Demonstration& demo, const std::vector<Glitc
   const int n = demo.samples();
   const bool has_yd = demo.yd.size() > 0;
   if (demo.y.rows() != n || (has_yd && demo.yd.rows() != n)) {
-    throw std::invalid_argument(SourceOf(demo) + ": ExcludeGlitches on a demonstration whose "
+    throw std::invalid_argument(SourceOf(demo) +
+                                ": ExcludeGlitches on a demonstration whose "
                                 "t, y and yd have different numbers of rows");
   }
   std::vector<int> keep;
@@ -361,8 +363,8 @@ Demonstration ExcludeGlitches(const Demonstration& demo, const std::vector<Glitc
 Demonstration TimeReversed(const Demonstration& demo) {
   Demonstration out;
   out.dof_names = demo.dof_names;
-  out.source = demo.source.empty() ? std::string("(time-reversed)")
-                                   : demo.source + " (time-reversed)";
+  out.source =
+      demo.source.empty() ? std::string("(time-reversed)") : demo.source + " (time-reversed)";
   const Eigen::Index n = demo.t.size();
   out.t.resize(n);
   if (n > 0) {

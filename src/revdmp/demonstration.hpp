@@ -12,7 +12,7 @@ struct Demonstration {
   Eigen::VectorXd t;                   // N time stamps [s], strictly increasing
   Eigen::MatrixXd y;                   // N x D positions
   Eigen::MatrixXd yd;                  // N x D velocities, or 0 x 0 if not supplied
-  std::string source;                  // e.g. "data/lasa/Angle.mat#demo 1", for messages
+  std::string source;                  // e.g. "data/lasa/Angle.mat#0" (0-based index), for messages
 
   int samples() const { return static_cast<int>(t.size()); }
   int dofs() const { return static_cast<int>(y.cols()); }
@@ -48,6 +48,9 @@ struct GlitchOptions {
   double ratio_threshold = 20.0;
 };
 
+/// Looks at positions only; the first and last samples are judged against the
+/// extrapolation of their two inner neighbours. Throws InputError (as
+/// ValidateDemonstration) on non-finite or inconsistent data.
 std::vector<Glitch> DetectGlitches(const Demonstration& demo, const GlitchOptions& options = {});
 
 /// Replaces every glitched sample by linear interpolation (in time) of its

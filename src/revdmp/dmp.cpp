@@ -30,6 +30,8 @@ void DmpModel::Validate() const {
   if (D < 1 || N < 1) throw InputError("model has no DOF or no basis function");
   if (options.basis_count != N) throw InputError("model basis_count does not match its centres");
   if (static_cast<int>(amplitude.size()) != D) throw InputError("model: one amplitude per DOF expected");
+  if (initial_velocity.size() != D || !initial_velocity.allFinite())
+    throw InputError("model: initial_velocity must hold " + std::to_string(D) + " finite values");
   if (w.rows() != D || w.cols() != N || !w.allFinite())
     throw InputError("model: weights must be finite and " + std::to_string(D) + " x " + std::to_string(N));
   if (!(duration > 0.0) || !(alpha_x > 0.0) || !(options.beta_y > 0.0)) throw InputError("model: duration, alpha_x, beta_y must be > 0");
@@ -64,6 +66,7 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options) {
 
   const Eigen::MatrixXd yd = LearningVelocities(demo, o.velocities, &model.info.notes);
   const Eigen::MatrixXd ydd = FiniteDifferenceVelocities(demo.t, yd);
+  model.initial_velocity = yd.row(0).transpose();
   model.amplitude.resize(static_cast<size_t>(D));
   for (int j = 0; j < D; ++j) {
     const double range = demo.y.col(j).maxCoeff() - demo.y.col(j).minCoeff();
@@ -140,9 +143,12 @@ void DmpSystem::SetGoal(const ConstVecRef& g) {
 }
 
 void DmpSystem::InitialState(VecRef x) const {
+  // Phase 1, positions at the start, the demonstrated initial velocity
+  // (scaled like the movement): v = tau * S * yd(0).
   x(0) = 1.0;
   x.segment(1, dofs_) = start_;
-  x.tail(dofs_).setZero();
+  for (int j = 0; j < dofs_; ++j)
+    x(1 + dofs_ + j) = model_.duration * maps_[static_cast<size_t>(j)].S * model_.initial_velocity(j);
 }
 
 void DmpSystem::FinalState(VecRef x) const {

@@ -47,6 +47,9 @@ struct DmpModel {
   GaussianBasis basis;  // on x
   std::vector<DofAmplitude> amplitude;
   Eigen::MatrixXd w;  // D x N
+  /// Demonstrated velocity at t = 0 (size D): a second-order system must
+  /// start with it to reproduce a demonstration that starts in motion.
+  Eigen::VectorXd initial_velocity;
   LearnInfo info;
   int dofs() const { return static_cast<int>(dof_names.size()); }
   void Validate() const;

@@ -1,0 +1,113 @@
+// The real-time step never allocates: every heap allocation of the process
+// (malloc, calloc, realloc, and operator new, which calls malloc) is counted
+// while a flag is set, by interposing glibc's allocator in this test binary.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <cstdlib>
+
+#include "model_fixtures.hpp"
+#include "revdmp/dmp.hpp"
+#include "revdmp/fixed_step.hpp"
+#include "revdmp/rdmp.hpp"
+
+extern "C" {
+void* __libc_malloc(size_t);
+void* __libc_calloc(size_t, size_t);
+void* __libc_realloc(void*, size_t);
+}
+
+namespace {
+std::atomic<bool> g_counting{false};
+std::atomic<long> g_allocations{0};
+}  // namespace
+
+extern "C" {
+void* malloc(size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  return __libc_malloc(n);
+}
+void* calloc(size_t a, size_t b) {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  return __libc_calloc(a, b);
+}
+void* realloc(void* p, size_t n) {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  return __libc_realloc(p, n);
+}
+}
+
+namespace revdmp {
+namespace {
+
+struct CountAllocations {
+  CountAllocations() {
+    g_allocations = 0;
+    g_counting = true;
+  }
+  ~CountAllocations() { g_counting = false; }
+  long count() const { return g_allocations.load(); }
+};
+
+TEST(Allocation, CounterSeesAllocations) {
+  // The test would be vacuous if the interposition did not work.
+  long n;
+  {
+    CountAllocations c;
+    void* volatile p = std::malloc(64);
+    std::free(p);
+    auto* q = new std::vector<double>(100);
+    delete q;
+    n = c.count();
+  }
+  EXPECT_GE(n, 3);
+}
+
+template <typename System, typename Model>
+void StepWithChangingInputs(const Model& model, FixedStepMethod method) {
+  System sys(model);
+  FixedStepIntegrator integ(method, 0.008);
+  Eigen::VectorXd x(sys.state_size());
+  sys.InitialState(x);
+  integ.Reset(sys, 0.0, x);
+  Eigen::VectorXd goal = sys.goal();
+  long allocations;
+  {
+    CountAllocations c;
+    for (int k = 0; k < 1000; ++k) {
+      sys.SetSpeed(k < 500 ? 1.0 : -0.5 + 0.001 * (k - 500));  // forward, then back through zero
+      goal(0) += 1e-4;
+      sys.SetGoal(goal);
+      ASSERT_TRUE(integ.Step(0.008));
+    }
+    allocations = c.count();
+  }
+  EXPECT_EQ(allocations, 0) << "heap allocations in 1000 steps of " << ToString(method);
+}
+
+TEST(Allocation, RdmpStepIsAllocationFree) {
+  const RdmpModel m = LearnRdmp(testing::InsertionDemo(), {});
+  StepWithChangingInputs<RdmpSystem>(m, FixedStepMethod::kRk4);
+  StepWithChangingInputs<RdmpSystem>(m, FixedStepMethod::kEuler);
+}
+
+TEST(Allocation, DmpStepIsAllocationFree) {
+  const DmpModel m = LearnDmp(testing::InsertionDemo(), {});
+  StepWithChangingInputs<DmpSystem>(m, FixedStepMethod::kRk4);
+  StepWithChangingInputs<DmpSystem>(m, FixedStepMethod::kEuler);
+}
+
+TEST(Allocation, JacobianAndRootsAreAllocationFree) {
+  const RdmpModel m = LearnRdmp(testing::InsertionDemo(), {});
+  RdmpSystem sys(m);
+  Eigen::VectorXd x(sys.state_size()), g(sys.num_roots());
+  Eigen::MatrixXd J(sys.state_size(), sys.state_size());
+  sys.InitialState(x);
+  CountAllocations c;
+  sys.Jacobian(0.0, x, J);
+  sys.Roots(0.0, x, g);
+  EXPECT_EQ(c.count(), 0);
+}
+
+}  // namespace
+}  // namespace revdmp

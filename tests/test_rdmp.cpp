@@ -1,0 +1,366 @@
+// Properties of the reversible DMP: the LDE's involution and closed form,
+// the phase's closed form, exact time scaling, halting, retracing,
+// stabilisation, finite escape of the raw LDE, goal generalisation, and the
+// analytic Jacobian.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "app/rollout.hpp"
+#include "model_fixtures.hpp"
+#include "revdmp/error.hpp"
+#include "revdmp/rdmp.hpp"
+
+namespace revdmp {
+namespace {
+
+using testing::InsertionDemo;
+using testing::LeavingDemo;
+using testing::MonotoneDemo;
+using testing::Rk4;
+using testing::TightCvode;
+
+// A learned model with its forcing switched off: the pure (S)LDE.
+RdmpModel PureLde(double y0, double g, RdmpOptions o = {}) {
+  RdmpModel m = LearnRdmp(MonotoneDemo(y0, g), o);
+  m.w_fwd.setZero();
+  m.w_rev.setZero();
+  return m;
+}
+
+double PositionAt(RdmpSystem& sys, const RolloutOptions& base, double y_start, double t_end) {
+  RolloutOptions o = base;
+  Eigen::VectorXd x0(2);
+  sys.InitialState(x0);
+  x0(1) = y_start;
+  o.initial_state = x0;
+  o.output_times = Eigen::VectorXd::LinSpaced(2, 0.0, t_end);
+  return Rollout(sys, o).y(1, 0);
+}
+
+// Logistic closed form of dy/dt = alpha (g - y)(y - y0)/(g - y0).
+double Logistic(double y0, double g, double alpha, double ystart, double t) {
+  const double u0 = (ystart - y0) / (g - y0);
+  return y0 + (g - y0) / (1.0 + (1.0 / u0 - 1.0) * std::exp(-alpha * t));
+}
+
+TEST(RdmpLde, MatchesLogisticClosedFormAndRk4IsFourthOrder) {
+  const RdmpModel m = PureLde(1.0, 5.0);
+  RdmpSystem sys(m);
+  const double a = m.options.alpha_y, t1 = 1.5;
+  const double exact = Logistic(1.0, 5.0, a, 1.5, t1);
+  // CVODE at rtol 1e-11: global error a few hundred times rtol at most
+  // (error growth along the repelling half of the logistic is bounded by
+  // exp(alpha t1) ~ 20).
+  EXPECT_NEAR(PositionAt(sys, TightCvode(1e-11), 1.5, t1), exact, 1e-8);
+  // RK4: halving h divides the global error by 2^4 (ratio 16 +- 25 %).
+  const double e1 = std::abs(PositionAt(sys, Rk4(0.05), 1.5, t1) - exact);
+  const double e2 = std::abs(PositionAt(sys, Rk4(0.025), 1.5, t1) - exact);
+  EXPECT_GT(e1 / e2, 12.0);
+  EXPECT_LT(e1 / e2, 20.0);
+}
+
+TEST(RdmpLde, InvolutionReversesTime) {
+  // If y(t) solves the LDE, G(y(-t)) with G(y) = y0 + g - y does too: from
+  // G(y(t1)) the forward flow reaches G(y(0)) after t1.
+  const RdmpModel m = PureLde(1.0, 5.0);
+  RdmpSystem sys(m);
+  const double t1 = 0.8, ya = 1.7;
+  const double yb = PositionAt(sys, TightCvode(1e-11), ya, t1);
+  const double back = PositionAt(sys, TightCvode(1e-11), 1.0 + 5.0 - yb, t1);
+  EXPECT_NEAR(back, 1.0 + 5.0 - ya, 1e-8);
+}
+
+TEST(RdmpPhase, MatchesClosedFormForAnySpeed) {
+  const RdmpModel m = LearnRdmp(MonotoneDemo(), {});
+  RdmpSystem sys(m);
+  const double z0 = std::tanh(m.s_start);
+  for (double lambda : {1.0, 2.0, 0.5, -1.0, 0.0}) {
+    for (auto base : {TightCvode(1e-9), Rk4(0.01)}) {
+      RolloutOptions o = base;
+      o.schedule = SpeedSchedule({{0.0, lambda}});
+      o.dt = 0.05;
+      o.duration = 1.5;
+      const Trajectory tr = Rollout(sys, o);
+      for (Eigen::Index k = 0; k < tr.t.size(); ++k) {
+        const double expect = std::tanh(lambda * m.options.alpha_z * tr.t(k) + std::atanh(z0));
+        // atanh z is integrated exactly (a constant derivative): only round-off.
+        ASSERT_NEAR(tr.phase(k), expect, 1e-12) << "lambda " << lambda << " t " << tr.t(k);
+      }
+    }
+  }
+}
+
+TEST(RdmpSpeed, ZeroHaltsExactly) {
+  const RdmpModel m = LearnRdmp(LeavingDemo(), {});
+  RdmpSystem sys(m);
+  for (auto base : {TightCvode(1e-9), Rk4(0.01)}) {
+    // Run forward for 0.7 s, then halt for 1 s: the state must not change.
+    RolloutOptions o = base;
+    o.schedule = SpeedSchedule({{0.0, 1.0}, {0.7, 0.0}});
+    o.dt = 0.1;
+    o.duration = 1.7;
+    const Trajectory tr = Rollout(sys, o);
+    for (Eigen::Index k = 8; k < tr.t.size(); ++k) {
+      EXPECT_EQ(tr.state.row(k), tr.state.row(7)) << "t = " << tr.t(k);
+    }
+  }
+}
+
+TEST(RdmpSpeed, LambdaTwoReproducesTwiceAsFast) {
+  const RdmpModel m = LearnRdmp(LeavingDemo(), {});
+  RdmpSystem sys(m);
+  RolloutOptions slow = TightCvode(1e-11), fast = TightCvode(1e-11);
+  slow.output_times = Eigen::VectorXd::LinSpaced(41, 0.0, 2.0);
+  fast.output_times = slow.output_times / 2.0;
+  fast.schedule = SpeedSchedule({{0.0, 2.0}});
+  const Trajectory a = Rollout(sys, slow), b = Rollout(sys, fast);
+  // Exact time scaling (option B): the difference is integration error only.
+  EXPECT_LT((a.y - b.y).cwiseAbs().maxCoeff(), 1e-7);
+}
+
+// Max distance between the backward path and the forward path, for a
+// forward run of length T followed by lambda = -1 for T, in % of range.
+double RetraceError(RdmpSystem& sys, const RolloutOptions& base, double T, int n = 400) {
+  RolloutOptions o = base;
+  o.schedule = SpeedSchedule({{0.0, 1.0}, {T, -1.0}});
+  o.output_times = Eigen::VectorXd::LinSpaced(2 * n + 1, 0.0, 2.0 * T);
+  const Trajectory tr = Rollout(sys, o);
+  double e = 0.0;
+  for (int j = 0; j < sys.dofs(); ++j) {
+    const double r = sys.model().amplitude[static_cast<size_t>(j)].range;
+    for (int k = 0; k <= n; ++k) e = std::max(e, std::abs(tr.y(2 * n - k, j) - tr.y(k, j)) / r);
+  }
+  return 100.0 * e;
+}
+
+TEST(RdmpReversal, SingleTermRetracesInsideExactly) {
+  RdmpOptions opt;
+  opt.forcing_terms = ForcingTerms::kSingle;
+  const RdmpModel m = LearnRdmp(MonotoneDemo(), opt);
+  RdmpSystem sys(m);
+  const double T = m.duration;
+  // Start from the forward run's state at T/4 so that the whole segment lies
+  // strictly inside [y0, g] (the fitted path leaves it by ~1e-4 of the range
+  // at the very start and end, where the two stabilised systems differ).
+  RolloutOptions fwd = TightCvode(1e-11);
+  fwd.output_times = Eigen::VectorXd::LinSpaced(2, 0.0, 0.25 * T);
+  const Eigen::VectorXd xa = Rollout(sys, fwd).state.row(1).transpose();
+  for (auto base : {TightCvode(1e-11), Rk4(0.001)}) {
+    RolloutOptions o = base;
+    o.initial_state = xa;
+    o.schedule = SpeedSchedule({{0.0, 1.0}, {0.5 * T, -1.0}});
+    const int n = 200;
+    o.output_times = Eigen::VectorXd::LinSpaced(2 * n + 1, 0.0, T);
+    const Trajectory tr = Rollout(sys, o);
+    ASSERT_GT(tr.y.minCoeff(), 1.0);
+    ASSERT_LT(tr.y.maxCoeff(), 5.0);
+    double e = 0.0;
+    for (int k = 0; k <= n; ++k) e = std::max(e, std::abs(tr.y(2 * n - k, 0) - tr.y(k, 0)));
+    // Inside [y0, g] the backward system is the exact time reversal of the
+    // forward one: the retrace error is integration error only, amplified at
+    // most by the forward contraction exp(alpha_y T) = e^4 ~ 55 (CVODE at
+    // rtol 1e-11; RK4 at 1 ms has local error ~ (L h)^5 with L ~ 10/s).
+    EXPECT_LT(e / 4.0, 1e-7) << tr.integrator;
+  }
+  // Over the whole run the path leaves [y0, g] by the fitting error only;
+  // the retrace error stays of that order (< 1e-4 of the range).
+  EXPECT_LT(RetraceError(sys, TightCvode(1e-11), T), 1e-2);
+}
+
+TEST(RdmpReversal, TwoTermsRetraceADemonstrationThatLeavesTheInterval) {
+  const RdmpModel two = LearnRdmp(LeavingDemo(), {});
+  RdmpOptions o1;
+  o1.forcing_terms = ForcingTerms::kSingle;
+  const RdmpModel one = LearnRdmp(LeavingDemo(), o1);
+  RdmpSystem s2(two), s1(one);
+  const double e2 = RetraceError(s2, TightCvode(1e-10), two.duration);
+  const double e1 = RetraceError(s1, TightCvode(1e-10), one.duration);
+  // Outside [y0, g] only f_rev compensates the sign flip of (14); the
+  // retrace error is then the fitting error of the two terms (< 0.5 %),
+  // while a single term leaves the flip uncompensated.
+  EXPECT_LT(e2, 0.5) << "single term: " << e1;
+  EXPECT_GT(e1, 2.0 * e2);
+}
+
+TEST(RdmpStabilisation, ConvergesFromStatesOutsideTheStableRegion) {
+  const RdmpModel m = PureLde(1.0, 5.0);
+  RdmpSystem sys(m);
+  const double T = 20.0;  // many time constants 1/alpha_y
+  RolloutOptions o = TightCvode(1e-10);
+  // Forward from beyond g: back to g.
+  EXPECT_NEAR(PositionAt(sys, o, 7.0, T), 5.0, 1e-6);
+  // Backward from below y0 (outside R_fwd, inside R_rev): to y0.
+  o.schedule = SpeedSchedule({{0.0, -1.0}});
+  EXPECT_NEAR(PositionAt(sys, o, -2.0, T), 1.0, 1e-6);
+  // Backward from beyond g (outside R_rev): the flip (14) bounds it at g.
+  EXPECT_NEAR(PositionAt(sys, o, 7.0, T), 5.0, 1e-6);
+  // Forward from below y0 (outside R_fwd): the flip (13) holds it at the
+  // saddle y0 instead of escaping (the paper's SLDE: y0 is semi-stable).
+  o.schedule = SpeedSchedule({{0.0, 1.0}});
+  const double held = PositionAt(sys, o, -2.0, T);
+  EXPECT_LE(held, 1.0 + 1e-9);
+  EXPECT_GT(held, 1.0 - 1e-3);
+}
+
+TEST(RdmpStabilisation, FullModelPushedBeyondGoalConverges) {
+  const RdmpModel m = LearnRdmp(LeavingDemo(), {});
+  RdmpSystem sys(m);
+  // Push both DOFs 20 % of their range past the goal, mid-run; the forward run converges to g.
+  RolloutOptions o = TightCvode(1e-9);
+  o.dt = 0.01;
+  o.duration = 1.0;
+  Trajectory a = Rollout(sys, o);
+  Eigen::VectorXd x = a.state.row(a.state.rows() - 1).transpose();
+  for (int j = 0; j < 2; ++j) {
+    const auto& amp = m.amplitude[static_cast<size_t>(j)];
+    x(1 + j) = amp.g + 0.2 * amp.range * (amp.g >= amp.y0 ? 1.0 : -1.0);
+  }
+  o.initial_state = x;
+  o.duration = 10.0 * m.duration;
+  const Trajectory b = Rollout(sys, o);
+  for (int j = 0; j < 2; ++j) {
+    const auto& amp = m.amplitude[static_cast<size_t>(j)];
+    EXPECT_NEAR(b.y(b.y.rows() - 1, j), amp.g, 1e-3 * amp.range) << "DOF " << j;
+  }
+}
+
+TEST(RdmpRawLde, ReportsFiniteEscape) {
+  // The printed LDE dy/dt = (5 - y)(y - 1) (y0 = 1, g = 5) from y = 0.5
+  // blows up at t = ln(9)/4 = 0.549 s (FORMULATION.md).
+  RdmpOptions o;
+  o.stabilisation = Stabilisation::kRaw;
+  o.lde_form = LdeForm::kPrinted;
+  o.alpha_y = 4.0;  // kappa = 1/|A| = 1/4: alpha_y kappa = 1 as printed
+  const RdmpModel m = PureLde(1.0, 5.0, o);
+  RdmpSystem sys(m);
+  RolloutOptions ro = TightCvode(1e-10);
+  Eigen::VectorXd x0(2);
+  sys.InitialState(x0);
+  x0(1) = 0.5;
+  ro.initial_state = x0;
+  ro.output_times = Eigen::VectorXd::LinSpaced(2, 0.0, 1.0);
+  try {
+    Rollout(sys, ro);
+    FAIL() << "the raw LDE's escape was not reported";
+  } catch (const NumericalError& e) {
+    EXPECT_NE(std::string(e.what()).find("finite escape"), std::string::npos) << e.what();
+  }
+  // The escape bound (100 ranges) is crossed just before the blow-up time.
+  Eigen::VectorXd t(2);
+  t << 0.0, 0.54;
+  ro.output_times = t;
+  EXPECT_NO_THROW(Rollout(sys, ro));
+  // The stabilised variant from the same state stays bounded and reaches y0.
+  o.stabilisation = Stabilisation::kStabilised;
+  const RdmpModel ms = PureLde(1.0, 5.0, o);
+  RdmpSystem ss(ms);
+  EXPECT_NEAR(PositionAt(ss, TightCvode(1e-10), 0.5, 30.0), 1.0, 1e-6);
+}
+
+TEST(RdmpGoal, NewGoalsOfEitherSignAreReachedIncludingDegenerateDof) {
+  const Demonstration demo = InsertionDemo();
+  const RdmpModel m = LearnRdmp(demo, {});
+  ASSERT_TRUE(m.amplitude[0].scaled);
+  ASSERT_FALSE(m.amplitude[1].scaled) << "y ends where it started: must be treated as degenerate";
+  RdmpSystem sys(m);
+  for (double shift : {0.1, -0.1, 0.25, -0.25, 1.0}) {
+    Eigen::VectorXd g(3);
+    for (int j = 0; j < 3; ++j) g(j) = m.amplitude[static_cast<size_t>(j)].g + shift * m.amplitude[static_cast<size_t>(j)].range;
+    RolloutOptions o = TightCvode(1e-9);
+    o.goal = g;
+    o.dt = 0.01;
+    o.duration = 3.0 * m.duration;
+    const Trajectory tr = Rollout(sys, o);
+    ASSERT_TRUE(tr.y.allFinite());
+    for (int j = 0; j < 3; ++j) {
+      const double r = m.amplitude[static_cast<size_t>(j)].range;
+      EXPECT_NEAR(tr.y(tr.y.rows() - 1, j), g(j), 2e-3 * r) << "DOF " << j << " shift " << shift;
+      // The degenerate DOF still moves (does not freeze).
+      if (j == 1) EXPECT_GT(tr.y.col(1).maxCoeff() - tr.y.col(1).minCoeff(), 0.5 * r);
+    }
+  }
+  // A goal exactly at the start of a scaled DOF: no NaN, goal reached.
+  Eigen::VectorXd g = demo.y.row(demo.samples() - 1).transpose();
+  g(0) = demo.y(0, 0);
+  RolloutOptions o = TightCvode(1e-9);
+  o.goal = g;
+  o.dt = 0.01;
+  o.duration = 3.0 * m.duration;
+  const Trajectory tr = Rollout(sys, o);
+  ASSERT_TRUE(tr.y.allFinite());
+  EXPECT_NEAR(tr.y(tr.y.rows() - 1, 0), g(0), 2e-3 * m.amplitude[0].range);
+}
+
+TEST(RdmpGoal, SpatialScalingIsExact) {
+  // Option A: for a spatially scaled DOF, a goal that scales the displacement
+  // by S scales the whole trajectory about y0 by S.
+  const RdmpModel m = LearnRdmp(MonotoneDemo(1.0, 5.0), {});
+  RdmpSystem sys(m);
+  RolloutOptions o = TightCvode(1e-11);
+  o.output_times = Eigen::VectorXd::LinSpaced(21, 0.0, 2.0);
+  const Trajectory a = Rollout(sys, o);
+  Eigen::VectorXd g(1);
+  g << 1.0 + 2.5 * 4.0;
+  o.goal = g;
+  const Trajectory b = Rollout(sys, o);
+  EXPECT_LT(((b.y.array() - 1.0) - 2.5 * (a.y.array() - 1.0)).abs().maxCoeff(), 1e-7);
+}
+
+TEST(RdmpSystem, AnalyticJacobianMatchesFiniteDifferences) {
+  const RdmpModel m = LearnRdmp(LeavingDemo(), {});
+  RdmpSystem sys(m);
+  Eigen::VectorXd g(2);
+  g << m.amplitude[0].g + 0.3, m.amplitude[1].g - 0.2;  // exercise the goal map
+  sys.SetGoal(g);
+  const int n = sys.state_size();
+  Eigen::MatrixXd J(n, n), Jfd(n, n);
+  Eigen::VectorXd f0(n), f1(n), f2(n);
+  for (double lambda : {1.0, -1.0, 0.4}) {
+    sys.SetSpeed(lambda);
+    for (double s : {-2.0, -0.3, 0.0, 0.9, 2.2}) {
+      Eigen::VectorXd x(n);
+      x << s, 0.35, 1.2;
+      sys.Jacobian(0.0, x, J);
+      for (int c = 0; c < n; ++c) {
+        const double h = 1e-6;
+        Eigen::VectorXd xp = x, xm = x;
+        xp(c) += h;
+        xm(c) -= h;
+        sys.Derivatives(0.0, xp, f1);
+        sys.Derivatives(0.0, xm, f2);
+        Jfd.col(c) = (f1 - f2) / (2.0 * h);
+      }
+      // Central differences: error O(h^2 f''') ~ 1e-9 relative; 1e-5 absolute
+      // leaves room for the larger second derivatives near the phase ends.
+      EXPECT_LT((J - Jfd).cwiseAbs().maxCoeff(), 1e-5 * (1.0 + J.cwiseAbs().maxCoeff()))
+          << "lambda " << lambda << " s " << s << "\nJ\n" << J << "\nJfd\n" << Jfd;
+    }
+  }
+}
+
+TEST(RdmpOptions, InvalidOptionsAreNamed) {
+  RdmpOptions o;
+  o.gating_m = -1.0;
+  std::string err;
+  EXPECT_FALSE(o.IsValid(&err));
+  EXPECT_NE(err.find("gating_m"), std::string::npos);
+  EXPECT_THROW(LearnRdmp(MonotoneDemo(), o), InputError);
+}
+
+TEST(RdmpLearning, DisplacementAmplitudeRefusesDegenerateDof) {
+  RdmpOptions o;
+  o.amplitude.mode = AmplitudeMode::kDisplacement;
+  Demonstration d = InsertionDemo();
+  d.y.col(1).array() += 0.0;
+  d.y(d.samples() - 1, 1) = d.y(0, 1);  // exactly g = y0
+  try {
+    LearnRdmp(d, o);
+    FAIL();
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("'y'"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace revdmp
