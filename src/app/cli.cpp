@@ -10,6 +10,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "app/experiment_cli.hpp"
 #include "app/metrics.hpp"
 #include "app/prepare.hpp"
 #include "app/rollout.hpp"
@@ -256,6 +257,9 @@ int RunCli(int argc, char** argv) {
   showcase->add_option("--mat-rate", sc.mat_rate, "Rate [Hz] for MAT-files without dt")->capture_default_str();
   showcase->add_option("--glitches", sc.glitches, "Glitch policy (see learn --help)")->capture_default_str();
 
+  SubcommandHooks hooks;
+  AddExperimentCommands(app, &hooks);
+
   try {
     try {
       app.parse(argc, argv);
@@ -318,6 +322,9 @@ int RunCli(int argc, char** argv) {
     }
     if (showcase->parsed()) {
       return RunShowcase(sc, std::cout);
+    }
+    for (auto& [sub, action] : hooks.commands) {
+      if (sub->parsed()) return action();
     }
   } catch (const InputError& e) {
     std::fprintf(stderr, "revdmp: error: %s\n", e.what());
