@@ -228,7 +228,7 @@ Primitive ModelFromJson(const std::string& text, const std::string& origin) {
   json j;
   try {
     j = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for "1e999"
     throw InputError(origin + ": not valid JSON (" + std::string(e.what()) + ")");
   }
   Reader root(j, origin, "");

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Installs what revdmp needs on a fresh Debian 12 machine (as root, or with
+# sudo), then configures and builds the Release build in build/.
+# Idempotent: packages already installed are not touched.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PACKAGES=(build-essential cmake pkg-config git
+  libeigen3-dev libsundials-dev libmatio-dev nlohmann-json3-dev libcli11-dev
+  libceres-dev coinor-libipopt-dev libnlopt-cxx-dev libtomlplusplus-dev
+  libgtest-dev libbenchmark-dev)
+missing=()
+for p in "${PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing ${missing[*]}"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+fi
+
+BUILD_TYPE="${BUILD_TYPE:-Release}"
+cmake -S . -B build -DCMAKE_BUILD_TYPE="$BUILD_TYPE" ${CMAKE_EXTRA_ARGS:-} >/dev/null
+cmake --build build -j"$(nproc)"
