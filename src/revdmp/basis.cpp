@@ -41,21 +41,7 @@ GaussianBasis GaussianBasis::FromCentres(const Eigen::VectorXd& centres) {
 }
 
 void GaussianBasis::Evaluate(double q, Eigen::Ref<Eigen::VectorXd> phi) const {
-  const int n = size();
-  double emin = INFINITY;
-  for (int i = 0; i < n; ++i) {
-    const double d = q - centres_(i);
-    const double e = widths_(i) * d * d;
-    phi(i) = e;
-    emin = e < emin ? e : emin;
-  }
-  double sum = 0.0;
-  for (int i = 0; i < n; ++i) {
-    const double p = std::exp(emin - phi(i));
-    phi(i) = p;
-    sum += p;
-  }
-  phi /= sum;
+  NormalisedGaussianWeights(centres_.data(), widths_.data(), size(), q, phi.data());
 }
 
 void GaussianBasis::EvaluateWithDerivative(double q, Eigen::Ref<Eigen::VectorXd> phi,

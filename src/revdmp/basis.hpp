@@ -10,8 +10,29 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cmath>
 
 namespace revdmp {
+
+/// Normalised Gaussian weights phi (size N) at q for centres c and widths h,
+/// shifted by the smallest exponent so the sum never underflows. A template
+/// so that automatic differentiation (ceres::Jet) uses the same formula.
+template <typename T>
+void NormalisedGaussianWeights(const T* c, const T* h, int N, const T& q, T* phi) {
+  using std::exp;
+  T emin = h[0] * (q - c[0]) * (q - c[0]);
+  for (int i = 0; i < N; ++i) {
+    const T d = q - c[i];
+    phi[i] = h[i] * d * d;
+    if (phi[i] < emin) emin = phi[i];
+  }
+  T sum = T(0.0);
+  for (int i = 0; i < N; ++i) {
+    phi[i] = exp(emin - phi[i]);
+    sum += phi[i];
+  }
+  for (int i = 0; i < N; ++i) phi[i] /= sum;
+}
 
 class GaussianBasis {
  public:

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "revdmp/error.hpp"
+#include "revdmp/rdmp_kernel.hpp"
 
 namespace revdmp {
 
@@ -134,18 +135,8 @@ void RdmpModel::Validate() const {
 
 namespace {
 
-// The LDE coefficient kappa (see rdmp.hpp) for DOF amplitude a and scale S.
-inline double Kappa(LdeForm form, double amplitude, double S) {
-  return form == LdeForm::kNormalised ? 1.0 / amplitude : S / std::abs(amplitude);
-}
-
-// Sign flip of the stabilised LDE (13)-(15), +1 inside the stable region.
-inline double Flip(Stabilisation st, double lambda, double ybar, double y0, double g, double amplitude) {
-  if (st == Stabilisation::kRaw) return 1.0;
-  const double sa = amplitude < 0.0 ? -1.0 : 1.0;
-  if (lambda >= 0.0) return (ybar - y0) * sa >= 0.0 ? 1.0 : -1.0;
-  return (ybar - g) * sa <= 0.0 ? 1.0 : -1.0;
-}
+using rdmp_kernel::Flip;
+using rdmp_kernel::Kappa;
 
 }  // namespace
 
@@ -241,6 +232,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
 
 RdmpSystem::RdmpSystem(const RdmpModel& model) : model_(model), dofs_(model.dofs()) {
   model_.Validate();
+  params_ = rdmp_kernel::ModelParams(model_);
   const int N = model.basis.size();
   phi_.resize(N);
   dphi_.resize(N);
@@ -305,28 +297,7 @@ double RdmpSystem::DemoFrame(int j, const ConstVecRef& x) const {
 }
 
 void RdmpSystem::Derivatives(double /*t*/, const ConstVecRef& x, VecRef xdot) {
-  const RdmpOptions& o = model_.options;
-  const double s = x(0);
-  const double z = std::tanh(s);
-  const double c = std::cosh(s);
-  const double w = 1.0 / (c * c);  // 1 - z^2, without cancellation
-  double v, dv_ds;
-  PhaseGating(o, s, -model_.s_start, &v, &dv_ds);
-  model_.basis.Evaluate(z, phi_);
-  const bool fwd = lambda_ >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
-  f_.noalias() = (fwd ? model_.w_fwd : model_.w_rev) * phi_;
-  const double cl = o.speed_scales_forcing ? lambda_ : 1.0;
-  const double sigma = 0.5 * (1.0 + z);
-  xdot(0) = lambda_ * o.alpha_z;
-  for (int j = 0; j < dofs_; ++j) {
-    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
-    const DofMap& m = maps_[static_cast<size_t>(j)];
-    const double ybar = a.y0 + (x(1 + j) - m.y0 - m.delta * sigma) / m.S;
-    const double L = o.alpha_y * Kappa(o.lde_form, a.amplitude, m.S) * (a.g - ybar) * (ybar - a.y0);
-    const double F = lambda_ * Flip(o.stabilisation, lambda_, ybar, a.y0, a.g, a.amplitude) * L;
-    const double p = cl * f_(j) * v * a.amplitude;
-    xdot(1 + j) = m.S * (F + p) + m.delta * lambda_ * o.alpha_z * 0.5 * w;
-  }
+  rdmp_kernel::Derivatives(model_, maps_.data(), lambda_, params_, x.data(), xdot.data(), phi_.data());
 }
 
 void RdmpSystem::Jacobian(double /*t*/, const ConstVecRef& x, MatRef J) {

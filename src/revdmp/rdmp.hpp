@@ -40,6 +40,7 @@
 #include "revdmp/demonstration.hpp"
 #include "revdmp/learning.hpp"
 #include "revdmp/movement_system.hpp"
+#include "revdmp/rdmp_params.hpp"
 
 namespace revdmp {
 
@@ -161,6 +162,7 @@ class RdmpSystem final : public MovementSystem {
   VectorXd start_, goal_;
   std::vector<DofMap> maps_;
   VectorXd phi_, dphi_, f_, df_;  // scratch
+  rdmp_kernel::Params<double> params_;  // views of the model's own values
 };
 
 /// Gating v(z) = (1 - |z|^(2m))^(1/(2m)) computed from w = 1 - z^2 without
