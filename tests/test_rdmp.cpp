@@ -364,3 +364,30 @@ TEST(RdmpLearning, DisplacementAmplitudeRefusesDegenerateDof) {
 
 }  // namespace
 }  // namespace revdmp
+
+#include "revdmp/rdmp_trajectory.hpp"
+
+namespace revdmp {
+namespace {
+
+TEST(RdmpKernel, TemplatedRk4RolloutEqualsTheFixedStepIntegrator) {
+  // The templated rollout (used for automatic differentiation) and the
+  // FixedStepIntegrator over RdmpSystem run the same kernel with the same
+  // steps: identical to round-off.
+  const RdmpModel m = LearnRdmp(testing::LeavingDemo(), {});
+  RdmpSystem sys(m);
+  RolloutOptions o = testing::Rk4(0.004);
+  o.output_times = Eigen::VectorXd::LinSpaced(51, 0.0, 2.0);
+  const Trajectory a = Rollout(sys, o);
+  std::vector<double> times(o.output_times.data(), o.output_times.data() + o.output_times.size());
+  Eigen::VectorXd x0(3);
+  sys.InitialState(x0);
+  std::vector<double> y(times.size() * 2);
+  rdmp_kernel::Rk4Scratch<double> scratch;
+  rdmp_kernel::RolloutRk4(m, &sys.map(0), 1.0, rdmp_kernel::ModelParams(m), x0.data(), times, 0.004, y.data(), &scratch);
+  for (size_t k = 0; k < times.size(); ++k)
+    for (int j = 0; j < 2; ++j) EXPECT_NEAR(y[k * 2 + j], a.y(static_cast<Eigen::Index>(k), j), 1e-12);
+}
+
+}  // namespace
+}  // namespace revdmp
