@@ -391,3 +391,64 @@ TEST(RdmpKernel, TemplatedRk4RolloutEqualsTheFixedStepIntegrator) {
 
 }  // namespace
 }  // namespace revdmp
+
+namespace revdmp {
+namespace {
+
+TEST(RdmpSpeed, SmoothProfileIsAnExactTimeReparametrisation) {
+  // With p = lambda f(z) (option B) the system is dx/dt = lambda(t) G(x):
+  // the path under any speed profile is the lambda = 1 path at the
+  // reparametrised time tau(t) = integral of lambda. Profile: full speed,
+  // slow down to a halt, hold, resume (piecewise linear).
+  RdmpOptions opt;
+  opt.forcing_terms = ForcingTerms::kSingle;
+  const RdmpModel m = LearnRdmp(testing::LeavingDemo(), opt);
+  RdmpSystem sys(m);
+  const SpeedSchedule profile = SpeedSchedule::Parse("linear:0:1,0.6:1,1.0:0,1.4:0,1.8:1");
+  auto tau = [](double t) {  // integral of the profile
+    if (t <= 0.6) return t;
+    if (t <= 1.0) return 0.6 + (t - 0.6) - 0.5 * (t - 0.6) * (t - 0.6) / 0.4;
+    if (t <= 1.4) return 0.8;
+    if (t <= 1.8) return 0.8 + 0.5 * (t - 1.4) * (t - 1.4) / 0.4;
+    return 1.0 + (t - 1.8);
+  };
+  RolloutOptions o = testing::TightCvode(1e-11);
+  o.schedule = profile;
+  o.output_times = Eigen::VectorXd::LinSpaced(49, 0.0, 2.4);
+  const Trajectory a = Rollout(sys, o);
+  RolloutOptions ref = testing::TightCvode(1e-11);
+  ref.output_times.resize(a.t.size());
+  for (Eigen::Index k = 0; k < a.t.size(); ++k) ref.output_times(k) = tau(a.t(k));
+  // tau is not strictly increasing during the halt: sample the reference one by one.
+  for (Eigen::Index k = 0; k < a.t.size(); ++k) {
+    RolloutOptions r = testing::TightCvode(1e-11);
+    r.output_times = Eigen::VectorXd::LinSpaced(2, 0.0, std::max(ref.output_times(k), 1e-9));
+    const Trajectory b = Rollout(sys, r);
+    for (int j = 0; j < 2; ++j) {
+      EXPECT_NEAR(a.y(k, j), b.y(1, j), 1e-7) << "t = " << a.t(k) << " DOF " << j;
+    }
+    EXPECT_NEAR(a.lambda(k), profile.At(a.t(k)), 0.0);
+  }
+  // The halted part does not move.
+  EXPECT_EQ(a.y.row(21), a.y.row(27));  // t = 1.05 and 1.35
+}
+
+TEST(RdmpSpeed, ReversingThroughZeroIsContinuous) {
+  // Two forcing terms switch at lambda = 0, where both are multiplied by
+  // lambda = 0: the velocity is continuous through the reversal.
+  const RdmpModel m = LearnRdmp(testing::LeavingDemo(), {});
+  RdmpSystem sys(m);
+  RolloutOptions o = testing::Rk4(0.001);
+  o.schedule = SpeedSchedule::Parse("linear:0:1,0.8:1,1.2:-1");
+  o.output_times = Eigen::VectorXd::LinSpaced(2001, 0.0, 2.0);
+  const Trajectory a = Rollout(sys, o);
+  double worst = 0.0;
+  for (Eigen::Index k = 2; k < a.t.size(); ++k) {
+    // Second difference ~ acceleration * dt^2: bounded, no jump in velocity.
+    worst = std::max(worst, (a.y.row(k) - 2.0 * a.y.row(k - 1) + a.y.row(k - 2)).cwiseAbs().maxCoeff());
+  }
+  EXPECT_LT(worst, 1e-4);  // |yddot| < 100 /s^2 * (1 ms)^2 for ranges ~1
+}
+
+}  // namespace
+}  // namespace revdmp

@@ -228,7 +228,8 @@ int RunCli(int argc, char** argv) {
   rollout->add_option("--goal", ro_goal, "New goal, one value per DOF: v1,v2,...");
   rollout->add_option("--start", ro_start, "New start, one value per DOF: v1,v2,...");
   rollout->add_option("--lambda-schedule", ro_schedule,
-                      "Piecewise-constant speed t0:l0,t1:l1,... from each time on (0:1,3:-1 = forward 3 s, then back)")
+                      "Speed t0:l0,t1:l1,...: piecewise constant from each time on (0:1,3:-1 = forward 3 s, then back), or piecewise "
+                      "linear with a linear: prefix (linear:0:1,1:0,2:-1 slows, halts and reverses smoothly)")
       ->capture_default_str();
   ro_integ.Add(rollout);
 

@@ -8,7 +8,8 @@
 
 namespace revdmp {
 
-SpeedSchedule::SpeedSchedule(std::vector<std::pair<double, double>> pieces) : pieces_(std::move(pieces)) {
+SpeedSchedule::SpeedSchedule(std::vector<std::pair<double, double>> pieces, Interpolation interp)
+    : pieces_(std::move(pieces)), interp_(interp) {
   if (pieces_.empty()) throw InputError("speed schedule is empty");
   if (pieces_.front().first != 0.0) throw InputError("speed schedule must start at t = 0");
   for (size_t i = 0; i < pieces_.size(); ++i) {
@@ -19,8 +20,14 @@ SpeedSchedule::SpeedSchedule(std::vector<std::pair<double, double>> pieces) : pi
   }
 }
 
-SpeedSchedule SpeedSchedule::Parse(const std::string& text) {
+SpeedSchedule SpeedSchedule::Parse(const std::string& spec) {
   std::vector<std::pair<double, double>> pieces;
+  Interpolation interp = Interpolation::kStep;
+  std::string text = spec;
+  if (text.rfind("linear:", 0) == 0) {
+    interp = Interpolation::kLinear;
+    text = text.substr(7);
+  }
   std::stringstream ss(text);
   std::string item;
   int n = 0;
@@ -38,11 +45,22 @@ SpeedSchedule SpeedSchedule::Parse(const std::string& text) {
     };
     pieces.emplace_back(num(item.substr(0, colon), "time"), num(item.substr(colon + 1), "lambda"));
   }
-  if (pieces.empty()) throw InputError("speed schedule '" + text + "' has no entry");
-  return SpeedSchedule(std::move(pieces));
+  if (pieces.empty()) throw InputError("speed schedule '" + spec + "' has no entry");
+  return SpeedSchedule(std::move(pieces), interp);
 }
 
 double SpeedSchedule::At(double t) const {
+  if (interp_ == Interpolation::kLinear) {
+    if (t <= pieces_.front().first) return pieces_.front().second;
+    for (size_t i = 1; i < pieces_.size(); ++i) {
+      if (t < pieces_[i].first) {
+        const auto& a = pieces_[i - 1];
+        const auto& b = pieces_[i];
+        return a.second + (b.second - a.second) * (t - a.first) / (b.first - a.first);
+      }
+    }
+    return pieces_.back().second;
+  }
   double l = pieces_.front().second;
   for (const auto& p : pieces_) {
     if (t >= p.first) l = p.second;
@@ -53,6 +71,7 @@ double SpeedSchedule::At(double t) const {
 std::string SpeedSchedule::ToString() const {
   std::ostringstream os;
   os.precision(17);
+  if (interp_ == Interpolation::kLinear) os << "linear:";
   for (size_t i = 0; i < pieces_.size(); ++i) os << (i ? "," : "") << pieces_[i].first << ":" << pieces_[i].second;
   return os.str();
 }
@@ -106,6 +125,38 @@ std::unique_ptr<Integrator> MakeIntegrator(const RolloutOptions& o) {
   throw InputError("unknown integrator");
 }
 
+namespace {
+
+// Sets the movement's speed from a piecewise-linear schedule at every
+// evaluation: lambda(t) varies continuously inside an integration step.
+class ScheduledSystem final : public OdeSystem {
+ public:
+  ScheduledSystem(MovementSystem& inner, const SpeedSchedule& schedule) : inner_(inner), schedule_(schedule) {}
+  int state_size() const override { return inner_.state_size(); }
+  void Derivatives(double t, const ConstVecRef& x, VecRef xdot) override {
+    inner_.SetSpeed(schedule_.At(t));
+    inner_.Derivatives(t, x, xdot);
+  }
+  bool HasJacobian() const override { return inner_.HasJacobian(); }
+  void Jacobian(double t, const ConstVecRef& x, MatRef J) override {
+    inner_.SetSpeed(schedule_.At(t));
+    inner_.Jacobian(t, x, J);
+  }
+  int num_roots() const override { return inner_.num_roots(); }
+  void Roots(double t, const ConstVecRef& x, VecRef g) override {
+    inner_.SetSpeed(schedule_.At(t));
+    inner_.Roots(t, x, g);
+  }
+  void StateScale(VecRef scale) const override { inner_.StateScale(scale); }
+  std::string CheckState(double t, const ConstVecRef& x) const override { return inner_.CheckState(t, x); }
+
+ private:
+  MovementSystem& inner_;
+  const SpeedSchedule& schedule_;
+};
+
+}  // namespace
+
 Trajectory Rollout(MovementSystem& system, const RolloutOptions& options) {
   if (options.start) system.SetStart(*options.start);
   if (options.goal) system.SetGoal(*options.goal);
@@ -122,8 +173,11 @@ Trajectory Rollout(MovementSystem& system, const RolloutOptions& options) {
   }
   std::unique_ptr<Integrator> integ = MakeIntegrator(options);
   const auto& pieces = options.schedule.pieces();
+  const bool linear = options.schedule.interpolation() == SpeedSchedule::Interpolation::kLinear;
+  ScheduledSystem scheduled(system, options.schedule);
+  OdeSystem& integrated = linear ? static_cast<OdeSystem&>(scheduled) : static_cast<OdeSystem&>(system);
   system.SetSpeed(pieces.front().second);
-  integ->Reset(system, 0.0, x);
+  integ->Reset(integrated, 0.0, x);
 
   Trajectory tr;
   tr.dof_names = system.dof_names();
@@ -147,7 +201,9 @@ Trajectory Rollout(MovementSystem& system, const RolloutOptions& options) {
         if (!st.ok) throw NumericalError(integ->name() + ": " + st.message);
         t_now = ts;
       }
-      system.SetSpeed(pieces[next_switch].second);
+      // A step schedule jumps here; a linear one has a kink in lambda(t):
+      // either way the multistep method restarts.
+      system.SetSpeed(options.schedule.At(ts));
       integ->NotifyDiscontinuity();
       ++next_switch;
     }
@@ -159,7 +215,7 @@ Trajectory Rollout(MovementSystem& system, const RolloutOptions& options) {
     system.PositionsOf(x, y);
     tr.y.row(k) = y.transpose();
     tr.phase(k) = system.PhaseOf(x);
-    tr.lambda(k) = system.speed();
+    tr.lambda(k) = options.schedule.At(t_out);
     tr.state.row(k) = x.transpose();
   }
   tr.stats = integ->stats();

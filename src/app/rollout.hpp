@@ -15,21 +15,27 @@
 
 namespace revdmp {
 
-/// Piecewise-constant signed speed: lambda(t) = lambda_i for t_i <= t < t_{i+1}.
-/// Text form "t0:l0,t1:l1,..." with t0 = 0 < t1 < ... (e.g. "0:1,3:-1": forward
-/// for 3 s, then backwards). Default: lambda = 1 throughout.
+/// Signed speed over time. Text form "t0:l0,t1:l1,..." with t0 = 0 < t1 < ...
+/// Piecewise constant (default): lambda(t) = l_i for t_i <= t < t_{i+1}
+/// (e.g. "0:1,3:-1": forward for 3 s, then backwards). Piecewise linear
+/// ("linear:" prefix, e.g. "linear:0:1,1:1,2:0,3:-1"): lambda interpolates
+/// between the knots and stays at the last value after the last knot — a
+/// speed that slows, halts and reverses smoothly. Default: lambda = 1.
 class SpeedSchedule {
  public:
+  enum class Interpolation { kStep, kLinear };
   SpeedSchedule() : pieces_{{0.0, 1.0}} {}
-  explicit SpeedSchedule(std::vector<std::pair<double, double>> pieces);
+  explicit SpeedSchedule(std::vector<std::pair<double, double>> pieces, Interpolation interp = Interpolation::kStep);
   /// Throws InputError naming the bad entry.
   static SpeedSchedule Parse(const std::string& text);
   double At(double t) const;
   const std::vector<std::pair<double, double>>& pieces() const { return pieces_; }
+  Interpolation interpolation() const { return interp_; }
   std::string ToString() const;
 
  private:
   std::vector<std::pair<double, double>> pieces_;
+  Interpolation interp_ = Interpolation::kStep;
 };
 
 enum class IntegratorKind { kCvode, kRk4, kEuler };
