@@ -149,6 +149,30 @@ TEST_F(Cli, BadModelsAndRolloutOptionsAreRefused) {
   ExpectFailure("learn " + Path("demo.csv") + " -o " + Path("x.json") + " --model gp", "gp", Path("x.json"));
 }
 
+TEST_F(Cli, NumericalFailuresAreReportedWithoutOutput) {
+  ASSERT_EQ(RunCli("learn " + Path("demo.csv") + " -o " + Path("m.json")).code, 0);
+  const std::string out = Path("out.csv");
+  // A step budget CVODE cannot meet.
+  ExpectFailure("rollout " + Path("m.json") + " -o " + out + " --max-steps 3", "CV_TOO_MUCH_WORK", out);
+  // A model whose forcing overflows: the right-hand side is not finite.
+  std::ifstream in(Path("m.json"));
+  std::stringstream ss;
+  ss << in.rdbuf();
+  std::string text = ss.str();
+  const auto pos = text.find("\"weights_fwd\": [");
+  ASSERT_NE(pos, std::string::npos);
+  const auto num = text.find_first_of("-0123456789", pos + 16);
+  const auto end = text.find_first_of(",\n]", num);
+  text.replace(num, end - num, "1e308");
+  Write("huge.json", text);
+  for (const char* integ : {"cvode", "rk4"}) {
+    const Result r = RunCli("rollout " + Path("huge.json") + " -o " + out + " --integrator " + integ);
+    EXPECT_EQ(r.code, 3) << r.out;
+    EXPECT_NE(r.out.find("not finite"), std::string::npos) << r.out;
+    EXPECT_FALSE(Exists(out));
+  }
+}
+
 TEST_F(Cli, RobotGlitchesAreReportedAndRepairedOnRequest) {
   REVDMP_REQUIRE_DATA();
   const std::string demo = testing::DataDir() + "/robot3d/3D_sink.mat";

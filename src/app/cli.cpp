@@ -2,6 +2,7 @@
 // loading, learning, rolling out and writing are in src/ and solvers/.
 #include "app/cli.hpp"
 
+#include <sys/statvfs.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
@@ -48,6 +49,9 @@ Eigen::VectorXd ParseVector(const std::string& flag, const std::string& text) {
   return Eigen::Map<Eigen::VectorXd>(v.data(), static_cast<Eigen::Index>(v.size()));
 }
 
+/// Free space an output directory must have before work starts.
+constexpr double kMinFreeBytes = 1 << 20;
+
 /// Refuses an output path whose directory does not exist or is not writable,
 /// before any work is done.
 void CheckOutputPath(const std::string& path) {
@@ -55,6 +59,14 @@ void CheckOutputPath(const std::string& path) {
   const std::string dir = slash == std::string::npos ? "." : (slash == 0 ? "/" : path.substr(0, slash));
   if (access(dir.c_str(), F_OK) != 0) throw InputError("output directory '" + dir + "' does not exist");
   if (access(dir.c_str(), W_OK) != 0) throw InputError("output directory '" + dir + "' is not writable");
+  struct statvfs fs {};
+  if (statvfs(dir.c_str(), &fs) == 0) {
+    if (fs.f_flag & ST_RDONLY) throw InputError("output directory '" + dir + "' is on a read-only file system");
+    const double free_bytes = static_cast<double>(fs.f_bavail) * static_cast<double>(fs.f_frsize);
+    if (free_bytes < kMinFreeBytes)
+      throw InputError("output directory '" + dir + "' is full (" + std::to_string(static_cast<long>(free_bytes)) +
+                       " bytes free; at least 1 MiB needed)");
+  }
 }
 
 // ---- shared option groups ----
@@ -87,12 +99,14 @@ struct IntegratorFlags {
   std::string integrator = "cvode";
   std::string method = "bdf";
   double rtol = 1e-8, atol = 1e-10, max_step = 0.0, step = 0.0;
+  long max_steps = 100000;
   void Add(CLI::App* app) {
     app->add_option("--integrator", integrator, "cvode, rk4 or euler")->capture_default_str();
     app->add_option("--method", method, "CVODE method: bdf (analytic Jacobian) or adams")->capture_default_str();
     app->add_option("--rtol", rtol, "CVODE relative tolerance")->capture_default_str();
     app->add_option("--atol", atol, "CVODE absolute tolerance (times each state's scale)")->capture_default_str();
     app->add_option("--max-step", max_step, "CVODE largest step [s] (0 = unlimited)")->capture_default_str();
+    app->add_option("--max-steps", max_steps, "CVODE step budget between two outputs")->capture_default_str();
     app->add_option("--step", step, "rk4/euler step [s] (default: --dt)");
   }
   void Apply(RolloutOptions* o) const {
@@ -103,6 +117,7 @@ struct IntegratorFlags {
     o->cvode.rtol = rtol;
     o->cvode.atol = atol;
     o->cvode.max_step = max_step;
+    o->cvode.max_num_steps = max_steps;
     std::string err;
     if (!o->cvode.IsValid(&err)) throw InputError("integrator options: " + err);
     if (step < 0.0 || !std::isfinite(step)) throw InputError("--step must be > 0");
