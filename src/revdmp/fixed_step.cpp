@@ -76,7 +76,7 @@ IntegratorStatus FixedStepIntegrator::IntegrateTo(double t_out, VecRef x) {
     const double t_start = t_;
     for (long i = 0; i < n; ++i) {
       if (!Step(h)) {
-        return IntegratorStatus::Failure(name() + ": state not finite after a step at t = " + std::to_string(t_));
+        return IntegratorStatus::Failure("state not finite after a step at t = " + std::to_string(t_));
       }
       t_ = t_start + h * static_cast<double>(i + 1);  // no drift
     }
