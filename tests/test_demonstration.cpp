@@ -522,3 +522,46 @@ TEST(DemonstrationRealData, InjectedSpikeFoundAndRepairedInEveryRobotDemo) {
 
 }  // namespace
 }  // namespace revdmp
+
+#include "revdmp/learning.hpp"
+
+namespace revdmp {
+namespace {
+
+TEST(SmoothedDerivative, ExactForQuadraticsOnNonUniformGrids) {
+  const int K = 60;
+  Eigen::VectorXd t(K);
+  Eigen::MatrixXd y(K, 1);
+  for (int k = 0; k < K; ++k) {
+    t(k) = 0.01 * k + 0.003 * std::sin(1.7 * k);  // non-uniform, increasing
+    y(k, 0) = 2.0 - 3.0 * t(k) + 5.0 * t(k) * t(k);
+  }
+  const Eigen::MatrixXd d = SmoothedDerivative(t, y, 4);
+  for (int k = 0; k < K; ++k) EXPECT_NEAR(d(k, 0), -3.0 + 10.0 * t(k), 1e-9) << k;  // round-off of the 3x3 solve
+}
+
+TEST(SmoothedDerivative, ReducesNoise) {
+  // White noise sigma on positions: three-point differences give velocity
+  // noise ~ sigma / (sqrt 2 dt); a quadratic fit over 2h+1 samples reduces it
+  // by about (2h+1)^1.5 / sqrt(12) ~ 10x for h = 6.
+  const int K = 2000;
+  const double dt = 0.008, sigma = 1e-3;
+  Eigen::VectorXd t(K);
+  Eigen::MatrixXd y(K, 1);
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> n(0.0, sigma);
+  for (int k = 0; k < K; ++k) {
+    t(k) = dt * k;
+    y(k, 0) = std::sin(t(k)) + n(rng);
+  }
+  auto rms = [&](const Eigen::MatrixXd& d) {
+    double s = 0.0;
+    for (int k = 10; k < K - 10; ++k) s += std::pow(d(k, 0) - std::cos(t(k)), 2);
+    return std::sqrt(s / (K - 20));
+  };
+  const double e0 = rms(SmoothedDerivative(t, y, 0)), e6 = rms(SmoothedDerivative(t, y, 6));
+  EXPECT_LT(e6, e0 / 5.0) << e0 << " " << e6;
+}
+
+}  // namespace
+}  // namespace revdmp

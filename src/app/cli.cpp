@@ -134,6 +134,7 @@ struct ModelFlags {
   double beta_y = 0.0, x_end = 0.01;
   std::string gating_support = "phase-end";
   std::string velocities = "auto";
+  int smoothing = 0;
   std::string forcing_terms = "two", stabilisation = "stabilised", lde_form = "normalised", amplitude = "range";
   double degenerate_threshold = 0.1, min_scale = 0.1;
   bool no_speed_scaling = false;
@@ -161,6 +162,9 @@ struct ModelFlags {
     app->add_option("--velocities", velocities,
                     "auto (supplied if consistent with the positions, else finite differences), supplied or fd")
         ->capture_default_str();
+    app->add_option("--smooth", smoothing,
+                    "Differentiate by local quadratic fits over 2*H+1 samples (noisy recordings); 0 = finite differences")
+        ->check(CLI::Range(0, 1000));
     app->add_option("--beta-y", beta_y, "dmp: damping gain (default alpha_y / 4)");
     app->add_option("--x-end", x_end, "dmp: phase value at t = T")->capture_default_str();
   }
@@ -179,6 +183,7 @@ struct ModelFlags {
     if (kind == ModelKind::kRdmp) {
       RdmpOptions o;
       o.velocities = vel;
+      o.smoothing = smoothing;
       o.basis_count = basis;
       o.alpha_y = alpha_y;
       o.alpha_y_times_duration = alpha_y_T;
@@ -196,6 +201,7 @@ struct ModelFlags {
     } else {
       DmpOptions o;
       o.velocities = vel;
+      o.smoothing = smoothing;
       o.basis_count = basis;
       if (alpha_y > 0.0) o.alpha_y = alpha_y;
       o.beta_y = beta_y;

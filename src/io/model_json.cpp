@@ -30,8 +30,8 @@ json AmplitudeToJson(const AmplitudeOptions& a) {
   return {{"mode", ToString(a.mode)}, {"degenerate_threshold", a.degenerate_threshold}, {"min_scale", a.min_scale}};
 }
 
-json RegressionToJson(const RegressionOptions& r, VelocitySource v) {
-  return {{"method", ToString(r.method)}, {"ridge", r.ridge}, {"velocities", ToString(v)}};
+json RegressionToJson(const RegressionOptions& r, VelocitySource v, int smoothing) {
+  return {{"method", ToString(r.method)}, {"ridge", r.ridge}, {"velocities", ToString(v)}, {"smoothing", smoothing}};
 }
 
 json InfoToJson(const LearnInfo& i) {
@@ -132,11 +132,12 @@ AmplitudeOptions ReadAmplitude(const Reader& r) {
   return a;
 }
 
-RegressionOptions ReadRegression(const Reader& r, VelocitySource* v) {
+RegressionOptions ReadRegression(const Reader& r, VelocitySource* v, int* smoothing) {
   RegressionOptions o;
   o.method = r.At("method").Enum<RegressionMethod>();
   o.ridge = r.At("ridge").Number();
   *v = r.At("velocities").Enum<VelocitySource>();
+  *smoothing = r.At("smoothing").Int();
   return o;
 }
 
@@ -199,7 +200,7 @@ std::string ModelToJson(const Primitive& p) {
                     {"lde_form", ToString(o.lde_form)},
                     {"forcing_terms", ToString(o.forcing_terms)},
                     {"amplitude", AmplitudeToJson(o.amplitude)},
-                    {"regression", RegressionToJson(o.regression, o.velocities)},
+                    {"regression", RegressionToJson(o.regression, o.velocities, o.smoothing)},
                     {"escape_bound", o.escape_bound}};
     j["basis"] = {{"centres", VecToJson(m->basis.centres())}, {"widths", VecToJson(m->basis.widths())}};
     j["dofs"] = DofsToJson(m->amplitude);
@@ -214,7 +215,7 @@ std::string ModelToJson(const Primitive& p) {
     j["alpha_x"] = d.alpha_x;
     j["options"] = {{"basis_count", o.basis_count}, {"alpha_y", o.alpha_y},
                     {"beta_y", o.beta_y},           {"x_end", o.x_end},
-                    {"amplitude", AmplitudeToJson(o.amplitude)}, {"regression", RegressionToJson(o.regression, o.velocities)}};
+                    {"amplitude", AmplitudeToJson(o.amplitude)}, {"regression", RegressionToJson(o.regression, o.velocities, o.smoothing)}};
     j["basis"] = {{"centres", VecToJson(d.basis.centres())}, {"widths", VecToJson(d.basis.widths())}};
     j["dofs"] = DofsToJson(d.amplitude);
     j["weights"] = MatToJson(d.w);
@@ -265,7 +266,7 @@ Primitive ModelFromJson(const std::string& text, const std::string& origin) {
     o.lde_form = opt.At("lde_form").Enum<LdeForm>();
     o.forcing_terms = opt.At("forcing_terms").Enum<ForcingTerms>();
     o.amplitude = ReadAmplitude(opt.At("amplitude"));
-    o.regression = ReadRegression(opt.At("regression"), &o.velocities);
+    o.regression = ReadRegression(opt.At("regression"), &o.velocities, &o.smoothing);
     o.escape_bound = opt.At("escape_bound").Number();
     m.basis = ReadBasis(root.At("basis"), N);
     m.amplitude = ReadDofs(root.At("dofs"), static_cast<size_t>(D));
@@ -289,7 +290,7 @@ Primitive ModelFromJson(const std::string& text, const std::string& origin) {
     o.beta_y = opt.At("beta_y").Number();
     o.x_end = opt.At("x_end").Number();
     o.amplitude = ReadAmplitude(opt.At("amplitude"));
-    o.regression = ReadRegression(opt.At("regression"), &o.velocities);
+    o.regression = ReadRegression(opt.At("regression"), &o.velocities, &o.smoothing);
     m.basis = ReadBasis(root.At("basis"), N);
     m.amplitude = ReadDofs(root.At("dofs"), static_cast<size_t>(D));
     m.w = root.At("weights").Matrix(D, N);

@@ -17,6 +17,7 @@ bool DmpOptions::IsValid(std::string* error) const {
   if (!(alpha_y > 0.0) || !std::isfinite(alpha_y)) return bad("alpha_y = " + std::to_string(alpha_y) + ". Violated constraint: alpha_y > 0");
   if (!(beta_y >= 0.0) || !std::isfinite(beta_y)) return bad("beta_y = " + std::to_string(beta_y) + ". Violated constraint: beta_y >= 0 (0 = alpha_y/4)");
   if (!(x_end > 0.0 && x_end < 1.0)) return bad("x_end = " + std::to_string(x_end) + ". Violated constraint: 0 < x_end < 1");
+  if (smoothing < 0 || smoothing > 1000) return bad("smoothing = " + std::to_string(smoothing) + ". Violated constraint: 0 <= smoothing <= 1000");
   if (!(regression.ridge >= 0.0)) return bad("ridge = " + std::to_string(regression.ridge) + ". Violated constraint: ridge >= 0");
   if (!(amplitude.min_scale > 0.0 && amplitude.min_scale <= 1.0))
     return bad("min_scale = " + std::to_string(amplitude.min_scale) + ". Violated constraint: 0 < min_scale <= 1");
@@ -64,8 +65,8 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options) {
   }
   model.basis = GaussianBasis::FromCentres(centres);
 
-  const Eigen::MatrixXd yd = LearningVelocities(demo, o.velocities, &model.info.notes);
-  const Eigen::MatrixXd ydd = FiniteDifferenceVelocities(demo.t, yd);
+  const Eigen::MatrixXd yd = LearningVelocities(demo, o.velocities, &model.info.notes, o.smoothing);
+  const Eigen::MatrixXd ydd = SmoothedDerivative(demo.t, yd, o.smoothing);
   model.initial_velocity = yd.row(0).transpose();
   model.amplitude.resize(static_cast<size_t>(D));
   for (int j = 0; j < D; ++j) {

@@ -36,6 +36,9 @@ struct DmpOptions {
   AmplitudeOptions amplitude;
   RegressionOptions regression;
   VelocitySource velocities = VelocitySource::kAuto;
+  /// Half-window (samples) of the local quadratic fits that differentiate
+  /// noisy recordings; 0 = three-point finite differences.
+  int smoothing = 0;
   bool IsValid(std::string* error) const;
 };
 

@@ -2,6 +2,7 @@
 #include "revdmp/learning.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -93,13 +94,37 @@ bool FromString(const std::string& s, VelocitySource* v) {
   return false;
 }
 
-Eigen::MatrixXd LearningVelocities(const Demonstration& demo, VelocitySource source, std::vector<std::string>* notes) {
+Eigen::MatrixXd SmoothedDerivative(const Eigen::VectorXd& t, const Eigen::MatrixXd& y, int h) {
+  if (h <= 0) return FiniteDifferenceVelocities(t, y);
+  const Eigen::Index K = t.size(), D = y.cols();
+  Eigen::MatrixXd d(K, D);
+  for (Eigen::Index k = 0; k < K; ++k) {
+    const Eigen::Index a = std::max<Eigen::Index>(0, k - h), b = std::min<Eigen::Index>(K - 1, k + h);
+    // Least squares y ~ c0 + c1 (t - t_k) + c2 (t - t_k)^2 on [a, b], scaled
+    // by the window's half-width for conditioning.
+    const double scale = std::max(t(b) - t(k), t(k) - t(a));
+    Eigen::Matrix3d M = Eigen::Matrix3d::Zero();
+    Eigen::MatrixXd r = Eigen::MatrixXd::Zero(3, D);
+    for (Eigen::Index i = a; i <= b; ++i) {
+      const double u = (t(i) - t(k)) / scale;
+      const Eigen::Vector3d phi(1.0, u, u * u);
+      M += phi * phi.transpose();
+      r += phi * y.row(i);
+    }
+    const Eigen::MatrixXd c = M.ldlt().solve(r);
+    d.row(k) = c.row(1) / scale;
+  }
+  return d;
+}
+
+Eigen::MatrixXd LearningVelocities(const Demonstration& demo, VelocitySource source, std::vector<std::string>* notes,
+                                   int smoothing) {
   const bool supplied = demo.yd.size() > 0;
   if (source == VelocitySource::kSupplied) {
     if (!supplied) throw InputError(demo.source + ": no velocities supplied (use velocity source 'fd' or 'auto')");
     return demo.yd;
   }
-  Eigen::MatrixXd fd = FiniteDifferenceVelocities(demo.t, demo.y);
+  Eigen::MatrixXd fd = SmoothedDerivative(demo.t, demo.y, smoothing);
   if (source == VelocitySource::kFiniteDifference || !supplied) return fd;
   // Largest drift of the integrated supplied velocities from the positions.
   double drift = 0.0;

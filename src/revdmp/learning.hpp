@@ -54,9 +54,18 @@ bool FromString(const std::string& s, VelocitySource* v);
 constexpr double kVelocityConsistency = 5e-4;
 
 /// Velocities for learning (K x D). `notes` receives a line explaining a
-/// fallback to finite differences.
+/// fallback to finite differences. With `smoothing` > 0 the differentiated
+/// velocities come from local quadratic least-squares fits over 2*smoothing+1
+/// samples (a Savitzky-Golay filter for non-uniform time stamps) instead of
+/// three-point differences: for noisy recordings, whose finite differences
+/// amplify the noise by 1/dt (and accelerations by 1/dt^2).
 Eigen::MatrixXd LearningVelocities(const Demonstration& demo, VelocitySource source,
-                                   std::vector<std::string>* notes);
+                                   std::vector<std::string>* notes, int smoothing = 0);
+
+/// First derivative of y (K x D) with respect to t by local quadratic fits
+/// over the samples k-h..k+h (clipped at the ends). h = 0: three-point finite
+/// differences. Exact for quadratics.
+Eigen::MatrixXd SmoothedDerivative(const Eigen::VectorXd& t, const Eigen::MatrixXd& y, int h);
 
 /// Default number of basis functions for a demonstration of `duration`
 /// seconds with `samples` samples: 15 per second, at least 10, at most 100,

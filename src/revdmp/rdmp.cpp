@@ -63,6 +63,7 @@ bool RdmpOptions::IsValid(std::string* error) const {
     return Violated(error, "min_scale", amplitude.min_scale, "0 < min_scale <= 1");
   if (!(regression.ridge >= 0.0) || !std::isfinite(regression.ridge)) return Violated(error, "ridge", regression.ridge, "ridge >= 0");
   if (!(escape_bound > 1.0)) return Violated(error, "escape_bound", escape_bound, "escape_bound > 1");
+  if (smoothing < 0 || smoothing > 1000) return Violated(error, "smoothing", smoothing, "0 <= smoothing <= 1000");
   return true;
 }
 
@@ -172,7 +173,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   }
   model.basis = GaussianBasis::FromCentres(centres);
 
-  const Eigen::MatrixXd yd = LearningVelocities(demo, o.velocities, &model.info.notes);
+  const Eigen::MatrixXd yd = LearningVelocities(demo, o.velocities, &model.info.notes, o.smoothing);
   model.amplitude.resize(static_cast<size_t>(D));
   for (int j = 0; j < D; ++j) {
     const double range = demo.y.col(j).maxCoeff() - demo.y.col(j).minCoeff();

@@ -83,6 +83,9 @@ struct RdmpOptions {
   AmplitudeOptions amplitude;
   RegressionOptions regression;
   VelocitySource velocities = VelocitySource::kAuto;
+  /// Half-window (samples) of the local quadratic fits that differentiate
+  /// noisy recordings; 0 = three-point finite differences.
+  int smoothing = 0;
   /// Raw LDE only: |ybar - (y0_d + g_d)/2| > escape_bound * range is an escape.
   double escape_bound = 100.0;
 
