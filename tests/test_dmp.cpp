@@ -104,3 +104,46 @@ TEST(Dmp, AnalyticJacobianMatchesFiniteDifferences) {
 
 }  // namespace
 }  // namespace revdmp
+
+#include "revdmp/basis.hpp"
+#include "revdmp/learning.hpp"
+
+namespace revdmp {
+namespace {
+
+TEST(Regression, RecoversWeightsAndSharesTheFactorisationAcrossDofs) {
+  const int K = 400, N = 20;
+  Eigen::VectorXd c = Eigen::VectorXd::LinSpaced(N, -0.9, 0.9);
+  const GaussianBasis basis = GaussianBasis::FromCentres(c);
+  Eigen::MatrixXd phi(K, N);
+  Eigen::VectorXd gate(K), row(N);
+  for (int k = 0; k < K; ++k) {
+    const double z = -0.95 + 1.9 * k / (K - 1);
+    basis.Evaluate(z, row);
+    phi.row(k) = row.transpose();
+    gate(k) = std::sqrt(1.0 - z * z);
+  }
+  Eigen::VectorXd w_true(N);
+  for (int i = 0; i < N; ++i) w_true(i) = std::sin(0.7 * i) + 0.1 * i;
+  RegressionOptions ls;
+  ls.ridge = 0.0;
+  for (double amplitude : {1.0, -3.5, 1e-3}) {
+    const Eigen::VectorXd target = (phi * w_true).cwiseProduct(gate) * amplitude;
+    const SharedPhaseRegression reg(phi, gate, ls, "test");
+    // Exactly representable target: recovered to the conditioning of the
+    // normal equations (cond ~ 1e4 here) times round-off.
+    EXPECT_LT((reg.Fit(amplitude, target, "test") - w_true).cwiseAbs().maxCoeff(), 1e-8) << amplitude;
+    EXPECT_LT((FitWeights(phi, gate * amplitude, target, ls, "test") - w_true).cwiseAbs().maxCoeff(), 1e-8);
+  }
+  Eigen::VectorXd bad = Eigen::VectorXd::Zero(K);
+  bad(17) = NAN;
+  try {
+    SharedPhaseRegression(phi, gate, ls, "demo").Fit(1.0, bad, "demo DOF 'q'");
+    FAIL();
+  } catch (const NumericalError& e) {
+    EXPECT_NE(std::string(e.what()).find("sample 18"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace revdmp

@@ -85,16 +85,15 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options) {
   model.info.source = demo.source;
   model.info.samples = K;
   model.info.regression = ToString(o.regression.method);
-  Eigen::VectorXd target(K), mult(K);
+  const SharedPhaseRegression regression(phi, xs, o.regression, demo.source);
+  Eigen::VectorXd target(K);
   for (int j = 0; j < D; ++j) {
     const DofAmplitude& a = model.amplitude[static_cast<size_t>(j)];
-    for (int k = 0; k < K; ++k) {
+    for (int k = 0; k < K; ++k)
       target(k) = tau * tau * ydd(k, j) - o.alpha_y * (o.beta_y * (a.g - demo.y(k, j)) - tau * yd(k, j));
-      mult(k) = xs(k) * a.amplitude;
-    }
-    model.w.row(j) = FitWeights(phi, mult, target, o.regression,
-                                demo.source + " DOF '" + demo.dof_names[static_cast<size_t>(j)] + "'").transpose();
-    const Eigen::VectorXd fit = (phi * model.w.row(j).transpose()).cwiseProduct(mult);
+    model.w.row(j) =
+        regression.Fit(a.amplitude, target, demo.source + " DOF '" + demo.dof_names[static_cast<size_t>(j)] + "'").transpose();
+    const Eigen::VectorXd fit = (phi * model.w.row(j).transpose()).cwiseProduct(xs) * a.amplitude;
     model.info.target_rms.push_back(std::sqrt(target.squaredNorm() / K));
     model.info.residual_rms.push_back(std::sqrt((fit - target).squaredNorm() / K));
   }

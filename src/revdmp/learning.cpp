@@ -28,50 +28,63 @@ bool FromString(const std::string& s, RegressionMethod* m) {
 Eigen::VectorXd FitWeights(const Eigen::MatrixXd& phi, const Eigen::VectorXd& multiplier,
                            const Eigen::VectorXd& target, const RegressionOptions& options,
                            const std::string& what) {
-  const Eigen::Index K = phi.rows(), N = phi.cols();
-  if (multiplier.size() != K || target.size() != K) {
-    throw std::invalid_argument("FitWeights: expected " + std::to_string(K) + " samples, got " +
+  if (multiplier.size() != phi.rows() || target.size() != phi.rows()) {
+    throw std::invalid_argument("FitWeights: expected " + std::to_string(phi.rows()) + " samples, got " +
                                 std::to_string(multiplier.size()) + " multipliers and " +
                                 std::to_string(target.size()) + " targets");
   }
-  for (Eigen::Index k = 0; k < K; ++k) {
-    if (!std::isfinite(target(k)) || !std::isfinite(multiplier(k))) {
-      throw NumericalError(what + ": learning target not finite at sample " + std::to_string(k + 1));
-    }
-  }
-  Eigen::VectorXd w(N);
+  return SharedPhaseRegression(phi, multiplier, options, what).Fit(1.0, target, what);
+}
+
+SharedPhaseRegression::SharedPhaseRegression(const Eigen::MatrixXd& phi, const Eigen::VectorXd& phase_factor,
+                                             const RegressionOptions& options, const std::string& what)
+    : options_(options), factor_(phase_factor) {
+  const Eigen::Index K = phi.rows(), N = phi.cols();
+  if (phase_factor.size() != K)
+    throw std::invalid_argument("SharedPhaseRegression: expected " + std::to_string(K) + " phase factors, got " +
+                                std::to_string(phase_factor.size()));
+  if (!phase_factor.allFinite()) throw NumericalError(what + ": phase factor not finite");
   if (options.method == RegressionMethod::kLwr) {
-    // w_i = sum_k m_k psi_ik f_k / sum_k m_k^2 psi_ik: each kernel fits the
-    // target locally, weighted by its own activation.
-    const Eigen::VectorXd mf = multiplier.cwiseProduct(target);
-    const Eigen::VectorXd m2 = multiplier.cwiseAbs2();
-    const Eigen::VectorXd num = phi.transpose() * mf;
-    const Eigen::VectorXd den = phi.transpose() * m2;
-    for (Eigen::Index i = 0; i < N; ++i) {
-      w(i) = den(i) > 1e-300 ? num(i) / den(i) : 0.0;
-    }
+    B_ = phi;
+    lwr_den_ = phi.transpose() * phase_factor.cwiseAbs2();
+    return;
+  }
+  B_ = phase_factor.asDiagonal() * phi;
+  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(N, N);
+  G.selfadjointView<Eigen::Lower>().rankUpdate(B_.transpose());
+  G = G.selfadjointView<Eigen::Lower>();
+  const double mean_diag = G.trace() / static_cast<double>(N);
+  if (!(mean_diag > 0.0)) {
+    zero_ = true;  // no sample excites the forcing term (e.g. a constant DOF)
+    return;
+  }
+  G.diagonal().array() += std::max(options.ridge, 0.0) * mean_diag + 1e-300;
+  llt_.compute(G);
+  if (llt_.info() != Eigen::Success) {
+    throw NumericalError(what + ": least-squares normal matrix is singular; increase the "
+                                "regularisation (ridge) or reduce the basis count");
+  }
+}
+
+Eigen::VectorXd SharedPhaseRegression::Fit(double amplitude, const Eigen::VectorXd& target, const std::string& what) const {
+  const Eigen::Index K = B_.rows(), N = B_.cols();
+  if (target.size() != K)
+    throw std::invalid_argument("SharedPhaseRegression::Fit: expected " + std::to_string(K) + " targets, got " +
+                                std::to_string(target.size()));
+  for (Eigen::Index k = 0; k < K; ++k)
+    if (!std::isfinite(target(k))) throw NumericalError(what + ": learning target not finite at sample " + std::to_string(k + 1));
+  if (!(amplitude != 0.0) || !std::isfinite(amplitude)) throw NumericalError(what + ": amplitude must be finite and non-zero");
+  Eigen::VectorXd w(N);
+  if (options_.method == RegressionMethod::kLwr) {
+    // w_i = sum_k m_k psi_ik f_k / sum_k m_k^2 psi_ik with m = factor * amplitude.
+    const Eigen::VectorXd num = B_.transpose() * factor_.cwiseProduct(target);
+    for (Eigen::Index i = 0; i < N; ++i) w(i) = lwr_den_(i) > 1e-300 ? num(i) / (amplitude * lwr_den_(i)) : 0.0;
+  } else if (zero_) {
+    w.setZero();
   } else {
-    // A = diag(m) Phi; (A'A + rho I) w = A'f.
-    const Eigen::MatrixXd A = multiplier.asDiagonal() * phi;
-    Eigen::MatrixXd AtA = A.transpose() * A;
-    const double mean_diag = AtA.trace() / static_cast<double>(N);
-    if (!(mean_diag > 0.0)) {
-      // No sample excites the forcing term: the target must be explained by
-      // zero weights (e.g. a constant DOF).
-      w.setZero();
-      return w;
-    }
-    AtA.diagonal().array() += std::max(options.ridge, 0.0) * mean_diag + 1e-300;
-    Eigen::LLT<Eigen::MatrixXd> llt(AtA);
-    if (llt.info() != Eigen::Success) {
-      throw NumericalError(what + ": least-squares normal matrix is singular; increase the "
-                                  "regularisation (ridge) or reduce the basis count");
-    }
-    w = llt.solve(A.transpose() * target);
+    w = llt_.solve(B_.transpose() * target) / amplitude;
   }
-  if (!w.allFinite()) {
-    throw NumericalError(what + ": fitted weights are not finite");
-  }
+  if (!w.allFinite()) throw NumericalError(what + ": fitted weights are not finite");
   return w;
 }
 

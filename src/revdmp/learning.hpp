@@ -5,6 +5,7 @@
 // (gating times amplitude, or x times amplitude) and a target f_k.
 #pragma once
 
+#include <Eigen/Cholesky>
 #include <Eigen/Core>
 #include <string>
 #include <vector>
@@ -66,6 +67,31 @@ Eigen::MatrixXd LearningVelocities(const Demonstration& demo, VelocitySource sou
 /// over the samples k-h..k+h (clipped at the ends). h = 0: three-point finite
 /// differences. Exact for quadratics.
 Eigen::MatrixXd SmoothedDerivative(const Eigen::VectorXd& t, const Eigen::MatrixXd& y, int h);
+
+/// Regression of the forcing weights of several DOFs that share one phase.
+/// DOF j's multiplier is phase_factor_k * amplitude_j, so its normal matrix
+/// Phi' diag(m^2) Phi is the same for every DOF up to amplitude_j^2: it is
+/// formed and factorised once, and each DOF costs one solve. Results equal
+/// FitWeights(phi, phase_factor * amplitude_j, target_j, options) exactly in
+/// exact arithmetic (the relative ridge is invariant to the amplitude).
+class SharedPhaseRegression {
+ public:
+  /// Throws NumericalError naming `what` if the normal matrix is singular or
+  /// a phase factor is not finite.
+  SharedPhaseRegression(const Eigen::MatrixXd& phi, const Eigen::VectorXd& phase_factor,
+                        const RegressionOptions& options, const std::string& what);
+  /// Weights (size N) for one DOF. Throws NumericalError naming `what` and
+  /// the sample if the target is not finite.
+  Eigen::VectorXd Fit(double amplitude, const Eigen::VectorXd& target, const std::string& what) const;
+
+ private:
+  RegressionOptions options_;
+  Eigen::MatrixXd B_;          // diag(phase_factor) Phi (least squares), or Phi (LWR)
+  Eigen::VectorXd factor_;     // phase factors
+  Eigen::VectorXd lwr_den_;    // LWR: Phi' factor^2
+  Eigen::LLT<Eigen::MatrixXd> llt_;
+  bool zero_ = false;          // nothing excites the forcing term
+};
 
 /// Default number of basis functions for a demonstration of `duration`
 /// seconds with `samples` samples: 15 per second, at least 10, at most 100,

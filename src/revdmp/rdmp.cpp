@@ -200,7 +200,8 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   model.info.source = demo.source;
   model.info.samples = K;
   model.info.regression = ToString(o.regression.method);
-  Eigen::VectorXd target_fwd(K), target_rev(K), mult(K);
+  const SharedPhaseRegression regression(phi, gate, o.regression, demo.source);
+  Eigen::VectorXd target_fwd(K), target_rev(K);
   for (int j = 0; j < D; ++j) {
     const DofAmplitude& a = model.amplitude[static_cast<size_t>(j)];
     const double kappa = Kappa(o.lde_form, a.amplitude, 1.0);
@@ -212,16 +213,15 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
       target_fwd(k) = yd(k, j) - F_fwd;
       // Backward along the demonstration: dy/dt' = -yd = F_rev + c(-1) f_rev.
       target_rev(k) = o.speed_scales_forcing ? F_rev + yd(k, j) : -yd(k, j) - F_rev;
-      mult(k) = gate(k) * a.amplitude;
     }
     const std::string what = demo.source + " DOF '" + demo.dof_names[static_cast<size_t>(j)] + "'";
-    model.w_fwd.row(j) = FitWeights(phi, mult, target_fwd, o.regression, what + " (forward)").transpose();
+    model.w_fwd.row(j) = regression.Fit(a.amplitude, target_fwd, what + " (forward)").transpose();
     if (o.forcing_terms == ForcingTerms::kTwo) {
-      model.w_rev.row(j) = FitWeights(phi, mult, target_rev, o.regression, what + " (reverse)").transpose();
+      model.w_rev.row(j) = regression.Fit(a.amplitude, target_rev, what + " (reverse)").transpose();
     } else {
       model.w_rev.row(j) = model.w_fwd.row(j);
     }
-    const Eigen::VectorXd fit = (phi * model.w_fwd.row(j).transpose()).cwiseProduct(mult);
+    const Eigen::VectorXd fit = (phi * model.w_fwd.row(j).transpose()).cwiseProduct(gate) * a.amplitude;
     model.info.target_rms.push_back(std::sqrt(target_fwd.squaredNorm() / K));
     model.info.residual_rms.push_back(std::sqrt((fit - target_fwd).squaredNorm() / K));
   }
