@@ -17,6 +17,7 @@
 #include "app/rollout.hpp"
 #include "app/showcase.hpp"
 #include "app/synth.hpp"
+#include "app/tune_cli.hpp"
 #include "io/demo_io.hpp"
 #include "io/model_json.hpp"
 #include "revdmp/error.hpp"
@@ -281,6 +282,7 @@ int RunCli(int argc, char** argv) {
 
   SubcommandHooks hooks;
   AddExperimentCommands(app, &hooks);
+  AddTuneCommand(app, &hooks);
 
   try {
     try {

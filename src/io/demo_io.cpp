@@ -376,6 +376,8 @@ namespace {
 // matio reports problems through a log function; by default it prints
 // nothing. We collect its messages (per thread) to append them to ours.
 thread_local std::string g_matio_log;
+// Size of the MAT-file being read (set by OpenMat), to bound declared sizes.
+thread_local long long g_mat_file_size = 0;
 
 void CaptureMatioLog(int /*level*/, char* message) {
   if (!message || g_matio_log.size() > 2000) return;
@@ -412,6 +414,23 @@ MatPtr OpenMat(const std::string& path) {
     throw InputError("cannot open " + path + ": " + std::strerror(errno));
   }
   if (!S_ISREG(st.st_mode)) throw InputError("cannot open " + path + ": not a regular file");
+  g_mat_file_size = static_cast<long long>(st.st_size);
+  {
+    // Only level-5 / 7.3 files (128-byte header ending in "IM" or "MI"):
+    // matio reads anything else as MATLAB v4, which holds no cell arrays (so
+    // never a LASA / robot3d layout), and its v4 reader trusts the header's
+    // sizes (a 200-byte file made it allocate and fill 2 GB; found by fuzzing).
+    FilePtr f(std::fopen(path.c_str(), "rb"));
+    if (!f) throw InputError("cannot open " + path + ": " + std::strerror(errno));
+    unsigned char header[128];
+    const size_t got = std::fread(header, 1, sizeof header, f.get());
+    if (got != sizeof header || !((header[126] == 'I' && header[127] == 'M') ||
+                                  (header[126] == 'M' && header[127] == 'I'))) {
+      throw InputError("cannot open " + path + " as a MAT-file: no MATLAB level-5 / 7.3 header" +
+                       std::string(got == sizeof header ? "" : " (file shorter than 128 bytes)") +
+                       " (MATLAB v4 files are not supported)");
+    }
+  }
   MatPtr mat(Mat_Open(path.c_str(), MAT_ACC_RDONLY));
   if (!mat) {
     throw InputError("cannot open " + path + " as a MAT-file (unreadable, or not a MATLAB " +
@@ -541,6 +560,16 @@ Eigen::MatrixXd NumericMatrix(const matvar_t* v, const std::string& what) {
     throw InputError(what + ": the data could not be read (corrupt or truncated file?)" +
                      MatioDetail());
   }
+  // matio 1.5.23 allocates a matrix's declared size and does not always report
+  // data missing from the file (the rest is whatever malloc returned: found
+  // by fuzzing, a 1.5 KB file "held" 3 x 5064961 zeros). A matrix cannot hold
+  // more than the file does (x1032, zlib's largest expansion, if compressed).
+  const double file_bytes = static_cast<double>(g_mat_file_size) *
+                            (v->compression == MAT_COMPRESSION_ZLIB ? 1032.0 : 1.0);
+  if (static_cast<double>(n) * static_cast<double>(esize) > file_bytes) {
+    throw InputError(what + " is " + Shape(v) + ", more data than the file holds (corrupt or " +
+                     "truncated file?)" + MatioDetail());
+  }
   const long rows = static_cast<long>(v->dims[0]), cols = static_cast<long>(v->dims[1]);
   Eigen::MatrixXd m(rows, cols);  // column-major, like MATLAB
   auto copy = [&](auto tag) {
@@ -632,6 +661,19 @@ matvar_t* CellAt(matvar_t* var, int index, const std::string& what) {
   return c;
 }
 
+/// False if matio returned a struct whose field table is missing or shorter
+/// than its field count (matio 1.5.23 does after some read errors, and
+/// Mat_VarGetStructFieldByName then dereferences a null pointer).
+bool StructReadable(matvar_t* s) {
+  const unsigned nf = Mat_VarGetNumberOfFields(s);
+  if (nf == 0) return true;
+  char* const* names = Mat_VarGetStructFieldnames(s);
+  if (!names || !s->data || s->nbytes / sizeof(matvar_t*) < nf) return false;
+  for (unsigned i = 0; i < nf; ++i)
+    if (!names[i]) return false;
+  return true;
+}
+
 Demonstration MakeDemo(const std::string& path, int index, const Eigen::MatrixXd& pos,
                        const Eigen::MatrixXd* vel, Eigen::VectorXd t) {
   Demonstration demo;
@@ -663,6 +705,9 @@ Demonstration LoadLasa(mat_t* mat, const VarPtr& demos, const std::string& path,
   if (cell->class_type != MAT_C_STRUCT || Numel2(cell) != 1) {
     throw InputError(what + " is a " + Shape(cell) + " " + ClassName(cell->class_type) +
                      "; expected a 1x1 struct with fields pos, t, vel");
+  }
+  if (!StructReadable(cell)) {
+    throw InputError(what + ": the struct could not be read (corrupt or truncated file?)" + MatioDetail());
   }
   auto field = [&](const char* name) { return Mat_VarGetStructFieldByName(cell, name, 0); };
 

@@ -1,6 +1,7 @@
 // Model files: versioned JSON. See model_json.hpp.
 #include "io/model_json.hpp"
 
+#include <cmath>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -37,6 +38,35 @@ json RegressionToJson(const RegressionOptions& r, VelocitySource v, int smoothin
 json InfoToJson(const LearnInfo& i) {
   return {{"source", i.source},         {"samples", i.samples},           {"regression", i.regression},
           {"target_rms", i.target_rms}, {"residual_rms", i.residual_rms}, {"notes", i.notes}};
+}
+
+// The optional "fit" object: how the parameters were fitted (FitInfo).
+json Finite(double v) { return std::isfinite(v) ? json(v) : json(-1.0); }
+
+json FitToJson(const FitInfo& f) {
+  json stages = json::array();
+  for (const auto& s : f.stages)
+    stages.push_back({{"name", s.name},
+                      {"termination", s.termination},
+                      {"iterations", s.iterations},
+                      {"initial_cost", Finite(s.initial_cost)},
+                      {"final_cost", Finite(s.final_cost)},
+                      {"time_seconds", Finite(s.time_seconds)}});
+  return {{"method", f.method},
+          {"start", f.start},
+          {"objective", f.objective},
+          {"free_parameters", f.free_parameters},
+          {"demonstrations", f.demonstrations},
+          {"converged", f.converged},
+          {"termination", f.termination},
+          {"message", f.message},
+          {"iterations", f.iterations},
+          {"initial_cost", Finite(f.initial_cost)},
+          {"final_cost", Finite(f.final_cost)},
+          {"initial_error_pct", Finite(f.initial_error_pct)},
+          {"final_error_pct", Finite(f.final_error_pct)},
+          {"time_seconds", Finite(f.time_seconds)},
+          {"stages", stages}};
 }
 
 json DofsToJson(const std::vector<DofAmplitude>& dofs) {
@@ -152,6 +182,44 @@ LearnInfo ReadInfo(const Reader& r) {
   return i;
 }
 
+// "fit" is optional (files written before it existed) and so is every field
+// but "method" (an ls / lwr fit records only that).
+FitInfo ReadFit(const Reader& r) {
+  FitInfo f;
+  f.method = r.At("method").String();
+  auto str = [&](const char* k, std::string* v) { if (r.Has(k)) *v = r.At(k).String(); };
+  auto num = [&](const char* k, double* v) { if (r.Has(k)) *v = r.At(k).Number(); };
+  auto integer = [&](const char* k, int* v) { if (r.Has(k)) *v = r.At(k).Int(); };
+  str("start", &f.start);
+  str("objective", &f.objective);
+  if (r.Has("free_parameters")) f.free_parameters = r.At("free_parameters").Strings();
+  integer("demonstrations", &f.demonstrations);
+  if (r.Has("converged")) f.converged = r.At("converged").Bool();
+  str("termination", &f.termination);
+  str("message", &f.message);
+  integer("iterations", &f.iterations);
+  num("initial_cost", &f.initial_cost);
+  num("final_cost", &f.final_cost);
+  num("initial_error_pct", &f.initial_error_pct);
+  num("final_error_pct", &f.final_error_pct);
+  num("time_seconds", &f.time_seconds);
+  if (r.Has("stages")) {
+    const Reader st = r.At("stages");
+    for (size_t i = 0; i < st.Size(); ++i) {
+      const Reader e = st.Index(i);
+      FitStageInfo s;
+      s.name = e.At("name").String();
+      s.termination = e.At("termination").String();
+      s.iterations = e.At("iterations").Int();
+      s.initial_cost = e.At("initial_cost").Number();
+      s.final_cost = e.At("final_cost").Number();
+      s.time_seconds = e.At("time_seconds").Number();
+      f.stages.push_back(s);
+    }
+  }
+  return f;
+}
+
 std::vector<DofAmplitude> ReadDofs(const Reader& r, size_t expected) {
   if (r.Size() != expected) r.Fail("has " + std::to_string(r.Size()) + " entries; expected " + std::to_string(expected));
   std::vector<DofAmplitude> out;
@@ -207,6 +275,7 @@ std::string ModelToJson(const Primitive& p) {
     j["weights_fwd"] = MatToJson(m->w_fwd);
     j["weights_rev"] = MatToJson(m->w_rev);
     j["learn_info"] = InfoToJson(m->info);
+    if (!m->info.fit.method.empty()) j["fit"] = FitToJson(m->info.fit);
   } else {
     const DmpModel& d = std::get<DmpModel>(p.model);
     const DmpOptions& o = d.options;
@@ -221,6 +290,7 @@ std::string ModelToJson(const Primitive& p) {
     j["weights"] = MatToJson(d.w);
     j["initial_velocity"] = VecToJson(d.initial_velocity);
     j["learn_info"] = InfoToJson(d.info);
+    if (!d.info.fit.method.empty()) j["fit"] = FitToJson(d.info.fit);
   }
   return j.dump(1) + "\n";
 }
@@ -273,6 +343,7 @@ Primitive ModelFromJson(const std::string& text, const std::string& origin) {
     m.w_fwd = root.At("weights_fwd").Matrix(D, N);
     m.w_rev = root.At("weights_rev").Matrix(D, N);
     m.info = ReadInfo(root.At("learn_info"));
+    if (root.Has("fit")) m.info.fit = ReadFit(root.At("fit"));
     try {
       m.Validate();
     } catch (const InputError& e) {
@@ -296,6 +367,7 @@ Primitive ModelFromJson(const std::string& text, const std::string& origin) {
     m.w = root.At("weights").Matrix(D, N);
     m.initial_velocity = root.At("initial_velocity").Vector(D);
     m.info = ReadInfo(root.At("learn_info"));
+    if (root.Has("fit")) m.info.fit = ReadFit(root.At("fit"));
     try {
       m.Validate();
     } catch (const InputError& e) {

@@ -92,6 +92,34 @@ struct RdmpOptions {
   bool IsValid(std::string* error) const;
 };
 
+/// One stage of a Ceres fit (see FitInfo).
+struct FitStageInfo {
+  std::string name;
+  std::string termination;  // Ceres' termination type, e.g. "CONVERGENCE"
+  int iterations = 0;
+  double initial_cost = 0.0, final_cost = 0.0, time_seconds = 0.0;
+};
+
+/// How the parameters were fitted (the model file's optional "fit" object,
+/// written by solvers/ceres/ceres_fit.hpp). An empty `method` means not
+/// recorded (a file written before the object existed, or LearnRdmp/LearnDmp
+/// called directly: then the method is LearnInfo::regression).
+struct FitInfo {
+  std::string method;     // "lwr", "ls", "ceres-target", "ceres-trajectory"
+  std::string start;      // the regression a Ceres fit started from
+  std::string objective;  // "target" or "trajectory" (Ceres fits)
+  std::vector<std::string> free_parameters;  // "weights", "centres", "widths"
+  int demonstrations = 1;
+  bool converged = true;     // false: the best model so far at a limit
+  std::string termination;   // Ceres' termination type
+  std::string message;       // Ceres' message
+  int iterations = 0;
+  double initial_cost = 0.0, final_cost = 0.0;            // the objective
+  double initial_error_pct = 0.0, final_error_pct = 0.0;  // RMS residual, % of range
+  double time_seconds = 0.0;
+  std::vector<FitStageInfo> stages;
+};
+
 /// How a model was learned (stored in the model file).
 struct LearnInfo {
   std::string source;
@@ -100,6 +128,7 @@ struct LearnInfo {
   std::vector<double> target_rms;    // per DOF: RMS of the fwd learning target
   std::vector<double> residual_rms;  // per DOF: RMS residual of the fwd target fit
   std::vector<std::string> notes;    // e.g. glitches repaired
+  FitInfo fit;                       // how the parameters were fitted
 };
 
 struct RdmpModel {

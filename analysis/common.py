@@ -1,0 +1,146 @@
+"""Shared helpers of the analysis scripts: reading the results directories
+written by `revdmp experiment` / `revdmp sweep`, number formatting, and
+writing tables as LaTeX (booktabs) and Markdown.
+
+Runs with Debian's /usr/bin/python3 (python3-numpy, python3-matplotlib).
+"""
+import csv
+import math
+import os
+
+MODEL_LABELS = {
+    "demonstration": "demonstration",
+    "reference": "transformed demo",
+    "dmp": "DMP",
+    "dmp_naive": "DMP naive",
+    "dmp_pair": "DMP pair",
+    "rdmp_single": "RDMP-1",
+    "rdmp_two": "RDMP-2",
+    "sd": "SD-DMP",
+}
+MODEL_ORDER = ["dmp", "dmp_naive", "dmp_pair", "rdmp_single", "rdmp_two", "sd"]
+MODEL_COLORS = {
+    "demonstration": "0.55",
+    "reference": "0.35",
+    "dmp": "#1f77b4",
+    "dmp_naive": "#d62728",
+    "dmp_pair": "#ff7f0e",
+    "rdmp_single": "#9467bd",
+    "rdmp_two": "#2ca02c",
+    "sd": "#17becf",
+}
+DATASETS = [("data/", "shipped"), ("lasa/", "LASA"), ("robot3d/", "robot3d")]
+
+
+def label(model):
+    return MODEL_LABELS.get(model, model)
+
+
+def dataset_of(demo):
+    for prefix, name in DATASETS:
+        if demo.startswith(prefix):
+            return name
+    return demo.split("/")[0]
+
+
+def read_csv(path):
+    """Rows as dicts; numeric-looking cells converted to float."""
+    rows = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            rows.append({k: _num(v) for k, v in r.items()})
+    return rows
+
+
+def _num(v):
+    if v is None:
+        return v
+    try:
+        return float(v)
+    except ValueError:
+        return v
+
+
+def exists(*parts):
+    return os.path.exists(os.path.join(*parts))
+
+
+def finite(values):
+    return [v for v in values if isinstance(v, float) and math.isfinite(v)]
+
+
+def quantile(values, q):
+    """Nearest-rank quantile of the non-NaN values (inf kept); NaN if none."""
+    v = sorted(x for x in values if isinstance(x, float) and not math.isnan(x))
+    if not v:
+        return float("nan")
+    k = max(0, min(len(v) - 1, int(math.ceil(q * len(v))) - 1))
+    return v[k]
+
+
+def median(values):
+    v = sorted(x for x in values if isinstance(x, float) and not math.isnan(x))
+    if not v:
+        return float("nan")
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
+def fmt(v, digits=3, latex=False):
+    """3 significant digits; inf and NaN spelled out."""
+    if isinstance(v, str):
+        return v
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "--" if latex else "-"
+    if math.isinf(v):
+        return r"$\infty$" if latex else "inf"
+    if v == 0:
+        return "0"
+    a = abs(v)
+    if a >= 1e4 or a < 1e-3:
+        m, e = ("%.*e" % (digits - 1, v)).split("e")
+        e = int(e)
+        return (r"$%s{\times}10^{%d}$" % (m, e)) if latex else "%se%d" % (m, e)
+    if isinstance(v, float) and v == int(v) and a < 1e4 and digits >= 3 and a >= 100:
+        return "%d" % v
+    s = "%.*g" % (digits, v)
+    return s
+
+
+class TableWriter:
+    """One table, written as LaTeX booktabs (NAME.tex) and Markdown (NAME.md)."""
+
+    def __init__(self, name, header, caption, align=None):
+        self.name, self.header, self.caption = name, header, caption
+        self.align = align or ("l" + "r" * (len(header) - 1))
+        self.rows = []
+
+    def add(self, cells):
+        assert len(cells) == len(self.header), (self.name, cells)
+        self.rows.append(cells)
+
+    def write(self, out_dir):
+        os.makedirs(out_dir, exist_ok=True)
+        tex = [r"\begin{tabular}{%s}" % self.align, r"\toprule",
+               " & ".join(_tex_escape(h) for h in self.header) + r" \\", r"\midrule"]
+        for r in self.rows:
+            tex.append(" & ".join(fmt(c, latex=True) if not isinstance(c, str) else _tex_escape(c) for c in r) + r" \\")
+        tex += [r"\bottomrule", r"\end{tabular}"]
+        with open(os.path.join(out_dir, self.name + ".tex"), "w") as f:
+            f.write("\n".join(tex) + "\n")
+        md = ["| " + " | ".join(self.header) + " |",
+              "|" + "|".join("---" if a == "l" else "---:" for a in self.align) + "|"]
+        for r in self.rows:
+            md.append("| " + " | ".join(fmt(c) if not isinstance(c, str) else c for c in r) + " |")
+        with open(os.path.join(out_dir, self.name + ".md"), "w") as f:
+            f.write("**%s**\n\n" % self.caption + "\n".join(md) + "\n")
+        return "\n".join(md)
+
+
+def _tex_escape(s):
+    if s.startswith("$") and s.endswith("$"):
+        return s
+    out = s
+    for a, b in [("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("_", r"\_"), ("#", r"\#")]:
+        out = out.replace(a, b)
+    return out

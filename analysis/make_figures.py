@@ -1,0 +1,444 @@
+#!/usr/bin/python3
+"""Figures from the results directories (PDF for the paper, PNG for the README).
+
+    /usr/bin/python3 analysis/make_figures.py RESULTS_DIR OUT_DIR
+
+RESULTS_DIR holds one directory per experiment (figures, accuracy,
+reversibility, generalisation, perturbation, speed, recovery) and the sweep
+directories (sweep_rdmp_gains, sweep_sd_stiffness), as scripts/experiments.sh
+writes them. Missing experiments are skipped with a message.
+"""
+import math
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import (MODEL_COLORS, MODEL_ORDER, dataset_of, exists, label, median,  # noqa: E402
+                    quantile, read_csv)
+
+plt.rcParams.update({"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7,
+                     "xtick.labelsize": 7, "ytick.labelsize": 7, "lines.linewidth": 1.0,
+                     "figure.dpi": 150, "savefig.bbox": "tight", "pdf.fonttype": 42})
+
+
+def save(fig, out, name):
+    os.makedirs(out, exist_ok=True)
+    fig.savefig(os.path.join(out, name + ".pdf"))
+    fig.savefig(os.path.join(out, name + ".png"), dpi=150)
+    plt.close(fig)
+    print("  wrote %s.{pdf,png}" % name)
+
+
+def color(m):
+    return MODEL_COLORS.get(m, "k")
+
+
+def dof_columns(rows, lead):
+    return [k for k in rows[0].keys() if k not in lead]
+
+
+def group(rows, *keys):
+    g = {}
+    for r in rows:
+        g.setdefault(tuple(r[k] for k in keys), []).append(r)
+    return g
+
+
+def trajectory_files(res, exp, prefix):
+    d = os.path.join(res, exp, "trajectories")
+    if not os.path.isdir(d):
+        return []
+    files = sorted(f for f in os.listdir(d) if f.startswith(prefix) and f.endswith(".csv"))
+    return [os.path.join(d, f) for f in files]
+
+
+def pick_demo_file(files, prefer=("lasa/", "robot3d/", "data/")):
+    """The trajectory file of the first demonstration of the preferred data set."""
+    for p in prefer:
+        for f in files:
+            rows = read_csv(f)
+            if rows and str(rows[0]["demo"]).startswith(p):
+                return f, rows
+    if files:
+        return files[0], read_csv(files[0])
+    return None, None
+
+
+def clip_box(ax, y, margin=0.35):
+    lo, hi = np.nanmin(y, axis=0), np.nanmax(y, axis=0)
+    span = np.maximum(hi - lo, 1e-12)
+    ax.set_xlim(lo[0] - margin * span[0], hi[0] + margin * span[0])
+    if y.shape[1] > 1:
+        ax.set_ylim(lo[1] - margin * span[1], hi[1] + margin * span[1])
+
+
+# ---------------------------------------------------------------------------
+
+
+def fig_lde(res, out):
+    d = os.path.join(res, "figures")
+    if not exists(d, "metrics", "lde_field.csv"):
+        print("  figures: no results, skipped")
+        return
+    field = read_csv(os.path.join(d, "metrics", "lde_field.csv"))
+    traj = read_csv(os.path.join(d, "trajectories", "lde_trajectories.csv"))
+    cfg = open(os.path.join(d, "config.toml")).read()
+    y0 = float(cfg.split("[figures]")[1].split("y0 = ")[1].split("\n")[0])
+    g = float(cfg.split("[figures]")[1].split("\ng = ")[1].split("\n")[0])
+    y = np.array([r["y"] for r in field])
+    for variant, num, title in [("lde", 1, "LDE (10)"), ("slde", 2, "stabilised LDE (13)-(15)")]:
+        fig, ax = plt.subplots(1, 2, figsize=(6.6, 2.4))
+        for lam, ls in [("forward", "-"), ("backward", "--")]:
+            ax[0].plot(y, [r["%s_%s" % (variant, lam)] for r in field], ls, color="k",
+                       label=r"$\lambda = %s1$" % ("+" if lam == "forward" else "-"))
+        ax[0].axhline(0, color="0.7", lw=0.6)
+        for v, n in [(y0, "$y_0$"), (g, "$g$")]:
+            ax[0].axvline(v, color="0.6", lw=0.6, ls=":")
+            ax[0].text(v, ax[0].get_ylim()[1] * 0.9, " " + n, fontsize=7)
+        ax[0].set_xlabel("$y$")
+        ax[0].set_ylabel(r"$\dot y$")
+        ax[0].set_title("Fig. %d: %s, $y_0 = %g$, $g = %g$" % (num, title, y0, g))
+        ax[0].legend(loc="lower center")
+        for (var, lam, ys), rows in sorted(group(traj, "variant", "direction", "y_start").items()):
+            if var != variant:
+                continue
+            t = [r["t"] for r in rows]
+            yy = [r["y"] for r in rows]
+            c = plt.cm.viridis((ys - (y0 - 1)) / (g - y0 + 2))
+            ax[1].plot(t, yy, "-" if lam == "forward" else "--", color=c)
+            if t[-1] < 0.99 * max(r["t"] for r in traj):
+                ax[1].plot(t[-1], yy[-1], "x", color=c)
+        ax[1].set_ylim(y0 - 0.75 * (g - y0), g + 0.75 * (g - y0))
+        ax[1].set_xlabel("$t$ [s]")
+        ax[1].set_ylabel("$y$")
+        ax[1].set_title("forward (solid), backward (dashed)")
+        save(fig, out, "fig%d_%s" % (num, variant))
+
+
+def fig_accuracy(res, out):
+    d = os.path.join(res, "accuracy")
+    if not exists(d, "metrics", "accuracy.csv"):
+        print("  accuracy: no results, skipped")
+        return
+    rows = read_csv(os.path.join(d, "metrics", "accuracy.csv"))
+    worst = {}
+    for r in rows:
+        key = (r["demo"], r["model"], r["direction"])
+        worst[key] = max(worst.get(key, 0.0), r["rmse_pct"])
+    groups = [(m, dr) for m in MODEL_ORDER for dr in ("forward", "backward")
+              if any(k[1] == m and k[2] == dr for k in worst)]
+    fig, ax = plt.subplots(figsize=(6.6, 2.6))
+    data = []
+    for m, dr in groups:
+        v = np.array([w for k, w in worst.items() if k[1] == m and k[2] == dr])
+        data.append(np.clip(v, 1e-4, 1e9))
+    bp = ax.boxplot(data, whis=(5, 95), showfliers=True, flierprops={"markersize": 2}, patch_artist=True)
+    for patch, (m, dr) in zip(bp["boxes"], groups):
+        patch.set_facecolor(color(m))
+        patch.set_alpha(0.6 if dr == "forward" else 0.3)
+    ax.set_yscale("log")
+    ax.set_xticks(range(1, len(groups) + 1))
+    ax.set_xticklabels(["%s\n%s" % (label(m), "fwd" if dr == "forward" else "bwd") for m, dr in groups], fontsize=6)
+    ax.set_ylabel("RMSE, worst DOF [% of range]")
+    n = len({k[0] for k in worst})
+    ax.set_title("Reproduction error per demonstration (%d demonstrations; whiskers 5-95 %%)" % n)
+    ax.axhline(1.0, color="0.6", lw=0.6, ls=":")
+    save(fig, out, "fig_accuracy_box")
+
+    f, tr = pick_demo_file(trajectory_files(res, "accuracy", "accuracy_"))
+    if tr:
+        dofs = dof_columns(tr, {"demo", "model", "direction", "t"})
+        fig, axes = plt.subplots(1, 2, figsize=(6.6, 2.8))
+        for ax, direction in zip(axes, ("forward", "backward")):
+            for (m, dr), rr in group(tr, "model", "direction").items():
+                if m != "demonstration" and dr != direction:
+                    continue
+                yy = np.array([[r[c] for c in dofs[:2]] for r in rr])
+                ax.plot(yy[:, 0], yy[:, 1], color=color(m), lw=2.5 if m == "demonstration" else 1.0,
+                        ls="-" if m == "demonstration" else ("--" if direction == "backward" else "-"),
+                        label=label(m), alpha=0.8)
+            demo = np.array([[r[c] for c in dofs[:2]] for r in tr if r["model"] == "demonstration"])
+            clip_box(ax, demo)
+            ax.plot(demo[0, 0], demo[0, 1], "o", color="k", ms=3)
+            ax.plot(demo[-1, 0], demo[-1, 1], "*", color="k", ms=5)
+            ax.set_xlabel(dofs[0])
+            ax.set_ylabel(dofs[1])
+            ax.set_title("%s: %s" % (tr[0]["demo"], "forward from o" if direction == "forward"
+                                     else "backward from rest at the goal *"))
+        axes[0].legend(loc="best", fontsize=6)
+        save(fig, out, "fig_accuracy_paths")
+
+
+def fig_reversibility(res, out):
+    d = os.path.join(res, "reversibility")
+    if not exists(d, "metrics", "reversibility.csv"):
+        print("  reversibility: no results, skipped")
+        return
+    rows = read_csv(os.path.join(d, "metrics", "reversibility.csv"))
+    fig, ax = plt.subplots(1, 2, figsize=(6.6, 2.5))
+    for m in MODEL_ORDER:
+        rr = [r for r in rows if r["model"] == m]
+        if not rr:
+            continue
+        fr = sorted({r["fraction"] for r in rr})
+        for k, key in enumerate(("retrace_pct", "back_to_start_pct")):
+            med = [median([r[key] for r in rr if r["fraction"] == f]) for f in fr]
+            p90 = [quantile([r[key] for r in rr if r["fraction"] == f], 0.9) for f in fr]
+            ax[k].plot(fr, np.clip(med, 1e-5, 1e9), "o-", color=color(m), label=label(m), ms=3)
+            ax[k].plot(fr, np.clip(p90, 1e-5, 1e9), "v:", color=color(m), ms=2)
+    for k, t in enumerate(("retrace error (max distance to the forward path)", "distance to $y_0$ at the end")):
+        ax[k].set_yscale("log")
+        ax[k].set_xlabel("reversal at fraction of the forward run")
+        ax[k].set_ylabel("% of range (median o, p90 v)")
+        ax[k].set_title(t)
+    ax[0].legend(fontsize=6)
+    save(fig, out, "fig_reversibility_summary")
+
+    f, tr = pick_demo_file(trajectory_files(res, "reversibility", "reversibility_"))
+    if tr:
+        dofs = dof_columns(tr, {"demo", "model", "fraction", "t"})
+        demo = np.array([[r[c] for c in dofs[:2]] for r in tr if r["model"] == "demonstration"])
+        T = max(r["t"] for r in tr if r["model"] == "demonstration")
+        models = [m for m in MODEL_ORDER if any(r["model"] == m for r in tr)]
+        fig, axes = plt.subplots(1, len(models), figsize=(1.45 * len(models) + 0.4, 1.9), squeeze=False)
+        for ax, m in zip(axes[0], models):
+            rr = [r for r in tr if r["model"] == m and r["fraction"] == 0.5]
+            yy = np.array([[r[c] for c in dofs[:2]] for r in rr])
+            t = np.array([r["t"] for r in rr])
+            ax.plot(demo[:, 0], demo[:, 1], color="0.8", lw=3)
+            fwd = t <= 0.5 * T + 1e-9
+            ax.plot(yy[fwd, 0], yy[fwd, 1], color=color(m), lw=1.2)
+            ax.plot(yy[~fwd, 0], yy[~fwd, 1], color="k", lw=0.8, ls="--")
+            ax.plot(demo[0, 0], demo[0, 1], "o", color="k", ms=3)
+            clip_box(ax, demo)
+            ax.set_title(label(m), fontsize=7)
+            ax.set_xticks([])
+            ax.set_yticks([])
+        fig.suptitle("%s: forward to 50 %% (colour), then back (dashed)" % tr[0]["demo"], fontsize=8, y=1.04)
+        save(fig, out, "fig_reversibility_paths")
+
+
+def fig_generalisation(res, out):
+    d = os.path.join(res, "generalisation")
+    if not exists(d, "metrics", "generalisation.csv"):
+        print("  generalisation: no results, skipped")
+        return
+    rows = read_csv(os.path.join(d, "metrics", "generalisation.csv"))
+    kinds = sorted({(r["goal_kind"], r["goal_size"]) for r in rows})
+    models = [m for m in MODEL_ORDER if any(r["model"] == m for r in rows)]
+    fig, ax = plt.subplots(1, 2, figsize=(6.6, 2.5))
+    width = 0.8 / len(models)
+    for k, key in enumerate(("end_pct", "deviation_pct")):
+        for i, m in enumerate(models):
+            data = [np.clip([r[key] for r in rows if r["model"] == m and (r["goal_kind"], r["goal_size"]) == kk], 1e-5, 1e9)
+                    for kk in kinds]
+            pos = np.arange(len(kinds)) + (i - (len(models) - 1) / 2) * width
+            bp = ax[k].boxplot(data, positions=pos, widths=width * 0.9, whis=(5, 95), showfliers=False, patch_artist=True)
+            for b in bp["boxes"]:
+                b.set_facecolor(color(m))
+                b.set_alpha(0.6)
+            ax[k].plot([], [], "s", color=color(m), label=label(m))
+        ax[k].set_yscale("log")
+        ax[k].set_xticks(range(len(kinds)))
+        ax[k].set_xticklabels(["%s %g" % kk for kk in kinds])
+        ax[k].set_ylabel("% of range")
+    ax[0].set_title("end-point error at 1.5 T")
+    ax[1].set_title("max deviation from the transformed demonstration")
+    ax[0].legend(fontsize=6)
+    save(fig, out, "fig_generalisation_box")
+
+    f, tr = pick_demo_file(trajectory_files(res, "generalisation", "generalisation_"))
+    if tr:
+        dofs = dof_columns(tr, {"demo", "model", "goal", "t"})
+        ms = [m for m in MODEL_ORDER if any(r["model"] == m for r in tr)]
+        fig, axes = plt.subplots(1, len(ms), figsize=(1.6 * len(ms) + 0.4, 1.9), squeeze=False)
+        ref_all = np.array([[r[c] for c in dofs[:2]] for r in tr if r["model"] == "reference"])
+        for ax, m in zip(axes[0], ms):
+            for gl, rr in group(tr, "goal").items():
+                ref = np.array([[r[c] for c in dofs[:2]] for r in rr if r["model"] == "reference"])
+                yy = np.array([[r[c] for c in dofs[:2]] for r in rr if r["model"] == m])
+                if len(ref):
+                    ax.plot(ref[:, 0], ref[:, 1], color="0.75", lw=2.2)
+                if len(yy):
+                    ax.plot(yy[:, 0], yy[:, 1], color=color(m), lw=0.9)
+            clip_box(ax, ref_all, 0.15)
+            ax.set_title(label(m), fontsize=7)
+            ax.set_xticks([])
+            ax.set_yticks([])
+        fig.suptitle("%s: new goals (grey: transformed demonstration)" % tr[0]["demo"], fontsize=8, y=1.04)
+        save(fig, out, "fig_generalisation_paths")
+
+
+def fig_perturbation(res, out):
+    d = os.path.join(res, "perturbation")
+    if not exists(d, "metrics", "perturbation.csv"):
+        print("  perturbation: no results, skipped")
+        return
+    f, tr = pick_demo_file(trajectory_files(res, "perturbation", "perturbation_"))
+    if not tr:
+        return
+    dofs = dof_columns(tr, {"demo", "model", "phase", "run", "t"})
+    keys = [(m, ph) for m in MODEL_ORDER for ph in ("forward", "backward")
+            if any(r["model"] == m and r["phase"] == ph for r in tr)]
+    fig, axes = plt.subplots(2, (len(keys) + 1) // 2, figsize=(6.8, 3.2), squeeze=False)
+    for ax, (m, ph) in zip(axes.T.flat, keys):
+        for run, ls in (("unpushed", "-"), ("pushed", "--")):
+            rr = [r for r in tr if r["model"] == m and r["phase"] == ph and r["run"] == run]
+            t = np.array([r["t"] for r in rr])
+            y = np.array([r[dofs[0]] for r in rr])
+            ax.plot(t, y, ls, color=color(m) if run == "pushed" else "0.6", lw=1.0)
+        unp = [r[dofs[0]] for r in tr if r["model"] == m and r["phase"] == ph and r["run"] == "unpushed"]
+        if unp:
+            lo, hi = min(unp), max(unp)
+            ax.set_ylim(lo - 0.4 * (hi - lo + 1e-12), hi + 0.4 * (hi - lo + 1e-12))
+        ax.set_title("%s, %s" % (label(m), ph), fontsize=7)
+        ax.tick_params(labelsize=6)
+    for ax in axes.flat[len(keys):]:
+        ax.axis("off")
+    fig.suptitle("%s, DOF %s: unpushed (grey) and pushed (colour, dashed)" % (tr[0]["demo"], dofs[0]), fontsize=8)
+    fig.tight_layout()
+    save(fig, out, "fig_perturbation_paths")
+
+
+def fig_speed(res, out):
+    f, tr = pick_demo_file(trajectory_files(res, "speed", "speed_"))
+    if not tr:
+        print("  speed: no results, skipped")
+        return
+    dofs = dof_columns(tr, {"demo", "model", "run", "lambda", "tau", "t"})
+    models = [m for m in MODEL_ORDER if any(r["model"] == m for r in tr)]
+    fig, axes = plt.subplots(2, 1, figsize=(6.6, 3.6), sharex=True, gridspec_kw={"height_ratios": [1, 2]})
+    first = [r for r in tr if r["model"] == models[0] and r["run"] == "profiled"]
+    axes[0].plot([r["t"] for r in first], [r["lambda"] for r in first], "k", label=r"$\lambda(t)$")
+    axes[0].plot([r["t"] for r in first], [r["tau"] for r in first], "k--", label=r"$\tau(t) = \int \lambda$")
+    axes[0].legend(fontsize=6, loc="upper left")
+    axes[0].set_title("%s: speed profile" % tr[0]["demo"])
+    for m in models:
+        for run, ls in (("profiled", "-"), ("nominal_at_tau", ":")):
+            rr = [r for r in tr if r["model"] == m and r["run"] == run]
+            axes[1].plot([r["t"] for r in rr], [r[dofs[0]] for r in rr], ls, color=color(m),
+                         label=label(m) if run == "profiled" else None)
+    rr = [r[dofs[0]] for r in tr if r["run"] == "nominal_at_tau"]
+    lo, hi = min(rr), max(rr)
+    axes[1].set_ylim(lo - 0.3 * (hi - lo), hi + 0.3 * (hi - lo))
+    axes[1].set_xlabel("t [s]")
+    axes[1].set_ylabel(dofs[0])
+    axes[1].set_title(r"DOF %s: profiled run (solid) and nominal run at $\tau(t)$ (dotted)" % dofs[0])
+    axes[1].legend(fontsize=6)
+    save(fig, out, "fig_speed")
+
+
+def fig_recovery(res, out):
+    d = os.path.join(res, "recovery")
+    if not exists(d, "metrics", "recovery.csv"):
+        print("  recovery: no results, skipped")
+        return
+    rows = read_csv(os.path.join(d, "metrics", "recovery.csv"))
+    models = [m for m in MODEL_ORDER if any(r["model"] == m for r in rows)]
+    fig, ax = plt.subplots(1, 2, figsize=(6.6, 2.4))
+    rate = [np.mean([r["success"] for r in rows if r["model"] == m]) for m in models]
+    ax[0].bar(range(len(models)), rate, color=[color(m) for m in models])
+    ax[0].set_xticks(range(len(models)))
+    ax[0].set_xticklabels([label(m) for m in models], rotation=30, ha="right", fontsize=6)
+    ax[0].set_ylim(0, 1)
+    ax[0].set_ylabel("success rate")
+    ax[0].set_title("%d seeded trials per strategy" % len([r for r in rows if r["model"] == models[0]]))
+    data = [[r["time_s"] for r in rows if r["model"] == m and r["success"] == 1] for m in models]
+    bp = ax[1].boxplot(data, whis=(5, 95), showfliers=True, flierprops={"markersize": 2}, patch_artist=True)
+    for b, m in zip(bp["boxes"], models):
+        b.set_facecolor(color(m))
+        b.set_alpha(0.6)
+    ax[1].set_xticks(range(1, len(models) + 1))
+    ax[1].set_xticklabels([label(m) for m in models], rotation=30, ha="right", fontsize=6)
+    ax[1].set_ylabel("time to success [s]")
+    ax[1].set_title("successful trials")
+    save(fig, out, "fig_recovery_summary")
+
+    files = trajectory_files(res, "recovery", "recovery_")
+    if files:
+        tr = read_csv(files[0])
+        trial = min(r["trial"] for r in tr)
+        fig, axes = plt.subplots(2, 1, figsize=(6.6, 3.4), sharex=True)
+        zname = [k for k in tr[0].keys() if k == "z"] or [list(tr[0].keys())[-1]]
+        for m in models:
+            rr = [r for r in tr if r["model"] == m and r["trial"] == trial]
+            axes[0].plot([r["t"] for r in rr], [r["force_N"] for r in rr], color=color(m), label=label(m))
+            axes[1].plot([r["t"] for r in rr], [r[zname[0]] for r in rr], color=color(m))
+        axes[0].set_ylabel("contact force [N]")
+        axes[0].set_title("trial %d: force (threshold 5 N) and height of the peg" % trial)
+        axes[0].legend(fontsize=6)
+        axes[1].set_ylabel("%s [m]" % zname[0])
+        axes[1].set_xlabel("t [s]")
+        save(fig, out, "fig_recovery_trial")
+
+
+def fig_sweeps(res, out):
+    d = os.path.join(res, "sweep_rdmp_gains")
+    if exists(d, "sweep.csv"):
+        rows = read_csv(os.path.join(d, "sweep.csv"))
+        fig, axes = plt.subplots(1, 2, figsize=(6.6, 2.5))
+        for ax, direction in zip(axes, ("forward", "backward")):
+            rr = [r for r in rows if r["model"] == "rdmp_two" and r["direction"] == direction]
+            xs = sorted({r["rdmp.basis_count"] for r in rr})
+            ys = sorted({r["rdmp.alpha_y_times_duration"] for r in rr})
+            z = np.full((len(ys), len(xs)), np.nan)
+            for r in rr:
+                z[ys.index(r["rdmp.alpha_y_times_duration"]), xs.index(r["rdmp.basis_count"])] = r["rmse_pct_p90"]
+            im = ax.imshow(np.log10(np.clip(z, 1e-6, None)), origin="lower", aspect="auto", cmap="viridis")
+            for i in range(len(ys)):
+                for j in range(len(xs)):
+                    ax.text(j, i, "%.2g" % z[i, j], ha="center", va="center", fontsize=6, color="w")
+            ax.set_xticks(range(len(xs)))
+            ax.set_xticklabels(["%d" % x for x in xs])
+            ax.set_yticks(range(len(ys)))
+            ax.set_yticklabels(["%g" % y for y in ys])
+            ax.set_xlabel("basis functions")
+            ax.set_ylabel(r"$\alpha_y T$")
+            ax.set_title("RDMP (two terms), %s: p90 RMSE [%% range]" % direction)
+            fig.colorbar(im, ax=ax, label="log10")
+        save(fig, out, "fig_sweep_rdmp_gains")
+    d = os.path.join(res, "sweep_sd_stiffness")
+    if exists(d, "sweep.csv"):
+        rows = read_csv(os.path.join(d, "sweep.csv"))
+        fig, axes = plt.subplots(1, 2, figsize=(6.6, 2.5))
+        for ax, phase in zip(axes, ("forward", "backward")):
+            rr = [r for r in rows if r["model"] == "sd" and r["phase"] == phase]
+            xs = sorted({r["sd.stiffness"] for r in rr})
+            ys = sorted({r["perturbation.push"] for r in rr})
+            z = np.full((len(ys), len(xs)), np.nan)
+            for r in rr:
+                z[ys.index(r["perturbation.push"]), xs.index(r["sd.stiffness"])] = r["recovery_T_median"]
+            im = ax.imshow(z, origin="lower", aspect="auto", cmap="magma_r")
+            for i in range(len(ys)):
+                for j in range(len(xs)):
+                    ax.text(j, i, "%.2g" % z[i, j], ha="center", va="center", fontsize=6, color="k")
+            ax.set_xticks(range(len(xs)))
+            ax.set_xticklabels(["%.0f" % x for x in xs])
+            ax.set_yticks(range(len(ys)))
+            ax.set_yticklabels(["%g" % y for y in ys])
+            ax.set_xlabel(r"stiffness $K$ [1/s$^2$]")
+            ax.set_ylabel("push [fraction of range]")
+            ax.set_title("SD-DMP, push during the %s run:\nmedian recovery time [T]" % phase)
+            fig.colorbar(im, ax=ax)
+        save(fig, out, "fig_sweep_sd_stiffness")
+
+
+def main():
+    if len(sys.argv) != 3:
+        print(__doc__)
+        sys.exit(2)
+    res, out = sys.argv[1], sys.argv[2]
+    for f in (fig_lde, fig_accuracy, fig_reversibility, fig_generalisation, fig_perturbation, fig_speed,
+              fig_recovery, fig_sweeps):
+        print(f.__name__)
+        f(res, out)
+
+
+if __name__ == "__main__":
+    main()

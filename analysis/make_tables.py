@@ -1,0 +1,274 @@
+#!/usr/bin/python3
+"""Tables from the results directories: LaTeX booktabs (NAME.tex, for the
+paper) and Markdown (NAME.md, and all of them in results_summary.md).
+
+    /usr/bin/python3 analysis/make_tables.py RESULTS_DIR OUT_DIR
+
+Every number is recomputed from the per-run metric files (metrics/<kind>.csv),
+not from the summaries, so that the tables can group by data set.
+"""
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common import (MODEL_ORDER, TableWriter, dataset_of, exists, label, median,  # noqa: E402
+                    quantile, read_csv)
+
+
+def metrics(res, exp):
+    p = os.path.join(res, exp, "metrics", exp + ".csv")
+    return read_csv(p) if os.path.exists(p) else None
+
+
+def models_in(rows):
+    return [m for m in MODEL_ORDER if any(r["model"] == m for r in rows)]
+
+
+def tab_accuracy(res):
+    rows = metrics(res, "accuracy")
+    if rows is None:
+        return []
+    worst = {}
+    for r in rows:
+        k = (r["demo"], r["model"], r["direction"])
+        w = worst.setdefault(k, {"rmse": 0.0, "max": 0.0, "end": 0.0})
+        w["rmse"] = max(w["rmse"], r["rmse_pct"])
+        w["max"] = max(w["max"], r["max_pct"])
+        w["end"] = max(w["end"], r["end_pct"])
+    sets = [s for s in ("shipped", "LASA", "robot3d") if any(dataset_of(k[0]) == s for k in worst)]
+    header = ["model", "direction"]
+    for s in sets:
+        n = len({k[0] for k in worst if dataset_of(k[0]) == s})
+        header += ["%s (%d) median" % (s, n), "p90"]
+    header += ["max error, median", "end error, median"]
+    t = TableWriter("tab_accuracy", header,
+                    "Reproduction error (worst DOF per demonstration, % of its range): RMSE per data set; max and "
+                    "end-point error over all demonstrations. Backward: the time-reversed demonstration from rest at the goal.")
+    for m in models_in(rows):
+        for dr in ("forward", "backward"):
+            ks = [k for k in worst if k[1] == m and k[2] == dr]
+            if not ks:
+                continue
+            cells = [label(m), dr]
+            for s in sets:
+                v = [worst[k]["rmse"] for k in ks if dataset_of(k[0]) == s]
+                cells += [median(v), quantile(v, 0.9)]
+            cells += [median([worst[k]["max"] for k in ks]), median([worst[k]["end"] for k in ks])]
+            t.add(cells)
+    return [t]
+
+
+def tab_reversibility(res):
+    rows = metrics(res, "reversibility")
+    if rows is None:
+        return []
+    fr = sorted({r["fraction"] for r in rows})
+    header = ["model"] + ["retrace at %g%%" % (100 * f) for f in fr] + ["back to y0 (100%)", "failed runs"]
+    t = TableWriter("tab_reversibility", header,
+                    "Reversal: median (p90) of the retrace error, the largest distance of the backward path from the "
+                    "forward path (% of range, normalised Euclidean), and of the final distance to y0.")
+    for m in models_in(rows):
+        rr = [r for r in rows if r["model"] == m]
+        cells = [label(m)]
+        for f in fr:
+            v = [r["retrace_pct"] for r in rr if r["fraction"] == f]
+            cells.append("%s (%s)" % (fmt2(median(v)), fmt2(quantile(v, 0.9))))
+        v = [r["back_to_start_pct"] for r in rr if r["fraction"] == fr[-1]]
+        cells.append("%s (%s)" % (fmt2(median(v)), fmt2(quantile(v, 0.9))))
+        cells.append(str(sum(1 for r in rr if r["status"] != "ok")))
+        t.add(cells)
+    return [t]
+
+
+def fmt2(v):
+    from common import fmt
+    return fmt(v, latex=False)
+
+
+def tab_generalisation(res):
+    rows = metrics(res, "generalisation")
+    if rows is None:
+        return []
+    kinds = sorted({(r["goal_kind"], r["goal_size"]) for r in rows})
+    header = ["model"] + ["end, %s %g" % k for k in kinds] + ["deviation, %s %g" % k for k in kinds] + \
+             ["overshoot p90", "peak-speed ratio"]
+    t = TableWriter("tab_generalisation", header,
+                    "New goals: median end-point error at 1.5 T and median of the max deviation from the affinely "
+                    "transformed demonstration (% of range); p90 of the overshoot beyond its bounding box; median "
+                    "peak-speed ratio.")
+    for m in models_in(rows):
+        rr = [r for r in rows if r["model"] == m]
+        cells = [label(m)]
+        cells += [median([r["end_pct"] for r in rr if (r["goal_kind"], r["goal_size"]) == k]) for k in kinds]
+        cells += [median([r["deviation_pct"] for r in rr if (r["goal_kind"], r["goal_size"]) == k]) for k in kinds]
+        cells += [quantile([r["overshoot_pct"] for r in rr], 0.9), median([r["peak_speed_ratio"] for r in rr])]
+        t.add(cells)
+    return [t]
+
+
+def tab_perturbation(res):
+    rows = metrics(res, "perturbation")
+    if rows is None:
+        return []
+    t = TableWriter("tab_perturbation",
+                    ["model", "push during", "runs", "not recovered", "recovery [T] median", "p90",
+                     "peak deviation median", "end deviation median"],
+                    "A push of 10% of each DOF's range: recovery time (deviation from the unpushed run below 1% of "
+                    "the range for good), peak and final deviation (% of range).")
+    for m in models_in(rows):
+        for ph in ("forward", "backward"):
+            rr = [r for r in rows if r["model"] == m and r["phase"] == ph]
+            if not rr:
+                continue
+            rec = [r["recovery_T"] for r in rr]
+            t.add([label(m), ph, str(len(rr)), str(sum(1 for v in rec if v == float("inf"))), median(rec),
+                   quantile(rec, 0.9), median([r["peak_deviation_pct"] for r in rr]),
+                   median([r["end_deviation_pct"] for r in rr])])
+    return [t]
+
+
+def tab_speed(res):
+    rows = metrics(res, "speed")
+    if rows is None:
+        return []
+    t = TableWriter("tab_speed", ["model", "invariance max, median", "p90", "max", "halt drift, median", "end error, median"],
+                    "Slow down, halt, reverse, resume: time-scaling invariance error |y(t) - y_nominal(tau(t))| "
+                    "(worst DOF, max over the run, % of range), drift while halted and end-point error.")
+    for m in models_in(rows):
+        rr = [r for r in rows if r["model"] == m]
+        v = [r["invariance_max_pct"] for r in rr]
+        t.add([label(m), median(v), quantile(v, 0.9), max(v), median([r["halt_drift_pct"] for r in rr]),
+               median([r["end_pct"] for r in rr])])
+    return [t]
+
+
+def tab_recovery(res):
+    rows = metrics(res, "recovery")
+    if rows is None:
+        return []
+    t = TableWriter("tab_recovery",
+                    ["strategy", "trials", "success rate", "time median [s]", "time p90 [s]", "attempts mean",
+                     "damage", "attempts exhausted", "time limit", "max force [N]"],
+                    "Simulated insertion with jams: success rate and time to success over the seeded trials "
+                    "(every strategy meets the same holes and jams).")
+    for m in models_in(rows):
+        rr = [r for r in rows if r["model"] == m]
+        times = [r["time_s"] for r in rr if r["success"] == 1]
+        t.add([label(m), str(len(rr)), sum(r["success"] for r in rr) / len(rr), median(times), quantile(times, 0.9),
+               sum(r["attempts"] for r in rr) / len(rr),
+               str(sum(1 for r in rr if str(r["reason"]).startswith("damage"))),
+               str(sum(1 for r in rr if r["reason"] == "attempts exhausted")),
+               str(sum(1 for r in rr if r["reason"] == "time limit")), max(r["max_force_N"] for r in rr)])
+    return [t]
+
+
+def tab_escape(res):
+    p = os.path.join(res, "figures", "metrics", "escape.csv")
+    if not os.path.exists(p):
+        return []
+    rows = [r for r in read_csv(p) if r["variant"] == "lde" and r["status"] != "ok"]
+    t = TableWriter("tab_escape", ["LDE from", "direction", "escape detected at [s]", "closed form [s]"],
+                    "Finite escape of the raw LDE (10), g = 5, y0 = 1 (detected at 10 ranges from [y0, g]).")
+    for r in rows:
+        t.add([r["y_start"], r["direction"], r["t_end_or_failure"], r["t_escape_closed_form"]])
+    return [t]
+
+
+def tab_runs(res):
+    t = TableWriter("tab_runs", ["experiment", "kind", "demonstrations", "run time [s]", "commit", "dirty"],
+                    "The runs behind the tables (provenance.json of each results directory).")
+    for exp in ("figures", "accuracy", "reversibility", "generalisation", "perturbation", "speed", "recovery",
+                "sweep_rdmp_gains", "sweep_sd_stiffness"):
+        p = os.path.join(res, exp, "provenance.json")
+        if not os.path.exists(p):
+            continue
+        prov = json.load(open(p))
+        notes = os.path.join(res, exp, "notes.txt")
+        n = "-"
+        if os.path.exists(notes):
+            for line in open(notes):
+                if line.startswith("demonstrations: "):
+                    n = line.split(": ")[1].strip()
+        kind = open(os.path.join(res, exp, "config.toml")).read().split('kind = "')[1].split('"')[0]
+        t.add([exp, kind, n, prov.get("run_time_s", float("nan")), prov["git"]["commit"][:10],
+               "yes" if prov["git"]["dirty"] else "no"])
+    return [t]
+
+
+def findings(res, out):
+    """LaTeX macros with the headline numbers quoted in the paper's text
+    (\\newcommand{\\fAccRdmpTwo}{...}); "n/a" where an experiment is missing."""
+    from common import fmt
+    m = {}
+
+    def put(name, value):
+        m[name] = fmt(value, latex=True) if not isinstance(value, str) else value
+
+    acc = metrics(res, "accuracy")
+    if acc:
+        worst = {}
+        for r in acc:
+            k = (r["demo"], r["model"], r["direction"])
+            worst[k] = max(worst.get(k, 0.0), r["rmse_pct"])
+        put("fNumDemos", str(len({k[0] for k in worst})))
+        for model, dr, name in [("dmp", "forward", "fAccDmp"), ("rdmp_two", "forward", "fAccRdmpTwo"),
+                                ("rdmp_two", "backward", "fAccRdmpTwoBack"), ("sd", "forward", "fAccSd"),
+                                ("sd", "backward", "fAccSdBack"), ("dmp_naive", "backward", "fAccNaiveBack"),
+                                ("rdmp_single", "backward", "fAccSingleBack"), ("dmp_pair", "backward", "fAccPairBack")]:
+            v = [w for k, w in worst.items() if k[1] == model and k[2] == dr]
+            put(name, median(v) if v else "n/a")
+            put(name + "Pninety", quantile(v, 0.9) if v else "n/a")
+    rev = metrics(res, "reversibility")
+    if rev:
+        for model, name in [("rdmp_two", "fRevRdmpTwo"), ("rdmp_single", "fRevSingle"), ("dmp_pair", "fRevPair"),
+                            ("dmp_naive", "fRevNaive"), ("sd", "fRevSd")]:
+            for f, suffix in [(0.5, "Half"), (1.0, "Full")]:
+                v = [r["retrace_pct"] for r in rev if r["model"] == model and r["fraction"] == f]
+                put(name + suffix, median(v) if v else "n/a")
+                put(name + suffix + "Pninety", quantile(v, 0.9) if v else "n/a")
+    rec = metrics(res, "recovery")
+    if rec:
+        for model, name in [("rdmp_two", "fRecRdmpTwo"), ("dmp_pair", "fRecPair"), ("dmp_naive", "fRecNaive"),
+                            ("sd", "fRecSd"), ("rdmp_single", "fRecSingle")]:
+            rr = [r for r in rec if r["model"] == model]
+            if not rr:
+                continue
+            put(name + "Rate", "%.0f\\%%" % (100.0 * sum(r["success"] for r in rr) / len(rr)))
+            put(name + "Time", median([r["time_s"] for r in rr if r["success"] == 1]))
+        put("fRecTrials", str(len([r for r in rec if r["model"] == rec[0]["model"]])))
+    names = ["fNumDemos", "fAccDmp", "fAccRdmpTwo", "fAccRdmpTwoBack", "fAccSd", "fAccSdBack", "fAccNaiveBack",
+             "fAccSingleBack", "fAccPairBack", "fRecTrials"]
+    for base in ["fRevRdmpTwo", "fRevSingle", "fRevPair", "fRevNaive", "fRevSd"]:
+        names += [base + s for s in ("Half", "Full", "HalfPninety", "FullPninety")]
+    for base in ["fRecRdmpTwo", "fRecPair", "fRecNaive", "fRecSd", "fRecSingle"]:
+        names += [base + "Rate", base + "Time"]
+    for n in names:
+        m.setdefault(n, "n/a")
+    with open(os.path.join(out, "findings.tex"), "w") as f:
+        f.write("%% Generated by analysis/make_tables.py: headline numbers quoted in the text.\n")
+        for n in names:
+            f.write("\\newcommand{\\%s}{%s}\n" % (n, m[n]))
+    print("  wrote findings.tex")
+
+
+def main():
+    if len(sys.argv) != 3:
+        print(__doc__)
+        sys.exit(2)
+    res, out = sys.argv[1], sys.argv[2]
+    md = ["# Results summary", "", "Generated by analysis/make_tables.py from %s." % os.path.abspath(res), ""]
+    for f in (tab_accuracy, tab_reversibility, tab_generalisation, tab_perturbation, tab_speed, tab_recovery,
+              tab_escape, tab_runs):
+        for t in f(res):
+            t.write(out)
+            md += ["**%s**" % t.caption, "", open(os.path.join(out, t.name + ".md")).read().split("\n\n", 1)[1], ""]
+            print("  wrote %s.{tex,md}" % t.name)
+    with open(os.path.join(out, "results_summary.md"), "w") as f:
+        f.write("\n".join(md))
+    print("  wrote results_summary.md")
+    findings(res, out)
+
+
+if __name__ == "__main__":
+    main()

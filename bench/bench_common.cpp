@@ -1,0 +1,38 @@
+// Shared set-up of the benchmark suite. See bench_common.hpp.
+#include "bench_common.hpp"
+
+#include <fstream>
+
+#include "app/prepare.hpp"
+
+namespace revdmp::bench {
+
+const std::vector<std::string>& LasaShapes() {
+  static const std::vector<std::string> shapes = {
+      "Angle",   "BendedLine", "CShape", "DoubleBendedLine", "GShape",         "JShape",
+      "JShape_2", "Khamesh",   "LShape", "Leaf_1",           "Leaf_2",         "Line",
+      "Multi_Models_1", "Multi_Models_2", "Multi_Models_3", "Multi_Models_4", "NShape", "PShape",
+      "RShape",  "Saeghe",     "Sharpc", "Sine",             "Snake",          "Spoon",
+      "Sshape",  "Trapezoid",  "WShape", "Worm",             "Zshape",         "heee"};
+  return shapes;
+}
+
+const Demonstration* LasaDemo(const std::string& shape, int index) {
+  static std::mutex mu;
+  static std::map<std::pair<std::string, int>, std::unique_ptr<Demonstration>> cache;
+  std::lock_guard<std::mutex> lock(mu);
+  auto& p = cache[{shape, index}];
+  if (!p) {
+    const std::string dir = DataDir();
+    if (dir.empty()) return nullptr;
+    const std::string path = dir + "/lasa/" + shape + ".mat";
+    if (!std::ifstream(path).good()) return nullptr;
+    PrepareOptions prep;
+    prep.load.index = index;
+    std::vector<std::string> notes;
+    p = std::make_unique<Demonstration>(PrepareDemonstration(path, prep, &notes));
+  }
+  return p.get();
+}
+
+}  // namespace revdmp::bench
