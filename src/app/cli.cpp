@@ -139,6 +139,7 @@ struct ModelFlags {
   std::string forcing_terms = "two", stabilisation = "stabilised", lde_form = "normalised", amplitude = "range";
   double degenerate_threshold = 0.1, min_scale = 0.1;
   bool no_speed_scaling = false;
+  bool dmp_forcing_after_T = false;
   void Add(CLI::App* app) {
     app->add_option("--model", model, "rdmp (reversible DMP) or dmp (classic DMP)")->capture_default_str();
     app->add_option("--basis", basis, "Number of basis functions (default: 15 per second of demonstration, 10..100)")
@@ -168,6 +169,8 @@ struct ModelFlags {
         ->check(CLI::Range(0, 1000));
     app->add_option("--beta-y", beta_y, "dmp: damping gain (default alpha_y / 4)");
     app->add_option("--x-end", x_end, "dmp: phase value at t = T")->capture_default_str();
+    app->add_flag("--forcing-after-T", dmp_forcing_after_T,
+                  "dmp: keep the forcing (3) active after T (default: off once the phase passes x_end)");
   }
   Primitive Learn(const Demonstration& demo) const {
     const ModelKind kind = ParseEnum("--model", model, {ModelKind::kRdmp, ModelKind::kDmp});
@@ -207,6 +210,7 @@ struct ModelFlags {
       if (alpha_y > 0.0) o.alpha_y = alpha_y;
       o.beta_y = beta_y;
       o.x_end = x_end;
+      o.forcing_ends_at_T = !dmp_forcing_after_T;
       o.amplitude = amp;
       o.regression = reg;
       p.model = LearnDmp(demo, o);

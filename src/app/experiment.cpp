@@ -317,6 +317,7 @@ DmpOptions DmpOptionsFrom(const ParamSet& p) {
   o.alpha_y = p.Float("dmp.alpha_y");
   o.beta_y = p.Float("dmp.beta_y");
   o.x_end = p.Float("dmp.x_end");
+  o.forcing_ends_at_T = p.Bool("dmp.forcing_ends_at_T");
   o.amplitude = AmplitudeFrom(p, "dmp");
   o.regression = RegressionFrom(p, "dmp");
   o.velocities = Enum<VelocitySource>(p, "dmp.velocities");

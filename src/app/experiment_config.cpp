@@ -96,6 +96,7 @@ std::vector<ParamSpec> BuildSchema() {
       F("dmp.alpha_y", 25.0, "Spring gain alpha_y"),
       F("dmp.beta_y", 0.0, "Damping gain (0: alpha_y / 4)"),
       F("dmp.x_end", 0.01, "Phase value at t = T"),
+      B("dmp.forcing_ends_at_T", true, "Forcing off once the phase passes x_end (false: eq. (3) after T)"),
       S("dmp.fit", "ls", kFit, "Regression"),
       F("dmp.ridge", 1e-9, "Least-squares regularisation"),
       S("dmp.velocities", "auto", kVel, "Velocity source for learning"),

@@ -284,6 +284,7 @@ std::string ModelToJson(const Primitive& p) {
     j["alpha_x"] = d.alpha_x;
     j["options"] = {{"basis_count", o.basis_count}, {"alpha_y", o.alpha_y},
                     {"beta_y", o.beta_y},           {"x_end", o.x_end},
+                    {"forcing_ends_at_T", o.forcing_ends_at_T},
                     {"amplitude", AmplitudeToJson(o.amplitude)}, {"regression", RegressionToJson(o.regression, o.velocities, o.smoothing)}};
     j["basis"] = {{"centres", VecToJson(d.basis.centres())}, {"widths", VecToJson(d.basis.widths())}};
     j["dofs"] = DofsToJson(d.amplitude);
@@ -360,6 +361,9 @@ Primitive ModelFromJson(const std::string& text, const std::string& origin) {
     o.alpha_y = opt.At("alpha_y").Number();
     o.beta_y = opt.At("beta_y").Number();
     o.x_end = opt.At("x_end").Number();
+    // Absent in files written before the option existed: they were executed
+    // with the forcing active after T.
+    o.forcing_ends_at_T = opt.Has("forcing_ends_at_T") ? opt.At("forcing_ends_at_T").Bool() : false;
     o.amplitude = ReadAmplitude(opt.At("amplitude"));
     o.regression = ReadRegression(opt.At("regression"), &o.velocities, &o.smoothing);
     m.basis = ReadBasis(root.At("basis"), N);

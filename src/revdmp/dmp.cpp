@@ -161,8 +161,12 @@ void DmpSystem::Derivatives(double /*t*/, const ConstVecRef& x, VecRef xdot) {
   const DmpOptions& o = model_.options;
   const double tau = model_.duration;
   const double ph = x(0);
-  model_.basis.Evaluate(ph, phi_);
-  f_.noalias() = model_.w * phi_;
+  if (ForcingOff(ph)) {
+    f_.setZero();
+  } else {
+    model_.basis.Evaluate(ph, phi_);
+    f_.noalias() = model_.w * phi_;
+  }
   const double k = lambda_ / tau;
   xdot(0) = -k * model_.alpha_x * ph;
   for (int j = 0; j < dofs_; ++j) {
@@ -178,9 +182,14 @@ void DmpSystem::Jacobian(double /*t*/, const ConstVecRef& x, MatRef J) {
   const DmpOptions& o = model_.options;
   const double tau = model_.duration;
   const double ph = x(0);
-  model_.basis.EvaluateWithDerivative(ph, phi_, dphi_);
-  f_.noalias() = model_.w * phi_;
-  df_.noalias() = model_.w * dphi_;
+  if (ForcingOff(ph)) {
+    f_.setZero();
+    df_.setZero();
+  } else {
+    model_.basis.EvaluateWithDerivative(ph, phi_, dphi_);
+    f_.noalias() = model_.w * phi_;
+    df_.noalias() = model_.w * dphi_;
+  }
   const double k = lambda_ / tau;
   J.setZero();
   J(0, 0) = -k * model_.alpha_x;
@@ -194,6 +203,8 @@ void DmpSystem::Jacobian(double /*t*/, const ConstVecRef& x, MatRef J) {
     J(iv, 0) = k * A * (df_(j) * ph + f_(j));
   }
 }
+
+void DmpSystem::Roots(double /*t*/, const ConstVecRef& x, VecRef g) { g(0) = x(0) - model_.options.x_end; }
 
 void DmpSystem::StateScale(VecRef scale) const {
   scale(0) = 1.0;

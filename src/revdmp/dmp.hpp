@@ -14,6 +14,14 @@
 // negative: it is unstable, and is kept as the baseline that shows it.
 // A = S * A_d, the per-DOF amplitude of amplitude.hpp (with amplitude mode
 // "displacement" A = g - y0 exactly as in (3)). State x = [x, y_1..y_D, v_1..v_D].
+//
+// After T (x < x_end) the normalised basis no longer decays: it extrapolates
+// the last kernel, whose weight absorbs the end of the demonstration and can be
+// large, and (3) keeps pushing while x decays only slowly (LASA "Sine": 36 % of
+// the range of overshoot within 1.3 s after T). With forcing_ends_at_T (the
+// default) f = 0 for x < x_end, so after T the system is the critically damped
+// spring-damper towards g; the switch is a root of the system (x = x_end), so
+// CVODE restarts there. false restores (3) unchanged.
 #pragma once
 
 #include <string>
@@ -33,6 +41,8 @@ struct DmpOptions {
   double alpha_y = 25.0;      // spring-damper gain
   double beta_y = 0.0;        // 0 = alpha_y / 4 (critical damping)
   double x_end = 0.01;        // phase value at t = T: alpha_x = -ln(x_end)
+  /// Forcing switched off once the phase passes x_end (after T); see above.
+  bool forcing_ends_at_T = true;
   AmplitudeOptions amplitude;
   RegressionOptions regression;
   VelocitySource velocities = VelocitySource::kAuto;
@@ -68,6 +78,9 @@ class DmpSystem final : public MovementSystem {
   bool HasJacobian() const override { return true; }
   void Jacobian(double t, const ConstVecRef& x, MatRef J) override;
   void StateScale(VecRef scale) const override;
+  int num_roots() const override { return 1; }
+  /// g(0) = x - x_end: the forcing switches off (forcing_ends_at_T).
+  void Roots(double t, const ConstVecRef& x, VecRef g) override;
   std::string CheckState(double t, const ConstVecRef& x) const override;
 
   int dofs() const override { return dofs_; }
@@ -87,6 +100,7 @@ class DmpSystem final : public MovementSystem {
 
  private:
   void UpdateMaps();
+  bool ForcingOff(double phase) const { return model_.options.forcing_ends_at_T && phase < model_.options.x_end; }
   const DmpModel& model_;
   int dofs_;
   double lambda_ = 1.0;
