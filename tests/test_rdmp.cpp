@@ -370,6 +370,65 @@ TEST(RdmpLearning, DisplacementAmplitudeRefusesDegenerateDof) {
 namespace revdmp {
 namespace {
 
+TEST(RdmpKernel, FastDerivativesEqualTheTemplatedKernel) {
+  // RdmpSystem::Derivatives is a double fast path of rdmp_kernel::Derivatives
+  // (the reference, used for automatic differentiation): the same equations
+  // with the phase from one expm1, the gating's (1 - w)^m expanded and the
+  // weights applied before normalising. They agree to round-off: relative to
+  // the largest term of the sum, a few ulps amplified by the gating's
+  // exponent 1 / (2m) near the phase ends (|dv/dw| w / v = 1/(2m) / (1 - (1-w)^m)
+  // stays O(1) inside; at w_z ~ 1e-8 the formulas' absolute w_z errors of
+  // ~1e-16 become relative 1e-8 in v): kTolerance applies inside |s| < s_end - 1e-6.
+  constexpr double kTolerance = 1e-11;
+  const Demonstration demo = testing::InsertionDemo();
+  Eigen::VectorXd goal_shift(3);
+  goal_shift << 0.1, -0.2, 0.05;
+  int checked = 0;
+  for (const GatingSupport support : {GatingSupport::kPhaseEnd, GatingSupport::kAsymptotic})
+    for (const double gm : {3.0, 1.0, 2.5})
+      for (const ForcingTerms terms : {ForcingTerms::kTwo, ForcingTerms::kSingle})
+        for (const Stabilisation st : {Stabilisation::kStabilised, Stabilisation::kRaw}) {
+          RdmpOptions o;
+          o.gating_support = support;
+          o.gating_m = gm;
+          o.forcing_terms = terms;
+          o.stabilisation = st;
+          const RdmpModel m = LearnRdmp(demo, o);
+          RdmpSystem sys(m);
+          Eigen::VectorXd g(3);
+          for (int j = 0; j < 3; ++j) g(j) = m.amplitude[static_cast<size_t>(j)].g + goal_shift(j) * m.amplitude[static_cast<size_t>(j)].range;
+          sys.SetGoal(g);
+          const double s_end = -m.s_start;
+          std::vector<double> phi(static_cast<size_t>(m.basis.size()));
+          for (const double lambda : {1.0, -1.0, 0.5, 0.0}) {
+            sys.SetSpeed(lambda);
+            for (int k = 0; k <= 40; ++k) {
+              Eigen::VectorXd x(4), fast(4), ref(4);
+              x(0) = -1.2 * s_end + 2.4 * s_end * k / 40.0;  // beyond both ends too
+              if (std::abs(std::abs(x(0)) - s_end) < 1e-6) continue;
+              for (int j = 0; j < 3; ++j)
+                x(1 + j) = m.amplitude[static_cast<size_t>(j)].y0 + (0.3 * j - 0.2 + 0.03 * k) * m.amplitude[static_cast<size_t>(j)].range;
+              sys.Derivatives(0.0, x, fast);
+              rdmp_kernel::Derivatives(m, &sys.map(0), lambda, rdmp_kernel::ModelParams(m), x.data(), ref.data(), phi.data());
+              for (int i = 0; i < 4; ++i) {
+                const double scale = std::max(1.0, std::abs(ref(i))) * (i == 0 ? 1.0 : m.amplitude[static_cast<size_t>(i - 1)].range / m.duration);
+                ASSERT_NEAR(fast(i), ref(i), kTolerance * scale)
+                    << "component " << i << " s = " << x(0) << " lambda = " << lambda << " m = " << gm;
+              }
+              ++checked;
+            }
+          }
+        }
+  EXPECT_GT(checked, 2000);
+  // A non-finite phase gives a non-finite right-hand side (the integrators' signal).
+  const RdmpModel m = LearnRdmp(demo, {});
+  RdmpSystem sys(m);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(4), xdot(4);
+  x(0) = std::nan("");
+  sys.Derivatives(0.0, x, xdot);
+  EXPECT_FALSE(xdot.tail(3).allFinite());
+}
+
 TEST(RdmpKernel, TemplatedRk4RolloutEqualsTheFixedStepIntegrator) {
   // The templated rollout (used for automatic differentiation) and the
   // FixedStepIntegrator over RdmpSystem run the same kernel with the same

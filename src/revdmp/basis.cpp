@@ -45,51 +45,64 @@ GaussianBasis GaussianBasis::FromCentres(const Eigen::VectorXd& centres) {
 // template NormalisedGaussianWeights in basis.hpp (which serves automatic
 // differentiation), with one difference: a kernel whose exponent exceeds the
 // smallest one by more than kNegligibleExponent contributes psi_i / max psi <
-// e^-70 < 2^-100 and is set to exactly 0 instead of being exponentiated
-// (most of them would underflow to 0 anyway: with neighbouring kernels
-// crossing at 1/2, only about 10 kernels around q are above the cut-off,
-// whatever N). That is 47 binary orders of magnitude below the round-off of
-// the sum (>= 1), so phi changes by < 1e-30 absolute; the exponentials and the
-// divisions are done only on the window [lo, hi] of kernels above it.
-// NaN / inf in q still give NaN (0 / 0), so integrators see a non-finite
-// right-hand side as before.
-// NormalisedGaussianWeights(const double*, ...) below is the non-template
-// overload of the template for T = double: once declared in basis.hpp it is
-// what the reversible DMP's kernel (rdmp_kernel.hpp) calls for execution.
+// e^-40 = 4.2e-18, less than 1/25 of the round-off of the sum (>= 1, so half
+// an ulp is 1.1e-16), and is not exponentiated (Phi_i = 0). With neighbouring
+// kernels crossing at 1/2 (e_i = 4 ln 2 k^2 at k spacings) that leaves about
+// 8 kernels around q, whatever N; the exponentials on the window are
+// vectorised (Eigen's packet exp). NaN / inf in q still give NaN, so
+// integrators see a non-finite right-hand side as before.
 namespace {
+constexpr double kNegligibleExponent = 40.0;
+}  // namespace
 
-constexpr double kNegligibleExponent = 70.0;
-
-/// Writes phi (size n) and returns the window [*lo, *hi] outside which phi
-/// is 0 (empty, *lo > *hi, for a non-finite q, when phi is NaN).
-void Weights(const double* c, const double* h, int n, double q, double* phi, int* lo, int* hi) {
-  // Exponents e_i = h_i (q - c_i)^2 and their minimum (vectorised by Eigen).
-  Eigen::Map<Eigen::ArrayXd> e(phi, n);
+double GaussianKernelWindow(const double* c, const double* h, int n, double q, double* psi, double* scratch, int* lo,
+                            int* hi) {
+  Eigen::Map<Eigen::ArrayXd> e(scratch, n);
   e = Eigen::Map<const Eigen::ArrayXd>(h, n) * (q - Eigen::Map<const Eigen::ArrayXd>(c, n)).square();
   const double emin = e.minCoeff();
   const double cut = emin + kNegligibleExponent;
-  // The window: from the first to the last kernel at or under the cut-off
-  // (for centres in order, every kernel inside it is; the test below keeps
-  // any order exact). A NaN (non-finite q) is never under it.
+  // From the first to the last kernel under the cut-off (for ordered centres
+  // every kernel between them is; the fix-up below keeps any order exact).
+  // A NaN (non-finite q) is never under it.
   int first = 0, last = n - 1;
-  while (first < n && !(phi[first] <= cut)) phi[first++] = 0.0;
-  if (first == n) {  // q not finite: NaN like the plain formula (0 / 0)
-    const double nan = std::numeric_limits<double>::quiet_NaN();
-    for (int i = 0; i < n; ++i) phi[i] = nan;
+  while (first < n && !(scratch[first] <= cut)) ++first;
+  if (first == n) {
     *lo = n;
     *hi = -1;
-    return;
+    return std::numeric_limits<double>::quiet_NaN();
   }
-  while (!(phi[last] <= cut)) phi[last--] = 0.0;
+  while (!(scratch[last] <= cut)) --last;
+  const int m = last - first + 1;
+  Eigen::Map<Eigen::ArrayXd> p(psi + first, m);
+  p = (emin - e.segment(first, m)).exp();  // packet exp; psi may alias the exponents
+  // Kernels inside the window but above the cut-off (only with unordered
+  // centres): exactly 0, as outside. psi_i = exp(emin - e_i) < e^-40 there.
+  constexpr double kFloor = 4.248354255291589e-18;  // e^-40 = exp(-kNegligibleExponent)
   double sum = 0.0;
-  for (int i = first; i <= last; ++i) {
-    const double p = phi[i] <= cut ? std::exp(emin - phi[i]) : 0.0;
-    phi[i] = p;
-    sum += p;
+  for (int i = 0; i < m; ++i) {
+    if (p(i) < kFloor) p(i) = 0.0;
+    sum += p(i);
   }
-  for (int i = first; i <= last; ++i) phi[i] /= sum;
   *lo = first;
   *hi = last;
+  return sum;
+}
+
+namespace {
+
+/// phi (size n, normalised, 0 outside the window) and the window. The
+/// exponents are computed in phi itself (psi == scratch is allowed: the
+/// window's exponentials are coefficient-wise).
+void Weights(const double* c, const double* h, int n, double q, double* phi, int* lo, int* hi) {
+  const double sum = GaussianKernelWindow(c, h, n, q, phi, phi, lo, hi);
+  if (*hi < *lo) {
+    for (int i = 0; i < n; ++i) phi[i] = std::numeric_limits<double>::quiet_NaN();
+    return;
+  }
+  for (int i = 0; i < *lo; ++i) phi[i] = 0.0;
+  for (int i = *hi + 1; i < n; ++i) phi[i] = 0.0;
+  const double inv = 1.0 / sum;
+  for (int i = *lo; i <= *hi; ++i) phi[i] *= inv;
 }
 
 }  // namespace

@@ -34,6 +34,21 @@ void NormalisedGaussianWeights(const T* c, const T* h, int N, const T& q, T* phi
   for (int i = 0; i < N; ++i) phi[i] /= sum;
 }
 
+/// Double fast path (basis.cpp) for execution and learning. Writes the
+/// unnormalised kernels psi_i = exp(e_min - e_i), e_i = h_i (q - c_i)^2, on the
+/// window [*lo, *hi] of kernels whose exponent is within kNegligibleExponent
+/// of the smallest (entries outside it are left untouched; they are < e^-40
+/// of the largest and below the round-off of the sum >= 1), and returns their
+/// sum: Phi_i = psi_i / sum. `scratch` (size n) receives the exponents (it
+/// may be psi itself; entries outside the window then hold exponents). A
+/// non-finite q returns NaN with an empty window (*lo > *hi).
+double GaussianKernelWindow(const double* c, const double* h, int n, double q, double* psi, double* scratch, int* lo,
+                            int* hi);
+
+/// The template above for T = double, through the fast path (the kernels
+/// outside the window set to 0). Overload resolution picks it for double.
+void NormalisedGaussianWeights(const double* c, const double* h, int N, const double& q, double* phi);
+
 class GaussianBasis {
  public:
   GaussianBasis() = default;

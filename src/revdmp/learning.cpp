@@ -50,8 +50,33 @@ SharedPhaseRegression::SharedPhaseRegression(const Eigen::MatrixXd& phi, const E
     return;
   }
   B_ = phase_factor.asDiagonal() * phi;
+  // The rows' non-zero windows; banded when they are narrow.
+  lo_.resize(static_cast<size_t>(K));
+  hi_.resize(static_cast<size_t>(K));
+  Eigen::Index widest = 0;
+  for (Eigen::Index k = 0; k < K; ++k) {
+    Eigen::Index a = 0, b = N - 1;
+    while (a < N && B_(k, a) == 0.0) ++a;
+    while (b > a && B_(k, b) == 0.0) --b;
+    if (a == N) b = a - 1;  // an all-zero row
+    lo_[static_cast<size_t>(k)] = static_cast<int>(a);
+    hi_[static_cast<size_t>(k)] = static_cast<int>(b);
+    widest = std::max(widest, b - a + 1);
+  }
   Eigen::MatrixXd G = Eigen::MatrixXd::Zero(N, N);
-  G.selfadjointView<Eigen::Lower>().rankUpdate(B_.transpose());
+  if (2 * widest <= N) {
+    for (Eigen::Index k = 0; k < K; ++k) {
+      const int a = lo_[static_cast<size_t>(k)], b = hi_[static_cast<size_t>(k)];
+      for (int c = a; c <= b; ++c) {
+        const double bc = B_(k, c);
+        for (int r = c; r <= b; ++r) G(r, c) += B_(k, r) * bc;  // lower triangle
+      }
+    }
+  } else {
+    lo_.clear();
+    hi_.clear();
+    G.selfadjointView<Eigen::Lower>().rankUpdate(B_.transpose());
+  }
   G = G.selfadjointView<Eigen::Lower>();
   const double mean_diag = G.trace() / static_cast<double>(N);
   if (!(mean_diag > 0.0)) {
@@ -82,7 +107,15 @@ Eigen::VectorXd SharedPhaseRegression::Fit(double amplitude, const Eigen::Vector
   } else if (zero_) {
     w.setZero();
   } else {
-    w = llt_.solve(B_.transpose() * target) / amplitude;
+    Eigen::VectorXd rhs;
+    if (lo_.empty()) {
+      rhs = B_.transpose() * target;
+    } else {
+      rhs = Eigen::VectorXd::Zero(N);
+      for (Eigen::Index k = 0; k < K; ++k)
+        for (int i = lo_[static_cast<size_t>(k)]; i <= hi_[static_cast<size_t>(k)]; ++i) rhs(i) += B_(k, i) * target(k);
+    }
+    w = llt_.solve(rhs) / amplitude;
   }
   if (!w.allFinite()) throw NumericalError(what + ": fitted weights are not finite");
   return w;

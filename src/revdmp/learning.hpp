@@ -91,6 +91,11 @@ class SharedPhaseRegression {
   Eigen::VectorXd lwr_den_;    // LWR: Phi' factor^2
   Eigen::LLT<Eigen::MatrixXd> llt_;
   bool zero_ = false;          // nothing excites the forcing term
+  // Least squares with a banded Phi (the basis' window: a row is 0 outside
+  // about 8 kernels): the first and last non-zero column of each row, used
+  // for the normal matrix and the right-hand sides instead of the dense
+  // products (K w^2 / 2 instead of K N^2 / 2). Empty: dense.
+  std::vector<int> lo_, hi_;
 };
 
 /// Default number of basis functions for a demonstration of `duration`

@@ -185,12 +185,12 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   Eigen::MatrixXd phi(K, N);
   Eigen::VectorXd gate(K);
   Eigen::VectorXd row(N);
+  const FastGating gating(o, -model.s_start);
   for (int k = 0; k < K; ++k) {
     const double s = model.s_start + o.alpha_z * (demo.t(k) - demo.t(0));
-    const double z = std::tanh(s);
-    double v, dv;
-    PhaseGating(o, s, -model.s_start, &v, &dv);
-    gate(k) = v;
+    double z, w;
+    PhaseOfState(s, &z, &w);
+    gate(k) = gating.Value(s, z, w);
     model.basis.Evaluate(z, row);
     phi.row(k) = row.transpose();
   }
@@ -246,13 +246,21 @@ RdmpSystem::RdmpSystem(const RdmpModel& model) : model_(model), dofs_(model.dofs
     goal_(j) = model.amplitude[static_cast<size_t>(j)].g;
   }
   maps_.resize(static_cast<size_t>(dofs_));
+  fast_.resize(static_cast<size_t>(dofs_));
+  gating_ = FastGating(model.options, -model.s_start);
   UpdateMaps();
 }
 
 void RdmpSystem::UpdateMaps() {
+  const RdmpOptions& o = model_.options;
   for (int j = 0; j < dofs_; ++j) {
-    maps_[static_cast<size_t>(j)] =
-        MakeDofMap(model_.amplitude[static_cast<size_t>(j)], start_(j), goal_(j), model_.options.amplitude.min_scale);
+    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
+    const DofMap m = MakeDofMap(a, start_(j), goal_(j), o.amplitude.min_scale);
+    maps_[static_cast<size_t>(j)] = m;
+    FastDof& f = fast_[static_cast<size_t>(j)];
+    f.inv_S = 1.0 / m.S;
+    f.kappa_alpha = o.alpha_y * Kappa(o.lde_form, a.amplitude, m.S);
+    f.amplitude = a.amplitude;
   }
 }
 
@@ -297,8 +305,84 @@ double RdmpSystem::DemoFrame(int j, const ConstVecRef& x) const {
   return model_.amplitude[static_cast<size_t>(j)].y0 + (x(1 + j) - m.y0 - m.delta * sigma) / m.S;
 }
 
+FastGating::FastGating(const RdmpOptions& o, double s_end)
+    : asymptotic_(o.gating_support == GatingSupport::kAsymptotic),
+      s_end_(s_end),
+      z_end_(std::tanh(s_end)),
+      inv_z_end_sq_(1.0 / (std::tanh(s_end) * std::tanh(s_end))),
+      m_(o.gating_m),
+      inv_2m_(1.0 / (2.0 * o.gating_m)),
+      integer_m_(o.gating_m >= 1.0 && o.gating_m <= 16.0 && o.gating_m == std::round(o.gating_m)
+                     ? static_cast<int>(o.gating_m)
+                     : 0) {}
+
+double FastGating::Value(double s, double z, double w) const {
+  double wz;
+  if (asymptotic_) {
+    wz = w;
+  } else if (std::abs(s) < s_end_) {
+    const double az = std::abs(z);
+    wz = (z_end_ - az) * (z_end_ + az) * inv_z_end_sq_;
+  } else {
+    return 0.0;
+  }
+  if (!(wz > 0.0)) return 0.0;
+  const double wc = wz > 1.0 ? 1.0 : wz;
+  double q;
+  if (integer_m_ > 0) {
+    const double u = 1.0 - wc;
+    double sum = 1.0;
+    for (int k = 1; k < integer_m_; ++k) sum = 1.0 + u * sum;
+    q = wc * sum;
+  } else {
+    q = -std::expm1(m_ * std::log1p(-wc));
+  }
+  return std::pow(q, inv_2m_);
+}
+
+// The double fast path of rdmp_kernel::Derivatives (the same equations; the
+// template serves automatic differentiation and is the reference it is tested
+// against, test_rdmp.cpp). Per call: one expm1 for the phase (z = tanh s and
+// 1 - z^2 = 1 / cosh^2 s from e = exp(-2|s|), without cancellation), the
+// gating (20) from w_z = 1 - (z / z_end)^2 with (1 - w)^m expanded for an
+// integer m (1 - (1 - w)^m = w sum_k (1 - w)^k: no cancellation, no log) and
+// one pow, the kernels of the window only (basis.hpp), and the weights
+// applied on the window before normalising (D divisions instead of N).
 void RdmpSystem::Derivatives(double /*t*/, const ConstVecRef& x, VecRef xdot) {
-  rdmp_kernel::Derivatives(model_, maps_.data(), lambda_, params_, x.data(), xdot.data(), phi_.data());
+  const RdmpOptions& o = model_.options;
+  const double s = x(0);
+  double z, w;
+  PhaseOfState(s, &z, &w);
+  const double v = gating_.Value(s, z, w);
+  const int N = model_.basis.size();
+  int lo, hi;
+  double* psi = phi_.data();
+  const double sum = GaussianKernelWindow(model_.basis.centres().data(), model_.basis.widths().data(), N, z, psi, psi,
+                                          &lo, &hi);
+  const bool fwd = lambda_ >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
+  const double* W = (fwd ? model_.w_fwd : model_.w_rev).data();
+  const int D = dofs_;
+  double* f = f_.data();
+  for (int j = 0; j < D; ++j) f[j] = 0.0;
+  for (int i = lo; i <= hi; ++i) {
+    const double p = psi[i];
+    const double* Wi = W + D * i;
+    for (int j = 0; j < D; ++j) f[j] += Wi[j] * p;
+  }
+  const double cl = o.speed_scales_forcing ? lambda_ : 1.0;
+  const double gate = cl * v / sum;  // NaN for a non-finite phase (empty window)
+  const double sigma = 0.5 * (1.0 + z);
+  const double offset_rate = lambda_ * o.alpha_z * 0.5 * w;
+  xdot(0) = lambda_ * o.alpha_z;
+  for (int j = 0; j < D; ++j) {
+    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
+    const DofMap& m = maps_[static_cast<size_t>(j)];
+    const FastDof& fd = fast_[static_cast<size_t>(j)];
+    const double ybar = a.y0 + (x(1 + j) - m.y0 - m.delta * sigma) * fd.inv_S;
+    const double L = fd.kappa_alpha * (a.g - ybar) * (ybar - a.y0);
+    const double F = lambda_ * Flip(o.stabilisation, lambda_, ybar, a.y0, a.g, a.amplitude) * L;
+    xdot(1 + j) = m.S * (F + f[j] * gate * fd.amplitude) + m.delta * offset_rate;
+  }
 }
 
 void RdmpSystem::Jacobian(double /*t*/, const ConstVecRef& x, MatRef J) {

@@ -152,6 +152,35 @@ struct RdmpModel {
 /// supplied). Throws InputError / NumericalError with a clear message.
 RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options);
 
+/// The phase of state s: z = tanh s and w = 1 - z^2 = 1 / cosh^2 s, from one
+/// expm1 (e = exp(-2|s|): z = (1 - e) / (1 + e), w = 4 e / (1 + e)^2, no
+/// cancellation anywhere).
+inline void PhaseOfState(double s, double* z, double* w) {
+  const double em = std::expm1(-2.0 * std::abs(s));  // e - 1
+  const double den = 2.0 + em;                        // 1 + e
+  *z = s < 0.0 ? em / den : -em / den;
+  *w = 4.0 * (1.0 + em) / (den * den);
+}
+
+/// The gating (20) for the options' support, for double (execution and
+/// learning; rdmp_kernel::PhaseGatingValue is the template it equals to
+/// round-off, tested): w_z = 1 - (z / z_end)^2 for the phase-end support (w
+/// for the asymptotic one), 1 - (1 - w_z)^m = w_z sum_k (1 - w_z)^k for an
+/// integer m (no cancellation, no logarithm), then one pow.
+class FastGating {
+ public:
+  FastGating() = default;
+  /// s_end: the phase state at T (= -RdmpModel::s_start).
+  FastGating(const RdmpOptions& o, double s_end);
+  /// v at phase state s, with z and w from PhaseOfState(s).
+  double Value(double s, double z, double w) const;
+
+ private:
+  bool asymptotic_ = false;
+  double s_end_ = 1.0, z_end_ = 1.0, inv_z_end_sq_ = 1.0, m_ = 1.0, inv_2m_ = 0.5;
+  int integer_m_ = 0;  // m if it is an integer in [1, 16], else 0
+};
+
 /// Executes an RdmpModel. Holds the execution inputs and all scratch; one per
 /// thread. Derivatives(), Jacobian(), Roots() and the setters never allocate.
 class RdmpSystem final : public MovementSystem {
@@ -195,6 +224,13 @@ class RdmpSystem final : public MovementSystem {
   std::vector<DofMap> maps_;
   VectorXd phi_, dphi_, f_, df_;  // scratch
   rdmp_kernel::Params<double> params_;  // views of the model's own values
+  // Constants of the double fast path of Derivatives() (rdmp.cpp), from the
+  // model (phase, gating) and from the maps (per DOF; UpdateMaps()).
+  struct FastDof {
+    double inv_S = 1.0, kappa_alpha = 0.0, amplitude = 1.0;
+  };
+  std::vector<FastDof> fast_;
+  FastGating gating_;
 };
 
 /// Gating v(z) = (1 - |z|^(2m))^(1/(2m)) computed from w = 1 - z^2 without
