@@ -49,15 +49,18 @@ SharedPhaseRegression::SharedPhaseRegression(const Eigen::MatrixXd& phi, const E
     lwr_den_ = phi.transpose() * phase_factor.cwiseAbs2();
     return;
   }
-  B_ = phase_factor.asDiagonal() * phi;
+  // Least squares works on Bt = (diag(phase_factor) Phi)' (N x K): one
+  // sample's row is a contiguous column.
+  B_ = (phase_factor.asDiagonal() * phi).transpose();
   // The rows' non-zero windows; banded when they are narrow.
   lo_.resize(static_cast<size_t>(K));
   hi_.resize(static_cast<size_t>(K));
   Eigen::Index widest = 0;
   for (Eigen::Index k = 0; k < K; ++k) {
+    const double* row = B_.col(k).data();
     Eigen::Index a = 0, b = N - 1;
-    while (a < N && B_(k, a) == 0.0) ++a;
-    while (b > a && B_(k, b) == 0.0) --b;
+    while (a < N && row[a] == 0.0) ++a;
+    while (b > a && row[b] == 0.0) --b;
     if (a == N) b = a - 1;  // an all-zero row
     lo_[static_cast<size_t>(k)] = static_cast<int>(a);
     hi_[static_cast<size_t>(k)] = static_cast<int>(b);
@@ -66,16 +69,18 @@ SharedPhaseRegression::SharedPhaseRegression(const Eigen::MatrixXd& phi, const E
   Eigen::MatrixXd G = Eigen::MatrixXd::Zero(N, N);
   if (2 * widest <= N) {
     for (Eigen::Index k = 0; k < K; ++k) {
+      const double* row = B_.col(k).data();
       const int a = lo_[static_cast<size_t>(k)], b = hi_[static_cast<size_t>(k)];
       for (int c = a; c <= b; ++c) {
-        const double bc = B_(k, c);
-        for (int r = c; r <= b; ++r) G(r, c) += B_(k, r) * bc;  // lower triangle
+        const double bc = row[c];
+        double* Gc = G.col(c).data();
+        for (int r = c; r <= b; ++r) Gc[r] += row[r] * bc;  // lower triangle
       }
     }
   } else {
     lo_.clear();
     hi_.clear();
-    G.selfadjointView<Eigen::Lower>().rankUpdate(B_.transpose());
+    G.selfadjointView<Eigen::Lower>().rankUpdate(B_);
   }
   G = G.selfadjointView<Eigen::Lower>();
   const double mean_diag = G.trace() / static_cast<double>(N);
@@ -92,7 +97,8 @@ SharedPhaseRegression::SharedPhaseRegression(const Eigen::MatrixXd& phi, const E
 }
 
 Eigen::VectorXd SharedPhaseRegression::Fit(double amplitude, const Eigen::VectorXd& target, const std::string& what) const {
-  const Eigen::Index K = B_.rows(), N = B_.cols();
+  const bool lwr = options_.method == RegressionMethod::kLwr;
+  const Eigen::Index K = lwr ? B_.rows() : B_.cols(), N = lwr ? B_.cols() : B_.rows();
   if (target.size() != K)
     throw std::invalid_argument("SharedPhaseRegression::Fit: expected " + std::to_string(K) + " targets, got " +
                                 std::to_string(target.size()));
@@ -109,11 +115,14 @@ Eigen::VectorXd SharedPhaseRegression::Fit(double amplitude, const Eigen::Vector
   } else {
     Eigen::VectorXd rhs;
     if (lo_.empty()) {
-      rhs = B_.transpose() * target;
+      rhs = B_ * target;
     } else {
       rhs = Eigen::VectorXd::Zero(N);
-      for (Eigen::Index k = 0; k < K; ++k)
-        for (int i = lo_[static_cast<size_t>(k)]; i <= hi_[static_cast<size_t>(k)]; ++i) rhs(i) += B_(k, i) * target(k);
+      for (Eigen::Index k = 0; k < K; ++k) {
+        const double* row = B_.col(k).data();
+        const double tk = target(k);
+        for (int i = lo_[static_cast<size_t>(k)]; i <= hi_[static_cast<size_t>(k)]; ++i) rhs(i) += row[i] * tk;
+      }
     }
     w = llt_.solve(rhs) / amplitude;
   }

@@ -86,7 +86,7 @@ class SharedPhaseRegression {
 
  private:
   RegressionOptions options_;
-  Eigen::MatrixXd B_;          // diag(phase_factor) Phi (least squares), or Phi (LWR)
+  Eigen::MatrixXd B_;          // (diag(phase_factor) Phi)' (least squares, N x K), or Phi (LWR, K x N)
   Eigen::VectorXd factor_;     // phase factors
   Eigen::VectorXd lwr_den_;    // LWR: Phi' factor^2
   Eigen::LLT<Eigen::MatrixXd> llt_;
