@@ -193,11 +193,24 @@ int Screen(GainProblem& p, const Eigen::VectorXd& u, double screen) {
   return static_cast<int>(p.selection().size() - before);
 }
 
+// Index of the time scale among the free gains, -1 if it is not free.
+int TimeScaleIndex(const GainProblem& p) {
+  const auto& f = p.free();
+  const auto it = std::find(f.begin(), f.end(), Gain::kTimeScale);
+  return it == f.end() ? -1 : static_cast<int>(it - f.begin());
+}
+
 Attempt SolveVerified(GainProblem& p, const TuneOptions& o, Eigen::VectorXd u0, double dt, TuneSummary* s) {
   Attempt a;
   if (o.screen > 0.0) p.SelectConstraints({});
   Screen(p, u0, o.screen);
   int rescreens = 0;
+  // A refinement re-solve starts from a point feasible for the tightened
+  // program (see below); if the optimiser then returns a point that is not
+  // (SLSQP can stop at once with many nearly parallel active constraints),
+  // that start is kept.
+  bool start_feasible = false;
+  const int lambda_index = TimeScaleIndex(p);
   for (int r = 0;; ++r) {
     SolverRunSummary run = RunSolver(p, o, u0);
     s->iterations += run.iterations;
@@ -208,6 +221,7 @@ Attempt SolveVerified(GainProblem& p, const TuneOptions& o, Eigen::VectorXd u0, 
     a.u = run.u.size() == p.num_variables() ? run.u : u0;
     double selected_ratio = 0.0;
     try {
+      if (start_feasible && p.Evaluate(a.u, false).max_ratio > p.limit()) a.u = u0;
       const tuning::Evaluation& e = p.Evaluate(a.u, false);
       a.evaluated = true;
       a.program_ratio = e.max_ratio;
@@ -243,6 +257,19 @@ Attempt SolveVerified(GainProblem& p, const TuneOptions& o, Eigen::VectorXd u0, 
     p.SetMargin(std::min(0.49, 1.0 - bound));
     ++s->refinements;
     u0 = a.u;
+    start_feasible = false;
+    if (lambda_index >= 0) {
+      // Exact time scaling (option B): every velocity constraint scales with
+      // lambda, every acceleration constraint with lambda^2, so slowing by
+      // p.limit() / program_ratio makes the start feasible for the tightened
+      // program; the optimiser then only has to improve on it.
+      const double factor = p.limit() / std::max(a.program_ratio, 1e-12) * (1.0 - 1e-9);
+      const double ul = u0(lambda_index) + std::log(std::min(1.0, factor));
+      if (ul >= p.lower()(lambda_index)) {
+        u0(lambda_index) = ul;
+        start_feasible = true;
+      }
+    }
   }
 }
 
