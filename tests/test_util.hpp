@@ -2,7 +2,10 @@
 #pragma once
 
 #include <gtest/gtest.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
 
+#include <cstdio>
 #include <cstdlib>
 #include <string>
 
@@ -18,6 +21,32 @@ inline std::string DataDir() {
 /// Path of a file below the project's source tree.
 inline std::string SourcePath(const std::string& rel) {
   return std::string(REVDMP_SOURCE_DIR) + "/" + rel;
+}
+
+/// Exit status and output (stdout and stderr together) of the command line.
+struct CliResult {
+  int code = -1;
+  std::string out;
+};
+
+/// Runs the project's `revdmp` binary with `args` (shell syntax) as a child
+/// process.
+inline CliResult RunCli(const std::string& args) {
+  const std::string cmd = std::string(REVDMP_CLI_PATH) + " " + args + " 2>&1";
+  CliResult r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+inline bool Exists(const std::string& path) {
+  struct stat st {};
+  return stat(path.c_str(), &st) == 0;
 }
 
 }  // namespace revdmp::testing

@@ -1,0 +1,391 @@
+// Gain tuning under velocity limits (`revdmp tune`, solvers/ipopt/gain_problem.hpp):
+// the program's derivatives against Ipopt's derivative checker and central
+// differences; a feasible case checked on a dense rollout of the stored model
+// forwards and backwards; an infeasible case reported with a time scale and no
+// model; bounds; a limit for the wrong number of DOFs; NLopt's algorithms on
+// the same problem. Real data: the first LASA "Angle" demonstration, every 5th
+// sample (200 samples), so that every solve takes about a second.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "app/prepare.hpp"
+#include "app/tune_cli.hpp"
+#include "io/model_json.hpp"
+#include "ipopt/gain_problem.hpp"
+#include "ipopt/ipopt_gain_solver.hpp"
+#include "nlopt/nlopt_gain_solver.hpp"
+#include "revdmp/error.hpp"
+#include "test_util.hpp"
+
+namespace revdmp {
+namespace {
+
+using tuning::Gain;
+
+// The requirement: the limit holds to 1e-6 (relative) at every output
+// sample of a dense rollout.
+constexpr double kLimitTolerance = 1e-6;
+// Output spacing of the tests' own dense checks [s]: half the driver's default
+// (1 ms), so the samples checked here are not the ones the driver checked.
+constexpr double kDenseDt = 5e-4;
+
+// LASA Angle #0, every `stride`-th sample (and the last); the supplied
+// velocities are dropped (finite differences of the kept samples are used).
+Demonstration Subsampled(const std::string& file, int stride) {
+  std::vector<std::string> notes;
+  PrepareOptions prep;
+  prep.load.rate_hz = 100.0;  // robot3d Cshape files only
+  prep.glitches = GlitchPolicy::kRepair;
+  const Demonstration full = PrepareDemonstration(testing::DataDir() + "/" + file, prep, &notes);
+  std::vector<int> keep;
+  for (int k = 0; k < full.samples(); k += stride) keep.push_back(k);
+  if (keep.back() != full.samples() - 1) keep.push_back(full.samples() - 1);
+  Demonstration d;
+  d.dof_names = full.dof_names;
+  d.source = full.source + " (every " + std::to_string(stride) + "th sample)";
+  d.t.resize(static_cast<Eigen::Index>(keep.size()));
+  d.y.resize(static_cast<Eigen::Index>(keep.size()), full.dofs());
+  for (size_t i = 0; i < keep.size(); ++i) {
+    d.t(static_cast<Eigen::Index>(i)) = full.t(keep[i]);
+    d.y.row(static_cast<Eigen::Index>(i)) = full.y.row(keep[i]);
+  }
+  return d;
+}
+
+Demonstration Angle() { return Subsampled("lasa/Angle.mat", 5); }
+
+// Peak speed per DOF of the default-gain model (dense CVODE rollout, forward
+// and reverse).
+Eigen::VectorXd DefaultPeakSpeed(const Demonstration& demo, const RdmpOptions& base = {}) {
+  tuning::GainProblemOptions o;
+  o.v_max = Eigen::VectorXd::Ones(demo.dofs());
+  return CheckLimits(LearnRdmp(demo, base), o, kDenseDt).peak_speed;
+}
+
+TuneOptions Options(const Eigen::VectorXd& v_max, const std::string& free, TuneSolver solver = TuneSolver::kIpopt) {
+  TuneOptions o;
+  o.problem.v_max = v_max;
+  o.problem.free = tuning::ParseGainList(free);
+  o.solver = solver;
+  return o;
+}
+
+// The model as a user gets it: written to a file and read back.
+RdmpModel RoundTrip(const RdmpModel& m) {
+  char tmpl[] = "/tmp/revdmp_tune_XXXXXX";
+  const std::string dir = mkdtemp(tmpl);
+  const std::string path = dir + "/m.json";
+  Primitive p;
+  p.model = m;
+  SaveModel(path, p);
+  const Primitive back = LoadModel(path);
+  std::remove(path.c_str());
+  rmdir(dir.c_str());
+  return std::get<RdmpModel>(back.model);
+}
+
+// ---------------------------------------------------------------------------
+// Derivatives
+
+// Ipopt's own first-order derivative checker at the starting point (pushed
+// into the interior by Ipopt), on a program whose every component is exact
+// forward-mode AD: asymptotic gating support, all five gains free.
+TEST(TuneProblem, IpoptDerivativeCheckerFindsNoErrorExactAd) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  RdmpOptions base;
+  base.gating_support = GatingSupport::kAsymptotic;
+  tuning::GainProblemOptions o;
+  o.v_max = 0.9 * DefaultPeakSpeed(demo, base);
+  o.free = tuning::ParseGainList("alpha_z,m,alpha_y,epsilon,lambda");
+  o.reverse_weight = 0.5;
+  // No acceleration limit or smoothness term here: the program computes
+  // accelerations by a difference along the flow (step 1e-4 of the RK4 step),
+  // whose rounding noise (~1e-9) is visible to the checker's 1e-7 perturbation;
+  // they are checked with a larger step below.
+  tuning::GainProblem p(demo, base, o);
+  tuning::IpoptGainOptions io;
+  io.derivative_test = true;
+  io.max_iterations = 1;
+  const tuning::SolverRunSummary s = tuning::SolveWithIpopt(p, io, p.InitialPoint());
+  EXPECT_EQ(s.derivative_test_errors, 0) << s.derivative_test_report.substr(0, 4000);
+  EXPECT_NE(s.derivative_test_report.find("No errors detected by derivative checker"), std::string::npos);
+}
+
+// With the default phase-end support the alpha_z component is a central
+// difference of the program (see gain_problem.hpp); Ipopt's checker still
+// agrees with its tolerance on a relative perturbation of 1e-5.
+TEST(TuneProblem, IpoptDerivativeCheckerFindsNoErrorPhaseEnd) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  tuning::GainProblemOptions o;
+  o.v_max = 0.9 * DefaultPeakSpeed(demo);
+  o.free = tuning::ParseGainList("alpha_z,m,alpha_y,lambda");
+  tuning::GainProblem p(demo, {}, o);
+  tuning::IpoptGainOptions io;
+  io.derivative_test = true;
+  io.derivative_test_perturbation = 1e-5;
+  io.max_iterations = 1;
+  const tuning::SolverRunSummary s = tuning::SolveWithIpopt(p, io, p.InitialPoint());
+  EXPECT_EQ(s.derivative_test_errors, 0) << s.derivative_test_report.substr(0, 4000);
+}
+
+// Our own check at an interior point away from the base gains: the gradient
+// and every Jacobian entry against central differences (step 1e-4 in u; the
+// truncation error is O(h^2) ~ 1e-8 times the third derivative).
+TEST(TuneProblem, GradientAndJacobianMatchCentralDifferences) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  struct Case {
+    GatingSupport support;
+    bool acceleration;  // acceleration limits and the smoothness term
+  };
+  for (const Case& cs : {Case{GatingSupport::kAsymptotic, false}, Case{GatingSupport::kPhaseEnd, false},
+                         Case{GatingSupport::kPhaseEnd, true}}) {
+    const GatingSupport support = cs.support;
+    RdmpOptions base;
+    base.gating_support = support;
+    tuning::GainProblemOptions o;
+    o.v_max = 0.8 * DefaultPeakSpeed(demo, base);
+    o.free = tuning::ParseGainList("alpha_z,m,alpha_y,lambda");
+    o.reverse_weight = 0.3;
+    if (cs.acceleration) {
+      o.a_max = Eigen::VectorXd::Constant(demo.dofs(), 500.0);
+      o.smoothness_weight = 1e-3;
+    }
+    tuning::GainProblem p(demo, base, o);
+    Eigen::VectorXd u(4);
+    u << 0.1, -0.2, 0.3, -0.1;
+    const tuning::Evaluation e = p.Evaluate(u, true);
+    ASSERT_EQ(e.jacobian.rows(), p.num_all_constraints());
+    const double h = 1e-4;
+    for (int q = 0; q < 4; ++q) {
+      Eigen::VectorXd up = u, um = u;
+      up(q) += h;
+      um(q) -= h;
+      const tuning::Evaluation ep = p.Evaluate(up, false);
+      const tuning::Evaluation em = p.Evaluate(um, false);
+      const double g_fd = (ep.objective - em.objective) / (2 * h);
+      // With accelerations the rounding noise of their flow difference (~1e-9)
+      // divided by h dominates: 1e-4 instead of 1e-5.
+      const double tol = cs.acceleration ? 1e-4 : 1e-5;
+      EXPECT_NEAR(e.gradient(q), g_fd, tol * std::abs(g_fd) + 1e-9) << "objective, variable " << q;
+      const Eigen::VectorXd j_fd = (ep.constraints - em.constraints) / (2 * h);
+      Eigen::Index worst = 0;
+      // Relative to max(1, |entry|): velocity constraints are O(1) with O(1)
+      // derivatives, acceleration ones reach derivatives of O(100).
+      const Eigen::ArrayXd scale = e.jacobian.col(q).cwiseAbs().array().max(1.0);
+      const double err = ((j_fd - e.jacobian.col(q)).cwiseAbs().array() / scale).maxCoeff(&worst);
+      EXPECT_LT(err, tol) << "constraint " << worst << ", variable " << q << ": AD " << e.jacobian(worst, q)
+                           << ", central difference " << j_fd(worst) << " (support " << ToString(support) << ")";
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------
+// Feasible, infeasible, bounds
+
+// The default gains exceed 90 % of their own peak speed by construction; with
+// the time scale free the tuned model satisfies the limit at every output
+// sample of a dense rollout of the stored model, forwards and backwards, and
+// sits on the limit (were it strictly inside, a larger time scale would lower
+// the objective: the optimum is not reached).
+TEST(TuneGains, FeasibleLimitHoldsOnDenseRolloutForwardsAndBackwards) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  const Eigen::VectorXd peak = DefaultPeakSpeed(demo);
+  const TuneOptions o = Options(0.9 * peak, "alpha_z,m,alpha_y,lambda");
+  RdmpModel tuned;
+  const TuneSummary s = TuneGains(demo, {}, o, &tuned);
+  ASSERT_EQ(s.status, TuneStatus::kFeasible) << s.FullReport();
+  EXPECT_GT(s.initial_check.velocity_ratio, 1.1) << "the default gains must exceed the limit";
+
+  const RdmpModel m = RoundTrip(tuned);
+  tuning::GainProblemOptions check = o.problem;
+  check.reverse = true;
+  const LimitCheck c = CheckLimits(m, check, kDenseDt);
+  EXPECT_LE(c.velocity_ratio, 1.0 + kLimitTolerance) << c.where;
+  EXPECT_GT(c.velocity_ratio, 0.99) << "the limit is not active at the optimum: " << c.where;
+  // Forward and reverse, each over T (1 + tail) / lambda at 0.5 ms.
+  EXPECT_GE(c.samples, static_cast<long>(2 * 1.25 * m.duration / kDenseDt));
+
+  // Reproduction: the time scale is the one the limit forces (the base
+  // model's peak over the limit, 0.9, up to what the gains gain), and the
+  // re-timed rollout reproduces the demonstration as the default gains do.
+  const double lambda = s.final_gains[Gain::kTimeScale];
+  EXPECT_GE(lambda, 0.9 * (1 - 1e-3));
+  EXPECT_LT(lambda, 1.0);
+  EXPECT_NEAR(m.duration, demo.duration() / lambda, 1e-9 * m.duration);
+  EXPECT_LT(s.final_cvode_rmse_pct, 0.2);
+  EXPECT_LE(s.final_rmse_pct, s.initial_rmse_pct * 1.05);
+}
+
+// 50 % of the default peak speed at the demonstrated timing: the weights are
+// refitted to the demonstration, so no gain setting slows it by a factor two.
+// Reported as infeasible with the time scale that makes it feasible (and the
+// slowed model is checked densely); no model is returned.
+TEST(TuneGains, InfeasibleReportsTimeScaleAndReturnsNoModel) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  const Eigen::VectorXd peak = DefaultPeakSpeed(demo);
+  TuneOptions o = Options(0.5 * peak, "alpha_z,m,alpha_y");
+  o.ipopt.max_iterations = 60;
+  RdmpModel tuned;
+  tuned.duration = -1.0;  // a marker: must stay untouched
+  const TuneSummary s = TuneGains(demo, {}, o, &tuned);
+  EXPECT_EQ(s.status, TuneStatus::kInfeasible) << s.FullReport();
+  EXPECT_EQ(tuned.duration, -1.0);
+  EXPECT_GT(s.best_ratio_demonstrated_timing, 1.0);
+  EXPECT_GT(s.suggested_time_scale, 0.0);
+  EXPECT_LT(s.suggested_time_scale, 0.55);
+  ASSERT_EQ(s.smallest_feasible_vmax.size(), demo.dofs());
+  for (int j = 0; j < demo.dofs(); ++j) EXPECT_GT(s.smallest_feasible_vmax(j), o.problem.v_max(j));
+  // The slowed model the suggestion rests on satisfies the limit densely.
+  EXPECT_LE(s.final_check.velocity_ratio, 1.0 + kLimitTolerance);
+  EXPECT_NE(s.message.find("infeasible at the demonstrated timing"), std::string::npos) << s.message;
+}
+
+TEST(TuneGains, BoundsAreRespectedByEverySolver) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  const Eigen::VectorXd peak = DefaultPeakSpeed(demo);
+  for (TuneSolver solver :
+       {TuneSolver::kIpopt, TuneSolver::kNloptSlsqp, TuneSolver::kNloptMma, TuneSolver::kNloptCobyla}) {
+    TuneOptions o = Options(0.9 * peak, "alpha_z,m,alpha_y,lambda", solver);
+    // Narrow bounds, some of which the unconstrained optimum lies outside.
+    auto& b = o.problem.bounds;
+    b[static_cast<size_t>(Gain::kAlphaZ)] = {2.0, 2.5};
+    b[static_cast<size_t>(Gain::kGatingM)] = {2.5, 3.5};
+    b[static_cast<size_t>(Gain::kAlphaY)] = {1.0, 2.0};
+    b[static_cast<size_t>(Gain::kTimeScale)] = {0.5, 0.95};
+    RdmpModel tuned;
+    const TuneSummary s = TuneGains(demo, {}, o, &tuned);
+    ASSERT_EQ(s.status, TuneStatus::kFeasible) << ToString(solver) << "\n" << s.FullReport();
+    for (Gain g : o.problem.free) {
+      const auto& bound = b[static_cast<size_t>(g)];
+      const double v = s.final_gains[g];
+      EXPECT_GE(v, bound.lower * (1 - 1e-12)) << ToString(solver) << " " << tuning::ToString(g);
+      EXPECT_LE(v, bound.upper * (1 + 1e-12)) << ToString(solver) << " " << tuning::ToString(g);
+    }
+    EXPECT_NEAR(tuned.options.gating_m, s.final_gains[Gain::kGatingM], 1e-12);
+  }
+}
+
+TEST(TuneGains, LimitForTheWrongNumberOfDofsIsRejected) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  TuneOptions o = Options(Eigen::Vector3d(1.0, 1.0, 1.0), "alpha_z,m");
+  try {
+    TuneGains(demo, {}, o, nullptr);
+    FAIL() << "a 3-value limit for a 2-DOF demonstration was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("has 3 values; the demonstration has 2 DOFs (x, y)"), std::string::npos)
+        << e.what();
+  }
+  o.problem.v_max = Eigen::Vector2d(1.0, 1.0);
+  o.problem.a_max = Eigen::VectorXd::Ones(1);
+  EXPECT_THROW(TuneGains(demo, {}, o, nullptr), InputError);
+}
+
+// NLopt's algorithms on the identical problem: each returns a model that
+// satisfies the limit densely, and its objective is close to Ipopt's (they
+// solve the same program; the derivative-free COBYLA is allowed more).
+TEST(TuneGains, NloptAlgorithmsOnTheSameProblem) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  const Eigen::VectorXd peak = DefaultPeakSpeed(demo);
+  const TuneSummary ipopt = TuneGains(demo, {}, Options(0.9 * peak, "alpha_z,m,alpha_y,lambda"), nullptr);
+  ASSERT_EQ(ipopt.status, TuneStatus::kFeasible) << ipopt.FullReport();
+  for (TuneSolver solver : {TuneSolver::kNloptSlsqp, TuneSolver::kNloptMma, TuneSolver::kNloptCobyla}) {
+    RdmpModel tuned;
+    const TuneOptions o = Options(0.9 * peak, "alpha_z,m,alpha_y,lambda", solver);
+    const TuneSummary s = TuneGains(demo, {}, o, &tuned);
+    ASSERT_EQ(s.status, TuneStatus::kFeasible) << ToString(solver) << "\n" << s.FullReport();
+    EXPECT_EQ(s.solver, ToString(solver));
+    EXPECT_GT(s.function_evaluations, 0);
+    const LimitCheck c = CheckLimits(RoundTrip(tuned), o.problem, kDenseDt);
+    EXPECT_LE(c.velocity_ratio, 1.0 + kLimitTolerance) << ToString(solver) << " " << c.where;
+    const double slack = solver == TuneSolver::kNloptCobyla ? 0.05 : 0.01;
+    EXPECT_LE(s.final_objective, ipopt.final_objective * (1 + slack) + 1e-6)
+        << ToString(solver) << " objective " << s.final_objective << " vs Ipopt " << ipopt.final_objective;
+  }
+}
+
+// ---------------------------------------------------------------------------
+// Command line
+
+using testing::CliResult;
+using testing::Exists;
+using testing::RunCli;
+
+class TuneCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    char tmpl[] = "/tmp/revdmp_tunecli_XXXXXX";
+    dir_ = mkdtemp(tmpl);
+    // A minimum-jerk reach in two joints over 1.99 s (peak speeds 0.47 and
+    // about 0.5 rad/s), 200 samples.
+    std::ofstream f(Path("demo.csv"));
+    f << "t,shoulder,elbow\n";
+    for (int k = 0; k < 200; ++k) {
+      const double t = 0.01 * k, u = t / 1.99;
+      const double s = u * u * u * (10 - 15 * u + 6 * u * u);
+      f << t << "," << 0.2 + 0.5 * s << "," << -0.3 - 0.4 * s + 0.1 * std::sin(M_PI * s) << "\n";
+    }
+  }
+  void TearDown() override { std::system(("rm -rf " + dir_).c_str()); }
+  std::string Path(const std::string& name) const { return dir_ + "/" + name; }
+  std::string dir_;
+};
+
+TEST_F(TuneCli, WrongNumberOfLimitsIsRejectedWithoutOutput) {
+  const std::string out = Path("m.json");
+  // Bad input: exit status 2, a message naming the problem, no model file.
+  const std::pair<const char*, const char*> cases[] = {
+      {"--vmax 1,1,1", "--vmax has 3 values"},
+      {"--vmax 1,1,1", "2 DOFs"},
+      {"--vmax 1,1 --amax 3", "acceleration limit (--amax) has 1 values"},
+      {"--vmax 1,-1", "v_max[1] = -1"},
+      {"--vmax 1,1 --free alpha_z,speed", "unknown gain 'speed'"},
+  };
+  for (const auto& [flags, needle] : cases) {
+    const CliResult r = RunCli("tune " + Path("demo.csv") + " -o " + out + " " + flags);
+    EXPECT_EQ(r.code, 2) << flags << "\n" << r.out;
+    EXPECT_NE(r.out.find(needle), std::string::npos) << flags << ": message lacks '" << needle << "'\n" << r.out;
+    EXPECT_FALSE(Exists(out)) << flags;
+  }
+}
+
+TEST_F(TuneCli, InfeasibleExitsWithStatusFiveAndWritesNoModel) {
+  const std::string out = Path("m.json"), summary = Path("s.json");
+  const CliResult r = RunCli("tune " + Path("demo.csv") + " -o " + out + " --vmax 0.2,0.2 --max-iter 60 --summary " + summary);
+  EXPECT_EQ(r.code, 5) << r.out;
+  EXPECT_NE(r.out.find("infeasible at the demonstrated timing"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("time scale"), std::string::npos) << r.out;
+  EXPECT_FALSE(Exists(out));
+  // The summary (a report, not a model) is written, with the suggestion.
+  std::ifstream in(summary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  EXPECT_NE(ss.str().find("\"status\": \"infeasible\""), std::string::npos) << ss.str();
+  EXPECT_NE(ss.str().find("\"suggested_time_scale\""), std::string::npos);
+}
+
+TEST_F(TuneCli, FeasibleWritesModelThatRolloutExecutes) {
+  const std::string out = Path("m.json");
+  CliResult r = RunCli("tune " + Path("demo.csv") + " -o " + out + " --vmax 0.45,0.45 --free alpha_z,m,alpha_y,lambda");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("status              feasible"), std::string::npos) << r.out;
+  ASSERT_TRUE(Exists(out));
+  r = RunCli("rollout " + out + " -o " + Path("r.csv") + " --dt 0.01");
+  EXPECT_EQ(r.code, 0) << r.out;
+}
+
+}  // namespace
+}  // namespace revdmp
