@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -385,6 +386,33 @@ TEST_F(TuneCli, FeasibleWritesModelThatRolloutExecutes) {
   ASSERT_TRUE(Exists(out));
   r = RunCli("rollout " + out + " -o " + Path("r.csv") + " --dt 0.01");
   EXPECT_EQ(r.code, 0) << r.out;
+}
+
+// --dry-run: the default gains against the limits, nothing solved or written
+// but the summary; the peak speed it prints is the dense check's.
+TEST_F(TuneCli, DryRunReportsTheDefaultPeakSpeedsAndWritesNoModel) {
+  const std::string out = Path("m.json"), summary = Path("s.json");
+  const CliResult r = RunCli("tune " + Path("demo.csv") + " -o " + out + " --vmax 0.2,0.2 --dry-run --summary " + summary);
+  EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("peak speed per DOF"), std::string::npos) << r.out;
+  EXPECT_FALSE(Exists(out));
+  std::ifstream in(summary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  EXPECT_NE(ss.str().find("\"status\": \"dry-run\""), std::string::npos) << ss.str();
+  // The demonstration's own peak speed (the elbow's, from the formula of
+  // SetUp sampled at 1e-5 of the duration): the model reproduces it, and its
+  // reversal, to about 1 %.
+  double peak = 0.0;
+  for (int i = 0; i <= 100000; ++i) {
+    const double u = i / 100000.0, s = u * u * u * (10 - 15 * u + 6 * u * u);
+    const double sd = 30 * u * u * (1 - u) * (1 - u) / 1.99;
+    peak = std::max({peak, 0.5 * sd, std::abs((-0.4 + 0.1 * M_PI * std::cos(M_PI * s)) * sd)});
+  }
+  const auto pos = ss.str().find("\"initial_velocity_ratio\":");
+  ASSERT_NE(pos, std::string::npos);
+  const double ratio = std::stod(ss.str().substr(pos + 25));
+  EXPECT_NEAR(ratio * 0.2, peak, 0.01 * peak);
 }
 
 }  // namespace

@@ -298,6 +298,11 @@ double WorstCvodeRmse(const RdmpModel& m, const Demonstration& demo) {
 
 }  // namespace
 
+double DenseCheckSpacing(const Demonstration& demo, const TuneOptions& options) {
+  const double spacing = demo.duration() / (demo.samples() - 1);
+  return options.verify_dt > 0.0 ? options.verify_dt : std::min(1e-3, spacing / 5.0);
+}
+
 TuneSummary TuneGains(const Demonstration& demo, const RdmpOptions& base, const TuneOptions& options, RdmpModel* tuned) {
   std::string err;
   if (!options.IsValid(&err)) throw InputError("tune options: " + err);
@@ -312,8 +317,7 @@ TuneSummary TuneGains(const Demonstration& demo, const RdmpOptions& base, const 
 
   GainProblem p(demo, base, options.problem);
   s.all_constraints = p.num_all_constraints();
-  const double spacing = demo.duration() / (demo.samples() - 1);
-  const double dt = options.verify_dt > 0.0 ? options.verify_dt : std::min(1e-3, spacing / 5.0);
+  const double dt = DenseCheckSpacing(demo, options);
   const Eigen::VectorXd u0 = p.InitialPoint();
   s.initial_gains = p.Gains(u0);
   {
@@ -627,7 +631,7 @@ struct TuneFlags {
   int basis = 0;
   double ridge = 1e-9, alpha_z = 0.0, alpha_y = 0.0, epsilon = 1e-2, gating_m = 3.0;
   std::string gating_support = "phase-end", forcing_terms = "two";
-  bool no_reverse = false, allow_slowdown = false, derivative_test = false;
+  bool no_reverse = false, allow_slowdown = false, derivative_test = false, dry_run = false;
   double tail = 0.25, margin = 1e-4, reverse_weight = 0.0, smoothness_weight = 0.0, duration_weight = 1.0;
   double verify_dt = 0.0, max_step = 0.0, screen = 0.5;
   int max_iter = 200, max_evals = 400, print_level = 0;
@@ -689,6 +693,33 @@ int RunTune(const TuneFlags& f) {
                      std::to_string(demo.dofs()) + " DOFs");
   }
 
+  if (f.dry_run) {
+    // The base model against the limits, without solving: the same checks of
+    // the input as a solve, the dense check of the default gains.
+    std::string err;
+    if (!o.IsValid(&err)) throw InputError("tune options: " + err);
+    const tuning::GainProblem p(demo, base, o.problem);
+    const LimitCheck c = CheckLimits(p.base_model(), o.problem, DenseCheckSpacing(demo, o));
+    for (const auto& n : notes) std::printf("note: %s\n", n.c_str());
+    std::printf("default gains (%s): max |v|/v_max = %.9g (%s); peak speed per DOF:", p.ReferenceGains().ToString().c_str(),
+                c.velocity_ratio, c.where.c_str());
+    for (Eigen::Index j = 0; j < c.peak_speed.size(); ++j) std::printf("%s%.9g", j ? "," : " ", c.peak_speed(j));
+    std::printf(" (dense CVODE rollout, %ld samples per DOF; --dry-run: nothing solved or written)\n", c.samples);
+    if (!f.summary.empty()) {
+      nlohmann::json j;
+      j["status"] = "dry-run";
+      j["source"] = demo.source;
+      j["dof_names"] = demo.dof_names;
+      j["initial_peak_speed"] = std::vector<double>(c.peak_speed.data(), c.peak_speed.data() + c.peak_speed.size());
+      j["initial_velocity_ratio"] = c.velocity_ratio;
+      j["initial_acceleration_ratio"] = c.acceleration_ratio;
+      j["where"] = c.where;
+      j["dense_samples"] = c.samples;
+      WriteFileAtomically(f.summary, j.dump(2) + "\n");
+    }
+    return 0;
+  }
+
   RdmpModel model;
   const TuneSummary s = TuneGains(demo, base, o, &model);
   for (const auto& n : notes) std::printf("note: %s\n", n.c_str());
@@ -741,6 +772,9 @@ void AddTuneCommand(CLI::App& app, SubcommandHooks* hooks) {
   t->add_option("--max-evals", f.max_evals, "NLopt evaluation limit")->capture_default_str();
   t->add_option("--print-level", f.print_level, "Ipopt print level (0 = silent)")->capture_default_str();
   t->add_flag("--derivative-test", f.derivative_test, "Run Ipopt's first-order derivative test");
+  t->add_flag("--dry-run", f.dry_run,
+              "Only check the default gains against the limits (dense rollout: ratio, peak speed per DOF); solve and "
+              "write nothing but --summary");
   t->add_option("--ipopt-option", f.ipopt_options, "Any Ipopt option name=value (repeatable), e.g. mu_strategy=monotone");
   t->add_option("--summary", f.summary, "Write the summary as JSON to this file");
   t->add_option("--index", f.index, "Demonstration index inside a MAT-file (0-based)")->check(CLI::NonNegativeNumber);

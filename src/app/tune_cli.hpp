@@ -130,6 +130,10 @@ struct TuneSummary {
   std::string ToJson() const;
 };
 
+/// Output spacing [s] of the dense check: options.verify_dt, or min(1 ms,
+/// the demonstration's mean sample spacing / 5).
+double DenseCheckSpacing(const Demonstration& demo, const TuneOptions& options);
+
 /// Tunes. `tuned` receives the model for kFeasible and kFeasibleSlowed (it is
 /// left unchanged otherwise). Throws InputError for invalid options or input
 /// (sizes, a limit for the wrong number of DOFs); optimiser failures and
