@@ -422,13 +422,13 @@ void GainProblem::EvaluateT(const std::array<T, kNumGains>& gains, T* objective,
 
   RdmpModel km = model_;
   // The kernel's phase-end gating takes s_end as a double (see the header).
-  // Its support ends kSupportShrink (relative) before the model's: the RK4
-  // stages and sample points placed exactly at the phase end (t = 0 and T of
-  // both runs) then see the gating's limit value 0, not rounding noise in s
-  // amplified by the gating's (s_end - |s|)^(1/(2m)) cusp there (an ulp of s
-  // changed the velocity by up to 1e-5 of the limit and made the program
-  // discontinuous at the 1e-7 scale of Ipopt's derivative checker).
-  km.s_start = -Value(s_end) * (1.0 - kSupportShrink);
+  // Its support ends kPhaseEndTolerance (relative) before s_end (rdmp.hpp),
+  // so the RK4 stages and sample points placed exactly at the phase end (t = 0
+  // and T of both runs) see the gating's limit value 0, not rounding noise in s
+  // amplified by the gating's (s_end - |s|)^(1/(2m)) cusp there (which changed
+  // the velocity by up to 1e-5 of the limit and made the program discontinuous
+  // at the 1e-7 scale of Ipopt's derivative checker).
+  km.s_start = -Value(s_end);
 
   // Basis: centres evenly spaced in time, mapped to the phase; widths as
   // GaussianBasis::FromCentres (neighbouring kernels cross at 1/2).

@@ -179,11 +179,6 @@ class GainProblem {
  public:
   /// Step in u of the central difference of the phase-end component.
   static constexpr double kPhaseEndStep = 1e-5;
-  /// Relative shrink of the phase-end gating's support in the program (see
-  /// EvaluateT); it moves the rollout by O(kSupportShrink^(1/(2m))) only in
-  /// the last stage before the phase end, where the gating is 0 in exact
-  /// arithmetic.
-  static constexpr double kSupportShrink = 1e-10;
 
   /// Learns the base model (LearnRdmp(demo, base)) for the structure
   /// (amplitudes, basis count, options) and the reference gains. Throws

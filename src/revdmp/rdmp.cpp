@@ -92,7 +92,7 @@ void PhaseGating(const RdmpOptions& o, double s, double s_end, double* v, double
     return;
   }
   // zeta = z / z1, z1 = tanh(s_end); 1 - zeta^2 = sinh(s_end - s) sinh(s_end + s) / (sinh^2 s_end cosh^2 s).
-  if (!(std::abs(s) < s_end)) {
+  if (!(std::abs(s) < s_end * (1.0 - kPhaseEndTolerance))) {  // see rdmp.hpp
     *v = 0.0;
     *dv_ds = 0.0;
     return;

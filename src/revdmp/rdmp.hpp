@@ -201,6 +201,15 @@ class RdmpSystem final : public MovementSystem {
 /// cancellation; also returns v'(z) * (1 - z^2) (finite at z = +-1).
 void Gating(double z, double w, double m, double* v, double* dv_times_w);
 
+/// The phase-end support ends at |s| = s_end (1 - kPhaseEndTolerance), not at
+/// s_end itself. Near the end v ~ (s_end - |s|)^(1/(2m)), so a phase that is
+/// s_end in exact arithmetic but an ulp inside after rounding (the last
+/// demonstrated sample, s_start + alpha_z T; an RK4 stage at t = T) got a gating
+/// of 0.003-0.2 instead of 0: the learned weights moved by up to 5e-4 (relative,
+/// LASA GShape) with the rounding of alpha_z T. Phases within 1e-10 (relative)
+/// of the end, where v < 0.03 (m = 3), now count as outside.
+constexpr double kPhaseEndTolerance = 1e-10;
+
 /// The gating as a function of the phase state s = atanh z for the options'
 /// support: v and dv/ds. `s_end` = atanh(1 - epsilon).
 void PhaseGating(const RdmpOptions& o, double s, double s_end, double* v, double* dv_ds);

@@ -36,7 +36,7 @@ T PhaseGatingValue(GatingSupport support, const T& s, double s_end, const T& m) 
   using std::sinh;
   const T c = cosh(s);
   if (support == GatingSupport::kAsymptotic) return GatingValue(T(1.0) / (c * c), m);
-  if (!(abs(s) < T(s_end))) return T(0.0);
+  if (!(abs(s) < T(s_end * (1.0 - kPhaseEndTolerance)))) return T(0.0);  // see rdmp.hpp
   const double sh = std::sinh(s_end);
   // 1 - (z/z1)^2 = sinh(s_end - s) sinh(s_end + s) / (sinh^2 s_end cosh^2 s)
   const T wz = sinh(T(s_end) - s) * sinh(T(s_end) + s) / (T(sh * sh) * c * c);
