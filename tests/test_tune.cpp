@@ -14,6 +14,7 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <nlohmann/json.hpp>
 
 #include "app/prepare.hpp"
 #include "app/tune_cli.hpp"
@@ -325,6 +326,14 @@ using testing::CliResult;
 using testing::Exists;
 using testing::RunCli;
 
+nlohmann::json ReadJson(const std::string& path) {
+  std::ifstream in(path);
+  EXPECT_TRUE(in.good()) << path << " was not written";
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return nlohmann::json::parse(ss.str());
+}
+
 class TuneCli : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -371,11 +380,11 @@ TEST_F(TuneCli, InfeasibleExitsWithStatusFiveAndWritesNoModel) {
   EXPECT_NE(r.out.find("time scale"), std::string::npos) << r.out;
   EXPECT_FALSE(Exists(out));
   // The summary (a report, not a model) is written, with the suggestion.
-  std::ifstream in(summary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  EXPECT_NE(ss.str().find("\"status\": \"infeasible\""), std::string::npos) << ss.str();
-  EXPECT_NE(ss.str().find("\"suggested_time_scale\""), std::string::npos);
+  const nlohmann::json j = ReadJson(summary);
+  EXPECT_EQ(j.at("status"), "infeasible");
+  EXPECT_GT(j.at("suggested_time_scale").get<double>(), 0.0);
+  EXPECT_LT(j.at("suggested_time_scale").get<double>(), 1.0);
+  EXPECT_EQ(j.at("smallest_feasible_vmax").size(), 2u);
 }
 
 TEST_F(TuneCli, FeasibleWritesModelThatRolloutExecutes) {
@@ -396,10 +405,8 @@ TEST_F(TuneCli, DryRunReportsTheDefaultPeakSpeedsAndWritesNoModel) {
   EXPECT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("peak speed per DOF"), std::string::npos) << r.out;
   EXPECT_FALSE(Exists(out));
-  std::ifstream in(summary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  EXPECT_NE(ss.str().find("\"status\": \"dry-run\""), std::string::npos) << ss.str();
+  const nlohmann::json j = ReadJson(summary);
+  EXPECT_EQ(j.at("status"), "dry-run");
   // The demonstration's own peak speed (the elbow's, from the formula of
   // SetUp sampled at 1e-5 of the duration): the model reproduces it, and its
   // reversal, to about 1 %.
@@ -409,9 +416,7 @@ TEST_F(TuneCli, DryRunReportsTheDefaultPeakSpeedsAndWritesNoModel) {
     const double sd = 30 * u * u * (1 - u) * (1 - u) / 1.99;
     peak = std::max({peak, 0.5 * sd, std::abs((-0.4 + 0.1 * M_PI * std::cos(M_PI * s)) * sd)});
   }
-  const auto pos = ss.str().find("\"initial_velocity_ratio\":");
-  ASSERT_NE(pos, std::string::npos);
-  const double ratio = std::stod(ss.str().substr(pos + 25));
+  const double ratio = j.at("initial_velocity_ratio").get<double>();
   EXPECT_NEAR(ratio * 0.2, peak, 0.01 * peak);
 }
 
