@@ -121,10 +121,10 @@ def main():
     # Summary table.
     w("## Summary per solver and level")
     w("")
-    w("| level | solver | runs | feasible | infeasible | failure | median objective | median vs best | "
+    w("| level | solver | runs | feasible | infeasible | failure | not run | median objective | median vs best | "
       "worst vs best | worst max violation | median lambda | median iterations | median evaluations | "
       "median wall [s] | total CPU [s] | median RMSE [% of range] |")
-    w("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    w("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for level in levels:
         for solver in solvers:
             rs = [runs[(n, level, solver)] for n in names]
@@ -136,9 +136,10 @@ def main():
                 if s and s["status"] == "feasible" and (n, level) in best and best[(n, level)] > 0:
                     vs.append(s["final_objective"] / best[(n, level)] - 1.0)
             cpu = [r["cpu"] for r in rs if r["cpu"] is not None]
-            w("| %s | %s | %d | %d | %d | %d | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s |" % (
-                level, solver, len(rs), len(feas), sum(1 for s in ss if s["status"] == "infeasible"),
-                len(rs) - len(feas) - sum(1 for s in ss if s["status"] == "infeasible"),
+            missing = sum(1 for r in rs if r["rc"] is None)
+            infeasible = sum(1 for s in ss if s["status"] == "infeasible")
+            w("| %s | %s | %d | %d | %d | %d | %d | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s |" % (
+                level, solver, len(rs), len(feas), infeasible, len(rs) - len(feas) - infeasible - missing, missing,
                 fmt(median([s["final_objective"] for s in feas])), fmt(median(vs), 3),
                 fmt(max(vs) if vs else None, 3),
                 fmt(max((s["max_violation"] for s in feas), default=None), 3),
@@ -149,11 +150,14 @@ def main():
     w("")
 
     # Runs that did not end feasible.
-    bad = [(k, r) for k, r in sorted(runs.items()) if not (r["summary"] and r["summary"]["status"] == "feasible")]
+    bad = [(k, r) for k, r in sorted(runs.items())
+           if r["rc"] is not None and not (r["summary"] and r["summary"]["status"] == "feasible")]
     w("## Runs that did not end feasible")
     w("")
+    ran = sum(1 for r in runs.values() if r["rc"] is not None)
     if not bad:
-        w("None: every run wrote a model that satisfies its limits on the dense rollout.")
+        w("None: every one of the %d runs%s wrote a model that satisfies its limits on the dense rollout."
+          % (ran, "" if ran == len(runs) else " that ran (of %d)" % len(runs)))
     else:
         w("| file | level | solver | exit status | status | message |")
         w("|---|---|---|---|---|---|")
@@ -180,7 +184,7 @@ def main():
                 r = runs[(name, level, solver)]
                 s = r["summary"]
                 if not s:
-                    cells.append("no summary (exit %s)" % r["rc"])
+                    cells.append("not run" if r["rc"] is None else "no summary (exit %s)" % r["rc"])
                     continue
                 if ratio is None:
                     ratio = s["initial_velocity_ratio"]
