@@ -178,7 +178,7 @@ struct EvaluationStats {
 class GainProblem {
  public:
   /// Step in u of the central difference of the phase-end component.
-  static constexpr double kPhaseEndStep = 1e-3;
+  static constexpr double kPhaseEndStep = 1e-5;
 
   /// Learns the base model (LearnRdmp(demo, base)) for the structure
   /// (amplitudes, basis count, options) and the reference gains. Throws
