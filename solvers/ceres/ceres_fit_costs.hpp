@@ -153,10 +153,16 @@ class NonFiniteLog {
   std::string message_;
 };
 
+/// Value finite; for a Jet also every derivative. (ceres::isfinite of a Jet
+/// looks at the value only: Ceres 2.1, jet.h, "Classification ... referencing
+/// only the scalar part".)
 template <typename T>
 bool IsFiniteScalar(const T& v) {
-  using std::isfinite;
-  return isfinite(v);  // ceres::isfinite for a Jet: value and every derivative
+  return std::isfinite(v);
+}
+template <int M>
+bool IsFiniteScalar(const ceres::Jet<double, M>& v) {
+  return std::isfinite(v.a) && v.v.allFinite();
 }
 
 // ---------------------------------------------------------------------------
