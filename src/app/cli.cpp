@@ -6,12 +6,15 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <sstream>
 
 #include "app/experiment_cli.hpp"
+#include "app/fit_flags.hpp"
+#include "app/fit_report.hpp"
 #include "app/metrics.hpp"
 #include "app/prepare.hpp"
 #include "app/rollout.hpp"
@@ -129,7 +132,6 @@ struct IntegratorFlags {
 struct ModelFlags {
   std::string model = "rdmp";
   int basis = 0;
-  std::string fit = "ls";
   double ridge = 1e-9;
   double alpha_y = 0.0, alpha_y_T = 4.0, alpha_z = 0.0, epsilon = 1e-2, gating_m = 3.0;
   double beta_y = 0.0, x_end = 0.01;
@@ -143,7 +145,6 @@ struct ModelFlags {
     app->add_option("--model", model, "rdmp (reversible DMP) or dmp (classic DMP)")->capture_default_str();
     app->add_option("--basis", basis, "Number of basis functions (default: 15 per second of demonstration, 10..100)")
         ->check(CLI::NonNegativeNumber);
-    app->add_option("--fit", fit, "Regression: ls (regularised least squares) or lwr (locally weighted)")->capture_default_str();
     app->add_option("--ridge", ridge, "Least-squares regularisation, relative to the normal matrix")->capture_default_str();
     app->add_option("--alpha-y", alpha_y, "LDE gain [1/s] (rdmp; default alpha_y_T / T) or spring gain (dmp; default 25)");
     app->add_option("--alpha-y-T", alpha_y_T, "rdmp: alpha_y * T when --alpha-y is not given")->capture_default_str();
@@ -169,14 +170,19 @@ struct ModelFlags {
     app->add_option("--beta-y", beta_y, "dmp: damping gain (default alpha_y / 4)");
     app->add_option("--x-end", x_end, "dmp: phase value at t = T")->capture_default_str();
   }
-  Primitive Learn(const Demonstration& demo) const {
+  /// Learns from `demos` (one, or several with --demos: reversible DMP only)
+  /// with the method and options of `fit`; `summary` receives Ceres' summary.
+  Primitive Learn(const std::vector<Demonstration>& demos, const FitFlags& fit, CeresFitSummary* summary) const {
     const ModelKind kind = ParseEnum("--model", model, {ModelKind::kRdmp, ModelKind::kDmp});
+    const FitMethod method = fit.Method();
+    const CeresFitOptions fit_options = fit.Options();
+    const Demonstration& demo = demos.front();
     AmplitudeOptions amp;
     amp.mode = ParseEnum("--amplitude", amplitude, {AmplitudeMode::kRange, AmplitudeMode::kDisplacement});
     amp.degenerate_threshold = degenerate_threshold;
     amp.min_scale = min_scale;
     RegressionOptions reg;
-    reg.method = ParseEnum("--fit", fit, {RegressionMethod::kLeastSquares, RegressionMethod::kLwr});
+    reg.method = fit.StartRegression();
     reg.ridge = ridge;
     const VelocitySource vel = ParseEnum("--velocities", velocities,
                                          {VelocitySource::kAuto, VelocitySource::kSupplied, VelocitySource::kFiniteDifference});
@@ -198,7 +204,8 @@ struct ModelFlags {
       o.lde_form = ParseEnum("--lde-form", lde_form, {LdeForm::kNormalised, LdeForm::kPrinted});
       o.amplitude = amp;
       o.regression = reg;
-      p.model = LearnRdmp(demo, o);
+      if (demos.size() > 1) p.model = FitRdmpToDemonstrations(demos, o, method, fit_options, summary);
+      else p.model = FitRdmp(demo, o, method, fit_options, summary);
     } else {
       DmpOptions o;
       o.velocities = vel;
@@ -209,11 +216,38 @@ struct ModelFlags {
       o.x_end = x_end;
       o.amplitude = amp;
       o.regression = reg;
-      p.model = LearnDmp(demo, o);
+      if (demos.size() > 1)
+        throw InputError("--demos: several demonstrations are fitted by the reversible DMP only (--model rdmp)");
+      p.model = FitDmp(demo, o, method, fit_options, summary);
     }
     return p;
   }
 };
+
+/// --demos: "all" or 0-based indices "i,j,..." (distinct, each < count).
+std::vector<int> ParseDemoIndices(const std::string& text, int count) {
+  std::vector<int> out;
+  if (text == "all") {
+    for (int i = 0; i < count; ++i) out.push_back(i);
+    return out;
+  }
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    char* end = nullptr;
+    const long v = std::strtol(item.c_str(), &end, 10);
+    if (item.empty() || end != item.c_str() + item.size() || v < 0)
+      throw InputError("--demos: '" + item + "' is not a non-negative integer (give 'all' or indices i,j,...)");
+    if (v >= count)
+      throw InputError("--demos: index " + item + " is out of range: the file has " + std::to_string(count) +
+                       " demonstration(s), indices 0.." + std::to_string(count - 1));
+    if (std::find(out.begin(), out.end(), static_cast<int>(v)) != out.end())
+      throw InputError("--demos: index " + item + " is given twice");
+    out.push_back(static_cast<int>(v));
+  }
+  if (out.empty()) throw InputError("--demos: no index given");
+  return out;
+}
 
 void PrintErrors(const std::vector<DofErrors>& errs) {
   std::printf("  %-12s %12s %10s %10s %10s\n", "DOF", "range", "RMSE %", "max %", "end %");
@@ -235,8 +269,15 @@ int RunCli(int argc, char** argv) {
   IntegratorFlags learn_integ;
   learn->add_option("demo", learn_demo, "Demonstration file (.csv or .mat)")->required();
   learn->add_option("-o,--output", learn_out, "Model file to write (JSON)")->required();
+  std::string learn_demos;
+  FitFlags fit_flags;
   learn_demo_flags.Add(learn);
+  CLI::Option* learn_demos_opt =
+      learn->add_option("--demos", learn_demos,
+                        "Several demonstrations of one skill in a MAT-file, fitted by one model (rdmp; ls or a Ceres "
+                        "method): 'all' or 0-based indices i,j,...");
   model_flags.Add(learn);
+  fit_flags.Add(learn);
 
   // rollout
   CLI::App* rollout = app.add_subcommand("rollout", "Execute a model and write the trajectory as CSV");
@@ -283,6 +324,7 @@ int RunCli(int argc, char** argv) {
   SubcommandHooks hooks;
   AddExperimentCommands(app, &hooks);
   AddTuneCommand(app, &hooks);
+  AddFitReportCommand(app, &hooks);
 
   try {
     try {
@@ -293,14 +335,34 @@ int RunCli(int argc, char** argv) {
     if (learn->parsed()) {
       CheckOutputPath(learn_out);
       std::vector<std::string> notes;
-      const Demonstration demo = PrepareDemonstration(learn_demo, learn_demo_flags.Options(), &notes);
-      Primitive p = model_flags.Learn(demo);
+      std::vector<Demonstration> demos;
+      if (learn_demos_opt->count() > 0) {
+        if (learn->count("--index") > 0) throw InputError("--demos and --index exclude each other");
+        for (int index : ParseDemoIndices(learn_demos, CountDemonstrations(learn_demo))) {
+          PrepareOptions po = learn_demo_flags.Options();
+          po.load.index = index;
+          demos.push_back(PrepareDemonstration(learn_demo, po, &notes));
+        }
+      } else {
+        demos.push_back(PrepareDemonstration(learn_demo, learn_demo_flags.Options(), &notes));
+      }
+      CeresFitSummary summary;
+      Primitive p = model_flags.Learn(demos, fit_flags, &summary);
       std::visit([&](auto& m) { m.info.notes.insert(m.info.notes.begin(), notes.begin(), notes.end()); }, p.model);
       notes = p.info().notes;
       SaveModel(learn_out, p);
       for (const auto& n : notes) std::printf("note: %s\n", n.c_str());
-      std::printf("learned %s from %s: %d DOFs, %d samples, %.4g s -> %s\n", ToString(p.kind()).c_str(),
-                  demo.source.c_str(), demo.dofs(), demo.samples(), demo.duration(), learn_out.c_str());
+      const FitInfo& fit = p.info().fit;
+      std::printf("%s\n", FitInfoBrief(fit).c_str());
+      if (!fit.converged)
+        std::fprintf(stderr, "revdmp: warning: the fit did not converge (%s); %s holds the best model so far, marked "
+                     "as such\n", fit.message.c_str(), learn_out.c_str());
+      int samples = 0;
+      for (const auto& d : demos) samples += d.samples();
+      std::printf("learned %s from %s%s: %d DOFs, %d samples, %.4g s -> %s\n", ToString(p.kind()).c_str(),
+                  demos.front().source.c_str(),
+                  demos.size() > 1 ? (" and " + std::to_string(demos.size() - 1) + " more").c_str() : "",
+                  demos.front().dofs(), samples, p.duration(), learn_out.c_str());
       return 0;
     }
     if (rollout->parsed()) {
@@ -335,7 +397,7 @@ int RunCli(int argc, char** argv) {
       RolloutOptions o;
       ev_integ.Apply(&o);
       auto sys = p.MakeSystem();
-      std::printf("%s on %s:\n", ToString(p.kind()).c_str(), demo.source.c_str());
+      std::printf("%s on %s (%s):\n", ToString(p.kind()).c_str(), demo.source.c_str(), FitInfoBrief(p.info().fit).c_str());
       PrintErrors(ReproductionErrors(*sys, demo, o));
       return 0;
     }

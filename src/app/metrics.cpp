@@ -36,10 +36,13 @@ std::vector<DofErrors> CompareToDemonstration(const Demonstration& demo, const E
   return out;
 }
 
-std::vector<DofErrors> ReproductionErrors(MovementSystem& system, const Demonstration& demo, const RolloutOptions& base) {
+std::vector<DofErrors> ReproductionErrors(MovementSystem& system, const Demonstration& demo, const RolloutOptions& base,
+                                          double lambda) {
+  if (!(lambda > 0.0) || !std::isfinite(lambda))
+    throw InputError("reproduction speed lambda = " + std::to_string(lambda) + "; expected a finite lambda > 0");
   RolloutOptions o = base;
   o.output_times = demo.t.array() - demo.t(0);
-  o.schedule = SpeedSchedule();
+  o.schedule = SpeedSchedule({{0.0, lambda}});
   o.start.reset();
   o.goal.reset();
   o.initial_state.reset();

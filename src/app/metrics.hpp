@@ -25,9 +25,11 @@ Eigen::VectorXd DofRanges(const Demonstration& demo);
 /// `positions` holds the rollout at the demonstration's time stamps (K x D).
 std::vector<DofErrors> CompareToDemonstration(const Demonstration& demo, const Eigen::MatrixXd& positions);
 
-/// Rolls `system` out at the demonstration's own time stamps (lambda = 1,
-/// demonstrated start and goal) and compares. `base` supplies the integrator.
+/// Rolls `system` out at the demonstration's own time stamps (constant speed
+/// `lambda`, demonstrated start and goal) and compares. `base` supplies the
+/// integrator. lambda = T_model / T_demo reproduces a demonstration of another
+/// duration than the model's (one model for several demonstrations).
 std::vector<DofErrors> ReproductionErrors(MovementSystem& system, const Demonstration& demo,
-                                          const RolloutOptions& base);
+                                          const RolloutOptions& base, double lambda = 1.0);
 
 }  // namespace revdmp
