@@ -17,23 +17,9 @@
 namespace revdmp {
 namespace {
 
-struct Result {
-  int code = -1;
-  std::string out;  // stdout and stderr together
-};
+using Result = testing::CliResult;
 
-Result RunCli(const std::string& args) {
-  const std::string cmd = std::string(REVDMP_CLI_PATH) + " " + args + " 2>&1";
-  Result r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  size_t n;
-  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
-  const int status = pclose(p);
-  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return r;
-}
+Result RunCli(const std::string& args) { return testing::RunRevdmp(args); }
 
 bool Exists(const std::string& path) {
   struct stat st {};

@@ -3,6 +3,9 @@
 
 #include <gtest/gtest.h>
 
+#include <sys/wait.h>
+
+#include <cstdio>
 #include <cstdlib>
 #include <string>
 
@@ -13,6 +16,26 @@ namespace revdmp::testing {
 inline std::string DataDir() {
   const char* dir = std::getenv("REVDMP_DATA_DIR");
   return dir ? std::string(dir) : std::string();
+}
+
+/// Exit code and output (stdout and stderr together) of a child process.
+struct CliResult {
+  int code = -1;
+  std::string out;
+};
+
+/// Runs the revdmp binary with `args` (a shell command line).
+inline CliResult RunRevdmp(const std::string& args) {
+  const std::string cmd = std::string(REVDMP_CLI_PATH) + " " + args + " 2>&1";
+  CliResult r;
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
+  const int status = pclose(p);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
 }
 
 /// Path of a file below the project's source tree.

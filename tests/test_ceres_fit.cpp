@@ -1,0 +1,574 @@
+// Ceres fitting (solvers/ceres/ceres_fit.hpp): derivatives of both residual
+// types against finite differences, the trajectory fit never worse than the
+// least squares it starts from (real LASA and robot3d data, evaluated with
+// CVODE), several demonstrations, non-finite values, options and the CLI.
+#include <ceres/dynamic_autodiff_cost_function.h>
+#include <ceres/gradient_checker.h>
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+
+#include "app/metrics.hpp"
+#include "app/prepare.hpp"
+#include "ceres/ceres_fit.hpp"
+#include "ceres/ceres_fit_costs.hpp"
+#include "io/model_json.hpp"
+#include "revdmp/error.hpp"
+#include "revdmp/learning.hpp"
+#include "revdmp/rdmp_kernel.hpp"
+#include "test_util.hpp"
+
+namespace revdmp {
+namespace {
+
+// A one-DOF minimum-jerk-like movement with a bump: smooth, not in the span
+// of a few Gaussians, so the fits have something to do.
+Demonstration OneDofDemo(int K = 150, double T = 1.5) {
+  Demonstration d;
+  d.dof_names = {"q"};
+  d.source = "synthetic one-DOF";
+  d.t.resize(K);
+  d.y.resize(K, 1);
+  for (int k = 0; k < K; ++k) {
+    const double t = T * k / (K - 1), u = t / T;
+    d.t(k) = t;
+    d.y(k, 0) = 0.3 + 0.8 * u * u * u * (10 - 15 * u + 6 * u * u) + 0.15 * std::sin(2 * M_PI * u) * u * (1 - u);
+  }
+  return d;
+}
+
+// The residual blocks of FitRdmp for a one-DOF model (the sub-model is the
+// model itself), as ceres_fit.cpp builds them.
+ceres_fit::RdmpDofProblem OneDofProblem(const RdmpModel& m, const Demonstration& d) {
+  ceres_fit::RdmpDofProblem pb;
+  pb.sub = std::make_shared<RdmpModel>(m);
+  pb.basis = ceres_fit::RdmpBasisParametrisation(m);
+  pb.dof_name = m.dof_names[0];
+  pb.total_dofs = 1;
+  pb.log = std::make_shared<ceres_fit::NonFiniteLog>();
+  ceres_fit::DofSeries s;
+  s.source = d.source;
+  std::vector<std::string> notes;
+  const Eigen::MatrixXd yd = LearningVelocities(d, m.options.velocities, &notes, m.options.smoothing);
+  for (int k = 0; k < d.samples(); ++k) {
+    s.t.push_back(d.t(k) - d.t(0));
+    s.y.push_back(d.y(k, 0));
+    s.yd.push_back(yd(k, 0));
+  }
+  s.map = MakeDofMap(m.amplitude[0], d.y(0, 0), d.y(d.samples() - 1, 0), m.options.amplitude.min_scale);
+  s.lambda = 1.0;
+  s.range = d.y.col(0).maxCoeff() - d.y.col(0).minCoeff();
+  pb.series.push_back(s);
+  return pb;
+}
+
+struct Params {
+  std::vector<double> wf, wr, u, ell;
+};
+
+// The least-squares start, moved off it (a gradient check at an optimum only
+// checks derivatives near zero) and with the basis perturbed.
+Params StartParams(const RdmpModel& m, const ceres_fit::BasisParametrisation& bp) {
+  Params p;
+  const int N = m.basis.size();
+  for (int i = 0; i < N; ++i) {
+    p.wf.push_back(m.w_fwd(0, i) + 0.05 * std::sin(1.0 + i));
+    p.wr.push_back(m.w_rev(0, i) - 0.04 * std::cos(2.0 + i));
+  }
+  ceres_fit::BasisParametrisation b = bp;
+  b.FromBasis(m.basis, &p.u, &p.ell);
+  for (int i = 0; i < N; ++i) {
+    p.u[static_cast<size_t>(i)] += 0.1 * std::sin(3.0 * i);
+    p.ell[static_cast<size_t>(i)] += 0.1 * std::cos(5.0 * i);
+  }
+  return p;
+}
+
+// Ceres' GradientChecker: its central differences (Ridders' extrapolation)
+// against the cost's Jacobian. Its own verdict compares every entry
+// relatively, which fails on entries of 1e-16 (the influence of a weight on
+// samples long before its basis function is active), where the difference
+// quotient is rounding noise; so each entry is compared with the largest of
+// its block instead. Tolerance: a central difference of a smooth function
+// computed in double through ~150 RK4 steps is good to ~1e-8 of the scale.
+constexpr double kGradientTolerance = 1e-6;
+
+void CheckGradient(const ceres::CostFunction& cost, const std::vector<double*>& blocks, const char* what) {
+  ceres::NumericDiffOptions nd;
+  nd.ridders_relative_initial_step_size = 1e-3;
+  const std::vector<const ceres::Manifold*>* no_manifolds = nullptr;
+  ceres::GradientChecker checker(&cost, no_manifolds, nd);
+  ceres::GradientChecker::ProbeResults results;
+  checker.Probe(blocks.data(), kGradientTolerance, &results);
+  ASSERT_TRUE(results.return_value) << what;
+  ASSERT_EQ(results.jacobians.size(), blocks.size());
+  for (size_t b = 0; b < results.jacobians.size(); ++b) {
+    const Eigen::MatrixXd& ad = results.jacobians[b];
+    const Eigen::MatrixXd& fd = results.numeric_jacobians[b];
+    const double scale = fd.cwiseAbs().maxCoeff();
+    // Not a vacuous check: the Jacobian is non-zero in every block.
+    ASSERT_GT(scale, 0.0) << what << " block " << b;
+    Eigen::Index r, c;
+    const double worst = (ad - fd).cwiseAbs().maxCoeff(&r, &c);
+    EXPECT_LE(worst, kGradientTolerance * scale)
+        << what << " block " << b << ": entry (" << r << ", " << c << ") automatic " << ad(r, c) << ", numeric "
+        << fd(r, c) << ", block scale " << scale;
+  }
+}
+
+class GradientCheck : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    demo_ = OneDofDemo();
+    RdmpOptions o;
+    o.basis_count = 8;
+    model_ = LearnRdmp(demo_, o);
+    pb_ = OneDofProblem(model_, demo_);
+    p_ = StartParams(model_, pb_.basis);
+  }
+  Demonstration demo_;
+  RdmpModel model_;
+  ceres_fit::RdmpDofProblem pb_;
+  Params p_;
+};
+
+TEST_F(GradientCheck, TargetResidualForwardAndReverse) {
+  for (bool reverse : {false, true}) {
+    const ceres_fit::RdmpDofCost cost(ceres_fit::RdmpDofCost::Kind::kTarget, pb_, false, 0.0, reverse);
+    CheckGradient(cost, {reverse ? p_.wr.data() : p_.wf.data(), p_.u.data(), p_.ell.data()},
+                  reverse ? "reverse target (22)" : "forward target (22)");
+  }
+}
+
+TEST_F(GradientCheck, TrajectoryResidualForward) {
+  const ceres_fit::RdmpDofCost cost(ceres_fit::RdmpDofCost::Kind::kTrajectory, pb_, false, 0.0);
+  CheckGradient(cost, {p_.wf.data(), p_.u.data(), p_.ell.data()}, "forward rollout");
+}
+
+TEST_F(GradientCheck, TrajectoryResidualForwardAndBackwardWithSubsteps) {
+  const ceres_fit::RdmpDofCost cost(ceres_fit::RdmpDofCost::Kind::kTrajectory, pb_, true, 0.004);
+  ASSERT_TRUE(cost.layout().has_rev);
+  CheckGradient(cost, {p_.wf.data(), p_.wr.data(), p_.u.data(), p_.ell.data()}, "forward and backward rollout");
+}
+
+// The windowed production Jacobian equals the plain automatic derivative of
+// the reference functor (every parameter a Jet direction).
+TEST_F(GradientCheck, ProductionJacobianEqualsPlainAutodiff) {
+  const int N = model_.basis.size();
+  const ceres_fit::RdmpDofCost cost(ceres_fit::RdmpDofCost::Kind::kTrajectory, pb_, false, 0.0);
+  auto* functor = new ceres_fit::RdmpTrajectoryFunctor(pb_, false, 0.0);
+  ceres::DynamicAutoDiffCostFunction<ceres_fit::RdmpTrajectoryFunctor, 8> reference(functor);
+  for (int b = 0; b < 3; ++b) reference.AddParameterBlock(N);
+  reference.SetNumResiduals(functor->num_residuals());
+  const int R = functor->num_residuals();
+  ASSERT_EQ(cost.num_residuals(), R);
+  const std::vector<double*> blocks = {p_.wf.data(), p_.u.data(), p_.ell.data()};
+  std::vector<double> r1(static_cast<size_t>(R)), r2(r1.size());
+  std::vector<std::vector<double>> J1(3, std::vector<double>(static_cast<size_t>(R * N))), J2 = J1;
+  double* j1[3] = {J1[0].data(), J1[1].data(), J1[2].data()};
+  double* j2[3] = {J2[0].data(), J2[1].data(), J2[2].data()};
+  ASSERT_TRUE(cost.Evaluate(blocks.data(), r1.data(), j1));
+  ASSERT_TRUE(reference.Evaluate(blocks.data(), r2.data(), j2));
+  // Residuals: the same formula, in double (production) and in the value part
+  // of Jets (reference), whose functions (pow of two Jets) round differently:
+  // a few ulps of the largest residual after ~150 steps. Jacobians: the window
+  // leaves out terms below 1e-17 relative (kWindowExponent); summation order
+  // differs.
+  constexpr double kResidualTolerance = 1e-13;
+  constexpr double kJacobianTolerance = 1e-10;
+  const double rmax = Eigen::Map<Eigen::VectorXd>(r2.data(), R).cwiseAbs().maxCoeff();
+  ASSERT_GT(rmax, 0.0);
+  for (int k = 0; k < R; ++k)
+    EXPECT_NEAR(r1[static_cast<size_t>(k)], r2[static_cast<size_t>(k)], kResidualTolerance * rmax) << k;
+  for (int b = 0; b < 3; ++b) {
+    const Eigen::Map<Eigen::VectorXd> a(J1[static_cast<size_t>(b)].data(), R * N), c(J2[static_cast<size_t>(b)].data(), R * N);
+    EXPECT_LE((a - c).cwiseAbs().maxCoeff(), kJacobianTolerance * c.cwiseAbs().maxCoeff()) << "block " << b;
+  }
+}
+
+// At the phase centre s = 0 the gating's 1 - z^2 rounds to 1 and the Jet
+// derivative of log1p(-1) is 0 * inf = NaN although the phase carries no
+// derivative; KernelDerivatives must detect it (in the derivative parts:
+// ceres::isfinite of a Jet looks at the value only) and re-evaluate. The
+// phases are those an RK4 stage reaches there (found on 3D_Cshape_bottom#0,
+// where T/2 is a sample time).
+TEST_F(GradientCheck, DerivativesFiniteAtThePhaseCentre) {
+  using J = ceres::Jet<double, 3>;
+  const int N = model_.basis.size();
+  std::vector<J> c(static_cast<size_t>(N)), h(c.size()), w(c.size()), phi(c.size());
+  for (int i = 0; i < N; ++i) {
+    c[static_cast<size_t>(i)] = J(model_.basis.centres()(i));
+    h[static_cast<size_t>(i)] = J(model_.basis.widths()(i));
+    w[static_cast<size_t>(i)] = J(model_.w_fwd(0, i), 1);  // a weight direction
+  }
+  c[2].v[2] = 1.0;  // a centre direction
+  const rdmp_kernel::Params<J> P = ceres_fit::detail::MakeParams(model_, c.data(), h.data(), w.data(), w.data());
+  const DofMap map = pb_.series[0].map;
+  for (double s : {0.0, 1e-16, -6.49e-15, 6.26e-15, 5e-9, -5e-8}) {
+    J x[2] = {J(s), J(0.7, 0)}, xd[2];
+    ceres_fit::KernelDerivatives(model_, &map, 1.0, P, x, xd, phi.data());
+    EXPECT_TRUE(ceres_fit::IsFiniteScalar(xd[1])) << "s = " << s << ": " << xd[1];
+    // Continuity: the derivatives equal those just off the centre.
+    J xo[2] = {J(2e-7), J(0.7, 0)}, xdo[2];
+    ceres_fit::KernelDerivatives(model_, &map, 1.0, P, xo, xdo, phi.data());
+    for (int d = 0; d < 3; ++d) EXPECT_NEAR(xd[1].v[d], xdo[1].v[d], 1e-5 * (1.0 + std::abs(xdo[1].v[d]))) << s << " " << d;
+  }
+  // A Jet with a NaN derivative is not finite.
+  J bad(1.0, 0);
+  bad.v[1] = NAN;
+  EXPECT_FALSE(ceres_fit::IsFiniteScalar(bad));
+}
+
+// ---------------------------------------------------------------------------
+// Options, enums
+// ---------------------------------------------------------------------------
+
+TEST(CeresFitOptions, IsValidNamesTheConstraintAndValue) {
+  CeresFitOptions o;
+  std::string err;
+  EXPECT_TRUE(o.IsValid(&err)) << err;
+  o.num_threads = 0;
+  EXPECT_FALSE(o.IsValid(&err));
+  EXPECT_EQ(err, "num_threads = 0. Violated constraint: num_threads > 0");
+  o = CeresFitOptions{};
+  o.regularisation = -1.0;
+  EXPECT_FALSE(o.IsValid(&err));
+  EXPECT_NE(err.find("regularisation = -1"), std::string::npos) << err;
+  o = CeresFitOptions{};
+  o.free = FreeParameters{false, false, false};
+  EXPECT_FALSE(o.IsValid(&err));
+  EXPECT_NE(err.find("free = none"), std::string::npos) << err;
+}
+
+TEST(CeresFitOptions, EnumsRoundTrip) {
+  for (FitMethod m : {FitMethod::kLwr, FitMethod::kLeastSquares, FitMethod::kCeresTarget, FitMethod::kCeresTrajectory}) {
+    FitMethod back;
+    ASSERT_TRUE(FromString(ToString(m), &back));
+    EXPECT_EQ(back, m);
+  }
+  FitMethod m;
+  EXPECT_FALSE(FromString("ceres", &m));
+  FreeParameters f;
+  ASSERT_TRUE(FromString("weights,widths", &f));
+  EXPECT_TRUE(f.weights && !f.centres && f.widths);
+  EXPECT_EQ(ToString(f), "weights,widths");
+  EXPECT_FALSE(FromString("weights,heights", &f));
+  EXPECT_FALSE(FromString("", &f));
+}
+
+// ---------------------------------------------------------------------------
+// Fits on synthetic data
+// ---------------------------------------------------------------------------
+
+RdmpOptions WithBasis(int N) {
+  RdmpOptions o;
+  o.basis_count = N;
+  return o;
+}
+
+CeresFitOptions WithIterations(int iterations) {
+  CeresFitOptions o;
+  o.max_num_iterations = iterations;
+  return o;
+}
+
+double TotalRmsPct(const std::vector<DofErrors>& errs) {
+  double s = 0.0;
+  for (const auto& e : errs) s += e.rmse_pct() * e.rmse_pct();
+  return std::sqrt(s / static_cast<double>(errs.size()));
+}
+
+// CVODE at the tolerance of the report (the RolloutOptions defaults).
+std::vector<DofErrors> CvodeErrors(const RdmpModel& m, const Demonstration& d) {
+  RdmpSystem sys(m);
+  return ReproductionErrors(sys, d, RolloutOptions{}, DemonstrationSpeed(m, d));
+}
+
+TEST(CeresFit, SummaryIsRecordedAndCostsDecrease) {
+  const Demonstration d = OneDofDemo();
+  const RdmpOptions o = WithBasis(8);
+  const CeresFitOptions fo = WithIterations(30);
+  for (FitMethod method : {FitMethod::kCeresTarget, FitMethod::kCeresTrajectory}) {
+    CeresFitSummary s;
+    const RdmpModel m = FitRdmp(d, o, method, fo, &s);
+    EXPECT_TRUE(s.usable) << s.FullReport();
+    EXPECT_GT(s.iterations, 0);
+    EXPECT_LE(s.final_cost, s.initial_cost) << s.FullReport();
+    EXPECT_GT(s.initial_cost, 0.0);
+    EXPECT_FALSE(s.stages.empty());
+    const FitInfo& fi = m.info.fit;
+    EXPECT_EQ(fi.method, ToString(method));
+    EXPECT_EQ(fi.objective, method == FitMethod::kCeresTarget ? "target" : "trajectory");
+    EXPECT_EQ(fi.start, "ls");
+    EXPECT_EQ(fi.iterations, s.iterations);
+    EXPECT_EQ(fi.converged, s.converged);
+    EXPECT_GT(fi.time_seconds, 0.0);
+    EXPECT_EQ(fi.stages.size(), s.stages.size());
+  }
+}
+
+TEST(CeresFit, IterationLimitGivesBestModelMarkedNotConverged) {
+  const Demonstration d = OneDofDemo();
+  const RdmpOptions o = WithBasis(8);
+  CeresFitOptions fo = WithIterations(1);
+  fo.stall_tolerance = 0.0;
+  CeresFitSummary s;
+  const RdmpModel m = FitRdmp(d, o, FitMethod::kCeresTrajectory, fo, &s);
+  EXPECT_EQ(s.termination_type, ceres::NO_CONVERGENCE) << s.FullReport();
+  EXPECT_FALSE(s.converged);
+  EXPECT_TRUE(s.usable);
+  EXPECT_FALSE(m.info.fit.converged);
+  EXPECT_EQ(m.info.fit.termination, "NO_CONVERGENCE");
+  bool noted = false;
+  for (const auto& n : m.info.notes) noted = noted || n.find("did not converge") != std::string::npos;
+  EXPECT_TRUE(noted);
+  // The best model so far: no worse than the start.
+  EXPECT_LE(s.final_cost, s.initial_cost);
+}
+
+TEST(CeresFit, NonFiniteRolloutStopsTheFitNamingDofAndSample) {
+  const Demonstration d = OneDofDemo();
+  RdmpModel m = LearnRdmp(d, WithBasis(8));
+  m.w_fwd.setConstant(1e150);  // finite, but the rollout overflows
+  CeresFitSummary s;
+  try {
+    RefineRdmp({d}, FitMethod::kCeresTrajectory, CeresFitOptions{}, &m, &s);
+    FAIL() << "no error";
+  } catch (const NumericalError& e) {
+    const std::string msg = e.what();
+    EXPECT_NE(msg.find("non-finite"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("DOF 'q'"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("sample "), std::string::npos) << msg;
+    EXPECT_NE(msg.find("synthetic one-DOF"), std::string::npos) << msg;
+  }
+  EXPECT_EQ(s.termination_type, ceres::FAILURE);
+  EXPECT_FALSE(s.usable);
+}
+
+TEST(CeresFit, ClassicDmpTargetFitAndTrajectoryRefused) {
+  const Demonstration d = OneDofDemo();
+  DmpOptions o;
+  o.basis_count = 8;
+  CeresFitOptions fo;
+  fo.max_num_iterations = 20;
+  CeresFitSummary s;
+  const DmpModel m = FitDmp(d, o, FitMethod::kCeresTarget, fo, &s);
+  EXPECT_TRUE(s.usable);
+  EXPECT_LE(s.final_cost, s.initial_cost);
+  EXPECT_EQ(m.info.fit.method, "ceres-target");
+  EXPECT_THROW(FitDmp(d, o, FitMethod::kCeresTrajectory, fo, &s), InputError);
+}
+
+// ---------------------------------------------------------------------------
+// Real data: the trajectory fit never does worse than its least-squares start
+// ---------------------------------------------------------------------------
+
+// A few shapes and one robot file keep the suite fast; analysis/fit_report.md
+// covers every shape, every demonstration and every robot3d file.
+const char* kLasaSample[] = {"Angle", "Sshape", "Worm"};
+
+// The fit minimises the RK4 rollout at the sample spacing; CVODE (rtol 1e-8)
+// differs from it by the RK4 discretisation error, far below the fit error
+// (checked here, not assumed): the trajectory fit must not be worse than ls
+// by more than this fraction of the ls error.
+constexpr double kDiscretisationSlack = 1e-3;
+
+void ExpectTrajectoryNoWorse(const Demonstration& d, int N, int iterations) {
+  const RdmpOptions o = WithBasis(N);
+  const CeresFitOptions fo = WithIterations(iterations);
+  const RdmpModel ls = FitRdmp(d, o, FitMethod::kLeastSquares, fo, nullptr);
+  CeresFitSummary s;
+  const RdmpModel tr = FitRdmp(d, o, FitMethod::kCeresTrajectory, fo, &s);
+  ASSERT_TRUE(s.usable) << s.FullReport();
+  const double e_ls = TotalRmsPct(CvodeErrors(ls, d)), e_tr = TotalRmsPct(CvodeErrors(tr, d));
+  std::printf("%s N=%d: ls RMS %.4f%%, ceres-trajectory %.4f%% (%d iterations, %.2f s, %s)\n", d.source.c_str(), N, e_ls,
+              e_tr, s.iterations, s.time_seconds, s.converged ? "converged" : "not converged");
+  EXPECT_LE(e_tr, e_ls * (1.0 + kDiscretisationSlack)) << d.source << "\n" << s.FullReport();
+  // The summary's start error is the RK4 rollout of ls: it matches CVODE's.
+  EXPECT_NEAR(s.initial_error_pct, e_ls, 0.05 * e_ls + 1e-6) << d.source;
+}
+
+TEST(CeresFitRealData, LasaTrajectoryFitNeverWorseThanLs) {
+  REVDMP_REQUIRE_DATA();
+  for (const char* shape : kLasaSample) {
+    std::vector<std::string> notes;
+    const Demonstration d = PrepareDemonstration(testing::DataDir() + "/lasa/" + shape + ".mat", PrepareOptions{}, &notes);
+    ExpectTrajectoryNoWorse(d, 20, 20);
+  }
+}
+
+TEST(CeresFitRealData, Robot3dTrajectoryFitNeverWorseThanLs) {
+  REVDMP_REQUIRE_DATA();
+  PrepareOptions prep;
+  prep.glitches = GlitchPolicy::kRepair;
+  std::vector<std::string> notes;
+  const Demonstration d = PrepareDemonstration(testing::DataDir() + "/robot3d/3D_viapoint_3.mat", prep, &notes);
+  ASSERT_EQ(d.dofs(), 3);
+  ExpectTrajectoryNoWorse(d, 20, 20);
+}
+
+// The demonstration whose sample at T/2 put an RK4 stage on the phase centre
+// (see DerivativesFiniteAtThePhaseCentre): the fit runs.
+TEST(CeresFitRealData, Robot3dPhaseCentreOnASample) {
+  REVDMP_REQUIRE_DATA();
+  PrepareOptions prep;
+  prep.load.rate_hz = 100.0;  // the file has no dt
+  prep.glitches = GlitchPolicy::kRepair;
+  std::vector<std::string> notes;
+  const Demonstration d = PrepareDemonstration(testing::DataDir() + "/robot3d/3D_Cshape_bottom.mat", prep, &notes);
+  ASSERT_EQ(d.samples() % 2, 1);  // T/2 is a sample time
+  CeresFitSummary s;
+  EXPECT_NO_THROW(FitRdmp(d, WithBasis(10), FitMethod::kCeresTrajectory, WithIterations(3), &s)) << s.message;
+  EXPECT_TRUE(s.usable) << s.FullReport();
+}
+
+TEST(CeresFitRealData, MultiDemonstrationModelNoWorseThanStackedLs) {
+  REVDMP_REQUIRE_DATA();
+  const std::string path = testing::DataDir() + "/lasa/Angle.mat";
+  std::vector<Demonstration> demos;
+  for (int i = 0; i < 3; ++i) {
+    PrepareOptions p;
+    p.load.index = i;
+    std::vector<std::string> notes;
+    demos.push_back(PrepareDemonstration(path, p, &notes));
+  }
+  const RdmpOptions o = WithBasis(15);
+  const CeresFitOptions fo = WithIterations(15);
+  CeresFitSummary s_ls, s_tr;
+  const RdmpModel ls = FitRdmpToDemonstrations(demos, o, FitMethod::kLeastSquares, fo, &s_ls);
+  const RdmpModel tr = FitRdmpToDemonstrations(demos, o, FitMethod::kCeresTrajectory, fo, &s_tr);
+  EXPECT_EQ(tr.info.fit.demonstrations, 3);
+  double sum_ls = 0.0, sum_tr = 0.0;
+  for (const auto& d : demos) {
+    const double a = TotalRmsPct(CvodeErrors(ls, d)), b = TotalRmsPct(CvodeErrors(tr, d));
+    sum_ls += a * a;
+    sum_tr += b * b;
+  }
+  std::printf("Angle, 3 demonstrations, one model: ls RMS %.4f%%, ceres-trajectory %.4f%%\n", std::sqrt(sum_ls / 3),
+              std::sqrt(sum_tr / 3));
+  EXPECT_LE(sum_tr, sum_ls * (1.0 + kDiscretisationSlack));
+  EXPECT_THROW(FitRdmpToDemonstrations(demos, o, FitMethod::kLwr, fo, nullptr), InputError);
+}
+
+// ---------------------------------------------------------------------------
+// Command line
+// ---------------------------------------------------------------------------
+
+using testing::CliResult;
+using testing::RunRevdmp;
+
+class CeresFitCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    char tmpl[] = "/tmp/revdmp_ceres_cli_XXXXXX";
+    dir_ = mkdtemp(tmpl);
+    const Demonstration d = OneDofDemo(120, 1.2);
+    std::ofstream out(Path("demo.csv"));
+    out << "t,q\n";
+    for (int k = 0; k < d.samples(); ++k) out << d.t(k) << "," << d.y(k, 0) << "\n";
+  }
+  void TearDown() override { std::system(("rm -rf " + dir_).c_str()); }
+  std::string Path(const std::string& name) const { return dir_ + "/" + name; }
+  bool Exists(const std::string& path) const {
+    struct stat st {};
+    return stat(path.c_str(), &st) == 0;
+  }
+  void ExpectRefused(const std::string& flags, const std::string& needle) {
+    const CliResult r = RunRevdmp("learn " + Path("demo.csv") + " -o " + Path("bad.json") + " --basis 8 " + flags);
+    EXPECT_EQ(r.code, 2) << flags << "\n" << r.out;
+    EXPECT_NE(r.out.find(needle), std::string::npos) << flags << ": message lacks '" << needle << "':\n" << r.out;
+    EXPECT_FALSE(Exists(Path("bad.json"))) << flags;
+  }
+  nlohmann::json ReadJson(const std::string& name) const {
+    std::ifstream in(Path(name));
+    return nlohmann::json::parse(in);
+  }
+  std::string dir_;
+};
+
+TEST_F(CeresFitCli, BadOptionValuesAreRefused) {
+  ExpectRefused("--fit ceres", "--fit: unknown value 'ceres' (valid: lwr, ls, ceres-target, ceres-trajectory)");
+  ExpectRefused("--fit ceres-trajectory --threads 0", "--threads: num_threads = 0. Violated constraint: num_threads > 0");
+  ExpectRefused("--fit ceres-trajectory --fit-iterations -1", "--fit-iterations: max_num_iterations = -1");
+  ExpectRefused("--fit ceres-target --fit-regularisation -1e-3", "--fit-regularisation: regularisation = -0.001");
+  ExpectRefused("--fit ceres-target --fit-free weights,heights", "--fit-free: 'weights,heights'");
+  ExpectRefused("--fit ceres-target --fit-linear-solver ITERATIVE_SCHUR", "--fit-linear-solver: unknown value");
+  ExpectRefused("--fit ceres-target --fit-start ridge", "--fit-start: unknown value 'ridge'");
+  ExpectRefused("--fit ceres-trajectory --fit-stall-tolerance 2", "--fit-stall-tolerance: stall_tolerance = 2");
+  ExpectRefused("--fit ls --fit-iterations 5", "--fit-iterations applies to the Ceres methods only");
+  ExpectRefused("--fit lwr --fit-backward", "--fit-backward applies to the Ceres methods only");
+  ExpectRefused("--fit ceres-trajectory --model dmp", "implemented for the reversible DMP (--model rdmp) only");
+  ExpectRefused("--demos 0,1", "is out of range");
+}
+
+TEST_F(CeresFitCli, ModelFileRecordsTheFitAndLoads) {
+  CliResult r = RunRevdmp("learn " + Path("demo.csv") + " -o " + Path("m.json") +
+                    " --basis 8 --fit ceres-trajectory --fit-free weights,centres --fit-iterations 20 --threads 2");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("fit: ceres-trajectory (trajectory, from ls, free weights,centres)"), std::string::npos) << r.out;
+  const nlohmann::json j = ReadJson("m.json");
+  ASSERT_TRUE(j.contains("fit")) << j.dump(1);
+  const nlohmann::json& f = j["fit"];
+  EXPECT_EQ(f["method"], "ceres-trajectory");
+  EXPECT_EQ(f["objective"], "trajectory");
+  EXPECT_EQ(f["start"], "ls");
+  EXPECT_EQ(f["free_parameters"], nlohmann::json({"weights", "centres"}));
+  EXPECT_GT(f["iterations"].get<int>(), 0);
+  EXPECT_LE(f["final_cost"].get<double>(), f["initial_cost"].get<double>());
+  EXPECT_GT(f["time_seconds"].get<double>(), 0.0);
+  EXPECT_FALSE(f["termination"].get<std::string>().empty());
+  EXPECT_FALSE(f["stages"].empty());
+  EXPECT_EQ(j["version"], 1);
+  // It loads, and evaluate reports the fit.
+  r = RunRevdmp("evaluate " + Path("m.json") + " " + Path("demo.csv"));
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("fit: ceres-trajectory"), std::string::npos) << r.out;
+  // A closed-form fit records its method only.
+  r = RunRevdmp("learn " + Path("demo.csv") + " -o " + Path("ls.json") + " --basis 8 --fit lwr");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_EQ(ReadJson("ls.json")["fit"]["method"], "lwr");
+}
+
+TEST_F(CeresFitCli, NoConvergenceWritesTheBestModelMarked) {
+  const CliResult r = RunRevdmp("learn " + Path("demo.csv") + " -o " + Path("m.json") +
+                          " --basis 8 --fit ceres-target --fit-iterations 1 --fit-stall-tolerance 0");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("warning: the fit did not converge"), std::string::npos) << r.out;
+  const nlohmann::json j = ReadJson("m.json");
+  EXPECT_EQ(j["fit"]["converged"], false);
+  EXPECT_EQ(j["fit"]["termination"], "NO_CONVERGENCE");
+}
+
+TEST_F(CeresFitCli, FitReportRefusesBadInputBeforeWork) {
+  CliResult r = RunRevdmp("fit-report " + Path("demo.csv") + " -o " + Path("r.csv") + " --methods ls,ceres");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("--methods: unknown method 'ceres'"), std::string::npos) << r.out;
+  r = RunRevdmp("fit-report " + Path("demo.csv") + " " + Path("missing.csv") + " -o " + Path("r.csv"));
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("missing.csv"), std::string::npos) << r.out;
+  r = RunRevdmp("fit-report " + Path("demo.csv") + " -o " + Path("r.csv") + " --basis 1");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_FALSE(Exists(Path("r.csv")));
+  r = RunRevdmp("fit-report " + Path("demo.csv") + " -o " + Path("r.csv") + " --basis 6 --methods ls,ceres-trajectory "
+          "--fit-iterations 5 --jobs 2");
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::ifstream in(Path("r.csv"));
+  std::string header, row;
+  std::getline(in, header);
+  EXPECT_EQ(header, "file,model,demo,method,basis,dof,rmse_pct,max_pct,fit_seconds,converged,iterations,fit_error_pct,status");
+  int rows = 0;
+  while (std::getline(in, row)) {
+    ++rows;
+    EXPECT_NE(row.find(",\"ok\""), std::string::npos) << row;
+  }
+  EXPECT_EQ(rows, 2);
+}
+
+}  // namespace
+}  // namespace revdmp
