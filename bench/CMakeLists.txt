@@ -22,3 +22,9 @@ target_link_libraries(revdmp_work_precision PRIVATE revdmp_bench_common)
 # stored) against its length, and of a stored Rollout() for contrast.
 add_executable(revdmp_stream_memory ${CMAKE_CURRENT_SOURCE_DIR}/stream_memory.cpp)
 target_link_libraries(revdmp_stream_memory PRIVATE revdmp_bench_common)
+
+# Ceres fitting time (analysis/fit_report.md): ceres-trajectory on a 3-DOF,
+# 1000-sample demonstration with N = 50. A program of its own: one fit takes
+# seconds, which the suite's repetitions would multiply.
+add_executable(revdmp_bench_fit ${CMAKE_CURRENT_SOURCE_DIR}/bench_fit.cpp)
+target_link_libraries(revdmp_bench_fit PRIVATE revdmp_bench_common benchmark::benchmark_main)

@@ -1,0 +1,77 @@
+// Fitting time of ceres-trajectory (solvers/ceres/ceres_fit.hpp), the figure
+// in analysis/fit_report.md: a 3-DOF, 1000-sample demonstration with N = 50,
+// default CeresFitOptions (all parameters free, at most 100 Levenberg-
+// Marquardt iterations per stage, the stall test), 1 and 2 threads; and ls
+// on the same demonstration for contrast. Demonstrations: the synthetic
+// sums of sines of bench_common.hpp (3 DOF, K = 1000, T = 2.45 s) and, with
+// REVDMP_DATA_DIR, the robot3d file 3D_viapoint_1.mat (first demonstration,
+// 3 DOF, glitches repaired; its own samples).
+//
+// One fit takes seconds, so each benchmark runs one iteration per
+// repetition; wall-clock (UseRealTime) and process CPU time are reported,
+// with counters for the Ceres iterations, the termination and the final RMS
+// error of the rollout (% of range).
+#include <benchmark/benchmark.h>
+
+#include "app/prepare.hpp"
+#include "bench_common.hpp"
+#include "ceres/ceres_fit.hpp"
+
+namespace revdmp::bench {
+namespace {
+
+const Demonstration* RobotDemo() {
+  static const Demonstration* demo = [] () -> const Demonstration* {
+    if (DataDir().empty()) return nullptr;
+    PrepareOptions p;
+    p.glitches = GlitchPolicy::kRepair;
+    std::vector<std::string> notes;
+    try {
+      return new Demonstration(PrepareDemonstration(DataDir() + "/robot3d/3D_viapoint_1.mat", p, &notes));
+    } catch (const std::exception&) {
+      return nullptr;
+    }
+  }();
+  return demo;
+}
+
+const Demonstration& Sines() {
+  static const Demonstration demo = SineDemo(3, 1000);
+  return demo;
+}
+
+void RunFit(benchmark::State& state, const Demonstration& demo, FitMethod method) {
+  RdmpOptions o;
+  o.basis_count = 50;
+  CeresFitOptions fo;
+  fo.num_threads = static_cast<int>(state.range(0));
+  CeresFitSummary s;
+  for (auto _ : state) {
+    RdmpModel m = FitRdmp(demo, o, method, fo, &s);
+    benchmark::DoNotOptimize(m.w_fwd.data());
+  }
+  state.counters["K"] = demo.samples();
+  state.counters["D"] = demo.dofs();
+  state.counters["iterations"] = s.iterations;
+  state.counters["converged"] = s.converged ? 1 : 0;
+  state.counters["rms_pct_start"] = s.initial_error_pct;
+  state.counters["rms_pct_final"] = s.final_error_pct;
+  state.SetLabel(ToString(method));
+}
+
+void BM_FitTrajectorySines3x1000N50(benchmark::State& state) { RunFit(state, Sines(), FitMethod::kCeresTrajectory); }
+void BM_FitTrajectoryRobot3dN50(benchmark::State& state) {
+  const Demonstration* d = RobotDemo();
+  if (!d) return state.SkipWithError("REVDMP_DATA_DIR/robot3d/3D_viapoint_1.mat not found");
+  RunFit(state, *d, FitMethod::kCeresTrajectory);
+}
+void BM_FitLsSines3x1000N50(benchmark::State& state) { RunFit(state, Sines(), FitMethod::kLeastSquares); }
+
+BENCHMARK(BM_FitTrajectorySines3x1000N50)->ArgName("threads")->Arg(1)->Arg(2)->Iterations(1)->Repetitions(2)
+    ->UseRealTime()->MeasureProcessCPUTime()->Unit(benchmark::kSecond);
+BENCHMARK(BM_FitTrajectoryRobot3dN50)->ArgName("threads")->Arg(1)->Arg(2)->Iterations(1)->Repetitions(2)
+    ->UseRealTime()->MeasureProcessCPUTime()->Unit(benchmark::kSecond);
+BENCHMARK(BM_FitLsSines3x1000N50)->ArgName("threads")->Arg(1)->UseRealTime()->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace revdmp::bench
