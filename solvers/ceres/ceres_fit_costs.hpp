@@ -346,11 +346,12 @@ class DmpTargetFunctor {
 ///    both; the recurrence is accumulated in double.
 ///  - Active window: at phase z, basis function i contributes psi_i / max psi
 ///    = exp(emin - e_i), e_i = h_i (z - c_i)^2; those with e_i - emin >
-///    kWindowExponent (80: < 2e-35 relative) are left out of the Jet step,
+///    kWindowExponent (40: < 5e-18 relative) are left out of the Jet step,
 ///    which then runs on a sub-model of the contiguous window [lo, hi] of the
-///    others (about 11 functions with neighbours crossing at 1/2, whatever N).
-///    The derivatives so dropped are below 1e-26 relative (GradientChecker
-///    and the reference functors agree in the tests).
+///    others (a few functions on each side of z, whatever N; last_stats()).
+///    The contributions so dropped are below 5e-18 of the largest (the tests
+///    compare with the plain autodiff Jacobian to 1e-10 of its largest entry
+///    and with GradientChecker's finite differences).
 ///  - Directions: the weights, centres and widths of the window (each only if
 ///    its block is not constant); derivatives with respect to u and ell follow
 ///    from the parametrisation's Jacobian (Jets of BasisParametrisation).
