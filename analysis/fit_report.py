@@ -293,6 +293,20 @@ def bench_section(path):
     return "\n".join(lines + [""])
 
 
+def selection(text):
+    """The indices of a --demos text ("all" -> None), several joined by ','."""
+    if text == "all":
+        return None
+    out = set()
+    for part in text.split(","):
+        if "-" in part:
+            a, b = part.split("-", 1)
+            out.update(range(int(a), int(b) + 1))
+        elif part:
+            out.add(int(part))
+    return out
+
+
 def restrictions(meta):
     """What the run left out, in words, from the settings line of META."""
     st = {}
@@ -303,7 +317,8 @@ def restrictions(meta):
                     k, v = item.split("=", 1)
                     st[k] = v
     out = []
-    if st.get("LASA_DEMOS", "all") != "all":
+    lasa = selection(st.get("LASA_DEMOS", "all"))
+    if lasa is not None and lasa != set(range(7)):
         out.append("LASA: only demonstrations %s (0-based) of each of the 30 shapes have a model of their own (the "
                    "issue asks for all 7); the one-model-per-shape fits use all 7." % st["LASA_DEMOS"])
     if st.get("ROBOT_DEMOS", "all") != "all":

@@ -14,7 +14,8 @@
 #                    revdmp_bench_fit are built there if missing)
 #   JOBS             fits in parallel (default: all cores)
 #   LASA_DEMOS       LASA demonstrations with a model each: all (default),
-#                    indices i,j,... or a range i-j
+#                    indices i,j,... or a range i-j; several selections
+#                    separated by spaces ("0-2 3-6") run as separate stages
 #   ROBOT_DEMOS      robot3d demonstrations per file, same syntax (default all)
 #   MULTI_METHODS    methods of the one-model-per-shape fits (default
 #                    ls,ceres-target,ceres-trajectory)
@@ -51,12 +52,14 @@ LASA_DEMOS=${LASA_DEMOS:-all}
 MULTI_METHODS=${MULTI_METHODS:-ls,ceres-target,ceres-trajectory}
 CERES=()
 if [ -n "${FIT_ITERATIONS:-}" ]; then CERES+=(--fit-iterations "$FIT_ITERATIONS"); fi
-SETTINGS="LASA_DEMOS=$LASA_DEMOS ROBOT_DEMOS=$ROBOT_DEMOS MULTI_METHODS=$MULTI_METHODS FIT_ITERATIONS=${FIT_ITERATIONS:-100 (default)} JOBS=$JOBS"
-if [ -f "$OUT/settings.txt" ] && [ "$(cat "$OUT/settings.txt")" != "$SETTINGS" ]; then
+# Settings every stage in OUT must share (the demonstration selections are
+# in the stage names instead).
+COMMON="MULTI_METHODS=$MULTI_METHODS FIT_ITERATIONS=${FIT_ITERATIONS:-100} JOBS=$JOBS"
+if [ -f "$OUT/settings.txt" ] && [ "$(cat "$OUT/settings.txt")" != "$COMMON" ]; then
   echo "fit_report.sh: error: $OUT holds a run with other settings ($(cat "$OUT/settings.txt")); delete it or set OUT" >&2
   exit 2
 fi
-echo "$SETTINGS" > "$OUT/settings.txt"
+echo "$COMMON" > "$OUT/settings.txt"
 
 # stage NAME ARGS...: one fit-report run into $OUT/NAME.csv, timed, skipped if done.
 stage() {
@@ -71,7 +74,9 @@ stage() {
 # The two Cshape files have no dt: 100 Hz (as the tests assume); the
 # recordings have gaps (jumps): re-timed (--glitches repair).
 stage robot3d "$REVDMP_DATA_DIR"/robot3d/*.mat --demos "$ROBOT_DEMOS" --rate 100 --glitches repair
-stage lasa_single "$REVDMP_DATA_DIR"/lasa/*.mat --demos "$LASA_DEMOS"
+for sel in $LASA_DEMOS; do
+  stage "lasa_single_$sel" "$REVDMP_DATA_DIR"/lasa/*.mat --demos "$sel"
+done
 stage lasa_multi "$REVDMP_DATA_DIR"/lasa/*.mat --demos all --multi --no-single --methods "$MULTI_METHODS"
 
 if [ "${FIT_REPORT_SKIP_BENCH:-0}" != 1 ] || [ ! -f "$OUT/bench_fit.json" ]; then
@@ -83,9 +88,15 @@ fi
 {
   echo "run finished $(date -u +%Y-%m-%dT%H:%M:%SZ) at commit $(git rev-parse --short HEAD)$(git diff --quiet HEAD -- src solvers || echo ' (with uncommitted changes to src/ or solvers/)')"
   echo "host: $(nproc) CPUs (shared), load average at the end: $(cut -d' ' -f1-3 /proc/loadavg)"
-  echo "settings: $SETTINGS"
-  cat "$OUT"/robot3d.time "$OUT"/lasa_single.time "$OUT"/lasa_multi.time
+  lasa=""
+  for sel in $LASA_DEMOS; do lasa="$lasa${lasa:+,}$sel"; done
+  echo "settings: LASA_DEMOS=$lasa ROBOT_DEMOS=$ROBOT_DEMOS $COMMON"
+  cat "$OUT"/robot3d.time
+  for sel in $LASA_DEMOS; do cat "$OUT/lasa_single_$sel.time"; done
+  cat "$OUT"/lasa_multi.time
 } > "$OUT/meta.txt"
-"$PY" analysis/fit_report.py --lasa "$OUT/lasa_single.csv" "$OUT/lasa_multi.csv" --robot "$OUT/robot3d.csv" --bench "$OUT/bench_fit.json" \
+LASA_CSV=()
+for sel in $LASA_DEMOS; do LASA_CSV+=("$OUT/lasa_single_$sel.csv"); done
+"$PY" analysis/fit_report.py --lasa "${LASA_CSV[@]}" "$OUT/lasa_multi.csv" --robot "$OUT/robot3d.csv" --bench "$OUT/bench_fit.json" \
   --meta "$OUT/meta.txt" -o analysis/fit_report.md
 log "wrote analysis/fit_report.md"

@@ -370,7 +370,7 @@ TEST(CeresFit, ClassicDmpTargetFitAndTrajectoryRefused) {
 // ---------------------------------------------------------------------------
 
 // A few shapes and one robot file keep the suite fast; analysis/fit_report.md
-// covers every shape, every demonstration and every robot3d file.
+// covers every LASA shape and every robot3d file (its restrictions stated there).
 const char* kLasaSample[] = {"Angle", "Sshape", "Worm"};
 
 // The fit minimises the RK4 rollout at the sample spacing; CVODE (rtol 1e-8)

@@ -110,7 +110,7 @@ struct FileData {
 
 struct Task {
   int file = 0;
-  int demo = -1;  // -1: the multi-demonstration model
+  int demo = -1;  // index into FileData::demos; -1: the multi-demonstration model
   int basis = 0;
   FitMethod method = FitMethod::kLeastSquares;
 };
@@ -251,7 +251,9 @@ int RunFitReport(const FitReportFlags& fl) {
       std::fprintf(stderr, "[%zu/%zu %.0f s] %s %s %s N=%d\n", n, tasks.size(),
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(),
                    files[static_cast<size_t>(t.file)].name.c_str(),
-                   t.demo < 0 ? "multi" : ("#" + std::to_string(t.demo)).c_str(), ToString(t.method).c_str(), t.basis);
+                   t.demo < 0 ? "multi"
+                              : ("#" + std::to_string(files[static_cast<size_t>(t.file)].indices[static_cast<size_t>(t.demo)])).c_str(),
+                   ToString(t.method).c_str(), t.basis);
     }
   };
   std::vector<std::thread> pool;
