@@ -44,6 +44,9 @@ inline CliResult RunCli(const std::string& args) {
   return r;
 }
 
+/// The same (the name the Ceres tests use).
+inline CliResult RunRevdmp(const std::string& args) { return RunCli(args); }
+
 inline bool Exists(const std::string& path) {
   struct stat st {};
   return stat(path.c_str(), &st) == 0;
