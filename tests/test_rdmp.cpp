@@ -420,6 +420,21 @@ TEST(RdmpKernel, FastDerivativesEqualTheTemplatedKernel) {
           }
         }
   EXPECT_GT(checked, 2000);
+  {
+    // At the phase ends up to rounding (inside by less than kPhaseEndTolerance)
+    // both give the forcing 0: the right-hand sides agree exactly there too.
+    const RdmpModel m = LearnRdmp(demo, {});
+    RdmpSystem sys(m);
+    std::vector<double> phi(static_cast<size_t>(m.basis.size()));
+    for (const double s : {m.s_start * (1.0 - 0.5 * kPhaseEndTolerance), -m.s_start * (1.0 - 0.5 * kPhaseEndTolerance)}) {
+      Eigen::VectorXd x(4), fast(4), ref(4);
+      x << s, m.amplitude[0].g, m.amplitude[1].g, m.amplitude[2].g;
+      sys.Derivatives(0.0, x, fast);
+      rdmp_kernel::Derivatives(m, &sys.map(0), 1.0, rdmp_kernel::ModelParams(m), x.data(), ref.data(), phi.data());
+      EXPECT_EQ(rdmp_kernel::PhaseGatingValue(m.options.gating_support, s, -m.s_start, m.options.gating_m), 0.0);
+      for (int i = 1; i < 4; ++i) EXPECT_NEAR(fast(i), ref(i), 1e-14 * m.amplitude[static_cast<size_t>(i - 1)].range) << s;
+    }
+  }
   // A non-finite phase gives a non-finite right-hand side (the integrators' signal).
   const RdmpModel m = LearnRdmp(demo, {});
   RdmpSystem sys(m);

@@ -320,7 +320,7 @@ double FastGating::Value(double s, double z, double w) const {
   double wz;
   if (asymptotic_) {
     wz = w;
-  } else if (std::abs(s) < s_end_) {
+  } else if (std::abs(s) < s_end_ * (1.0 - kPhaseEndTolerance)) {  // as the template (rdmp.hpp)
     const double az = std::abs(z);
     wz = (z_end_ - az) * (z_end_ + az) * inv_z_end_sq_;
   } else {
