@@ -25,6 +25,7 @@ find_package(SUNDIALS REQUIRED COMPONENTS cvode)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
+find_package(ZLIB REQUIRED)  # src/io/mat_check.cpp inflates compressed MAT variables
 
 # --- core: models, learning, fixed-step integration (no solver libraries) ---
 file(GLOB REVDMP_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/revdmp/*.cpp)
@@ -36,7 +37,7 @@ target_link_libraries(revdmp_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_j
 file(GLOB REVDMP_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/io/*.cpp)
 add_library(revdmp_io STATIC ${REVDMP_IO_SOURCES})
 target_include_directories(revdmp_io PUBLIC ${CMAKE_SOURCE_DIR}/src)
-target_link_libraries(revdmp_io PUBLIC revdmp_core PkgConfig::MATIO)
+target_link_libraries(revdmp_io PUBLIC revdmp_core PkgConfig::MATIO ZLIB::ZLIB)
 
 # --- solver adapters ---
 file(GLOB REVDMP_CVODE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/solvers/cvode/*.cpp)

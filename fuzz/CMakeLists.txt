@@ -4,7 +4,8 @@
 #
 #   CC=clang CXX=clang++ cmake -S fuzz -B build-fuzz && cmake --build build-fuzz -j2
 #
-# Targets: fuzz_csv, fuzz_mat, fuzz_model_json, fuzz_speed_schedule (see
+# Targets: fuzz_csv, fuzz_mat, fuzz_model_json, fuzz_speed_schedule,
+# fuzz_experiment_config (see
 # fuzz_checks.hpp), and the seed generators gen_mat_seeds, gen_model_seeds.
 cmake_minimum_required(VERSION 3.20)
 project(revdmp_fuzz VERSION 0.1.0 LANGUAGES CXX)
@@ -32,26 +33,28 @@ find_package(SUNDIALS REQUIRED COMPONENTS cvode)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
+find_package(ZLIB REQUIRED)
 
 set(REVDMP_SAN_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
 
 # The project's sources, instrumented for coverage (fuzzer-no-link) and
 # sanitizers: the model core, the I/O parsers, and the rollout driver (for
-# SpeedSchedule) with the CVODE adapter it references.
+# SpeedSchedule) with the CVODE adapter it references, and the experiment
+# config parser (toml++, header-only).
 file(GLOB REVDMP_FUZZ_SOURCES CONFIGURE_DEPENDS
      ${REVDMP_ROOT}/src/revdmp/*.cpp
      ${REVDMP_ROOT}/src/io/*.cpp
      ${REVDMP_ROOT}/solvers/cvode/*.cpp)
-list(APPEND REVDMP_FUZZ_SOURCES ${REVDMP_ROOT}/src/app/rollout.cpp)
+list(APPEND REVDMP_FUZZ_SOURCES ${REVDMP_ROOT}/src/app/rollout.cpp ${REVDMP_ROOT}/src/app/experiment_config.cpp)
 add_library(revdmp_fuzz_lib STATIC ${REVDMP_FUZZ_SOURCES})
 target_include_directories(revdmp_fuzz_lib PUBLIC ${REVDMP_ROOT}/src ${REVDMP_ROOT}/solvers)
 target_compile_options(revdmp_fuzz_lib PUBLIC ${REVDMP_SAN_FLAGS} PRIVATE -fsanitize=fuzzer-no-link)
 target_compile_definitions(revdmp_fuzz_lib PUBLIC _GLIBCXX_ASSERTIONS)
 target_link_options(revdmp_fuzz_lib PUBLIC -fsanitize=address,undefined)
 target_link_libraries(revdmp_fuzz_lib PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
-                                             PkgConfig::MATIO SUNDIALS::cvode)
+                                             PkgConfig::MATIO ZLIB::ZLIB SUNDIALS::cvode)
 
-foreach(target csv mat model_json speed_schedule)
+foreach(target csv mat model_json speed_schedule experiment_config)
   add_executable(fuzz_${target} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_${target}.cpp)
   target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
   target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)

@@ -32,6 +32,7 @@
 #include <utility>
 #include <vector>
 
+#include "app/experiment_config.hpp"
 #include "app/rollout.hpp"
 #include "io/demo_io.hpp"
 #include "io/model_json.hpp"
@@ -329,6 +330,41 @@ inline Outcome CheckSpeedSchedule(const uint8_t* data, size_t size) {
   return CheckSpeedScheduleText(std::string(reinterpret_cast<const char*>(data), size));
 }
 
+// ----------------------------------------------- experiment / sweep config ---
+
+/// ParseExperimentConfig (the TOML of `revdmp experiment` / `revdmp sweep`).
+/// An accepted config has 1..10^6 points, every point's parameters resolve
+/// (the values were checked at parse time), and its resolved TOML (what a
+/// sweep writes as config.toml and hashes) parses back to the same resolved
+/// TOML and point count.
+inline Outcome CheckExperimentConfigText(const std::string& text) {
+  ExperimentConfig cfg;
+  if (!Attempt("ParseExperimentConfig", [&] { cfg = ParseExperimentConfig(text, "fuzz.toml", "/nonexistent"); }))
+    return Outcome::kRejected;
+  const std::size_t n = cfg.PointCount();
+  Require(n >= 1 && n <= 1000000, "ParseExperimentConfig accepted a sweep of " + std::to_string(n) + " points");
+  for (const auto& a : cfg.sweep) Require(!a.values.empty(), "sweep axis '" + a.key + "' has no values");
+  for (std::size_t i : {std::size_t{0}, n / 2, n - 1}) {
+    Require(Attempt("PointParams", [&] { cfg.PointParams(i); }),
+            "PointParams(" + std::to_string(i) + ") rejected a point of an accepted config");
+  }
+  std::string resolved, again;
+  Require(Attempt("ResolvedToml", [&] { resolved = cfg.ResolvedToml(); }), "ResolvedToml threw InputError");
+  ExperimentConfig back;
+  Require(Attempt("ParseExperimentConfig(ResolvedToml())",
+                  [&] { back = ParseExperimentConfig(resolved, "resolved.toml", "/nonexistent"); }),
+          "ParseExperimentConfig rejected the resolved TOML of an accepted config:\n" + resolved.substr(0, 2000));
+  again = back.ResolvedToml();
+  Require(again == resolved, "resolved TOML does not round-trip:\n" + resolved.substr(0, 2000) + "\n---\n" +
+                                 again.substr(0, 2000));
+  Require(back.PointCount() == n, "resolved TOML has another point count");
+  return Outcome::kAccepted;
+}
+
+inline Outcome CheckExperimentConfig(const uint8_t* data, size_t size) {
+  return CheckExperimentConfigText(std::string(reinterpret_cast<const char*>(data), size));
+}
+
 // -------------------------------------------------------------- registry ---
 
 using CheckFn = Outcome (*)(const uint8_t*, size_t);
@@ -344,6 +380,7 @@ inline const std::vector<Target>& Targets() {
       {"mat", &CheckMat},
       {"model_json", &CheckModelJson},
       {"speed_schedule", &CheckSpeedSchedule},
+      {"experiment_config", &CheckExperimentConfig},
   };
   return targets;
 }

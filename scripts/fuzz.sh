@@ -4,6 +4,8 @@
 #   mat             CountDemonstrations + LoadMat (MAT-files), index 0..2, rate 0/100
 #   model_json      ModelFromJson, round trip, MakeSystem + Derivatives
 #   speed_schedule  SpeedSchedule::Parse, round trip through ToString
+#   experiment_config  ParseExperimentConfig (experiment/sweep TOML), resolved
+#                   TOML round trip, every point resolvable
 # (the properties are in fuzz/fuzz_checks.hpp).
 #
 # usage: scripts/fuzz.sh [SECONDS_PER_TARGET]        (default 60)
@@ -24,7 +26,7 @@
 #   REVDMP_FUZZ_WORKDIR   corpora, logs and crash files; default
 #                         ${TMPDIR:-/tmp}/revdmp-fuzz (kept between runs, so
 #                         the corpora grow; must be outside the project)
-#   REVDMP_FUZZ_TARGETS   default "csv mat model_json speed_schedule"
+#   REVDMP_FUZZ_TARGETS   default "csv mat model_json speed_schedule experiment_config"
 #   REVDMP_FUZZ_JOBS      targets fuzzed at the same time; default min(2, nproc)
 #   REVDMP_FUZZ_BUILD_DIR default build-fuzz/ in the project
 #   REVDMP_FUZZ_TIMEOUT   seconds one input may take before it counts as a hang
@@ -40,7 +42,7 @@ fi
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 BUILD=${REVDMP_FUZZ_BUILD_DIR:-$ROOT/build-fuzz}
 WORK=${REVDMP_FUZZ_WORKDIR:-${TMPDIR:-/tmp}/revdmp-fuzz}
-TARGETS=${REVDMP_FUZZ_TARGETS:-"csv mat model_json speed_schedule"}
+TARGETS=${REVDMP_FUZZ_TARGETS:-"csv mat model_json speed_schedule experiment_config"}
 NPROC=$(nproc 2>/dev/null || echo 1)
 JOBS=${REVDMP_FUZZ_JOBS:-$(( NPROC < 2 ? 1 : 2 ))}
 UNIT_TIMEOUT=${REVDMP_FUZZ_TIMEOUT:-10}
@@ -59,32 +61,37 @@ esac
 log() { printf '== fuzz: %s\n' "$*"; }
 
 # ------------------------------------------------------------- toolchain ---
+# clang++-14 (Debian 12's clang-14 package, installed by scripts/setup.sh),
+# else an unversioned clang++.
+FUZZ_CXX=clang++-14; FUZZ_CC=clang-14
+command -v "$FUZZ_CXX" >/dev/null 2>&1 || { FUZZ_CXX=clang++; FUZZ_CC=clang; }
 have_libfuzzer() {
-  command -v clang++ >/dev/null 2>&1 || return 1
+  command -v "$FUZZ_CXX" >/dev/null 2>&1 || return 1
   local d; d=$(mktemp -d)
   printf 'extern "C" int LLVMFuzzerTestOneInput(const unsigned char*, unsigned long) { return 0; }\n' > "$d/t.cpp"
-  clang++ -fsanitize=fuzzer,address,undefined "$d/t.cpp" -o "$d/t" >/dev/null 2>&1
+  "$FUZZ_CXX" -fsanitize=fuzzer,address,undefined "$d/t.cpp" -o "$d/t" >/dev/null 2>&1
   local rc=$?
   rm -rf "$d"
   return $rc
 }
 
 if ! have_libfuzzer; then
-  log "clang / libFuzzer not found: installing clang libclang-rt-14-dev"
+  log "clang / libFuzzer not found: installing clang-14 libclang-rt-14-dev"
   if [ "$(id -u)" != 0 ] || ! command -v apt-get >/dev/null 2>&1; then
-    echo "fuzz.sh: need clang and libclang-rt-14-dev (apt-get install -y clang libclang-rt-14-dev as root)" >&2
+    echo "fuzz.sh: need clang-14 and libclang-rt-14-dev (scripts/setup.sh, or apt-get install -y clang-14 libclang-rt-14-dev as root)" >&2
     exit 2
   fi
   export DEBIAN_FRONTEND=noninteractive
-  apt-get install -y --no-install-recommends clang libclang-rt-14-dev ||
-    { apt-get update && apt-get install -y --no-install-recommends clang libclang-rt-14-dev; }
+  apt-get install -y --no-install-recommends clang-14 libclang-rt-14-dev ||
+    { apt-get update && apt-get install -y --no-install-recommends clang-14 libclang-rt-14-dev; }
+  FUZZ_CXX=clang++-14; FUZZ_CC=clang-14
   have_libfuzzer || { echo "fuzz.sh: clang++ -fsanitize=fuzzer still does not link" >&2; exit 2; }
 fi
 
 # ----------------------------------------------------------------- build ---
 log "building the fuzz targets in $BUILD"
 if [ ! -f "$BUILD/CMakeCache.txt" ]; then
-  CC=clang CXX=clang++ cmake -S "$ROOT/fuzz" -B "$BUILD" >"$WORK/cmake-configure.log" 2>&1 ||
+  CC=$FUZZ_CC CXX=$FUZZ_CXX cmake -S "$ROOT/fuzz" -B "$BUILD" >"$WORK/cmake-configure.log" 2>&1 ||
     { cat "$WORK/cmake-configure.log" >&2; echo "fuzz.sh: cmake configure failed" >&2; exit 2; }
 fi
 cmake --build "$BUILD" -j2 >"$WORK/cmake-build.log" 2>&1 ||
@@ -94,9 +101,10 @@ BIN=$BUILD/bin
 # ----------------------------------------------------------------- seeds ---
 SEEDS=$WORK/seeds
 rm -rf "$SEEDS"
-mkdir -p "$SEEDS"/{csv,mat,model_json,speed_schedule} "$WORK/replay/mat"
+mkdir -p "$SEEDS"/{csv,mat,model_json,speed_schedule,experiment_config} "$WORK/replay/mat"
 cp "$ROOT"/fuzz/corpus/csv/* "$ROOT"/data/*.csv "$SEEDS/csv/"
 cp "$ROOT"/fuzz/corpus/speed_schedule/* "$SEEDS/speed_schedule/"
+cp "$ROOT"/fuzz/corpus/experiment_config/* "$ROOT"/experiments/configs/*.toml "$SEEDS/experiment_config/"
 cp "$ROOT"/fuzz/corpus/mat/* "$SEEDS/mat/"
 "$BIN/gen_mat_seeds" "$SEEDS/mat" >/dev/null
 for csv in "$ROOT"/data/*.csv; do
@@ -125,7 +133,7 @@ else
   log "warning: REVDMP_DATA_DIR not set / not found: MAT seeds are synthetic only"
 fi
 
-declare -A MAX_LEN=([csv]=4096 [mat]=32768 [model_json]=8192 [speed_schedule]=1024)
+declare -A MAX_LEN=([csv]=4096 [mat]=32768 [model_json]=8192 [speed_schedule]=1024 [experiment_config]=4096)
 # Per-input time limit (a hang), and the largest malloc that succeeds
 # (ASAN max_allocation_size_mb; larger ones return NULL, as on a machine with
 # that memory limit). matio 1.5.23 mallocs the sizes a MAT-file declares
@@ -137,8 +145,9 @@ declare -A MAX_LEN=([csv]=4096 [mat]=32768 [model_json]=8192 [speed_schedule]=10
 # LASA / robot3d files need < 10 MB) and more time per input. See
 # tests/fuzz_regressions/README.md.
 declare -A UNIT_TIMEOUT_OF=([csv]=$UNIT_TIMEOUT [mat]=${REVDMP_FUZZ_TIMEOUT:-30}
-                            [model_json]=$UNIT_TIMEOUT [speed_schedule]=$UNIT_TIMEOUT)
-declare -A MAX_ALLOC_MB=([csv]=2048 [mat]=256 [model_json]=2048 [speed_schedule]=2048)
+                            [model_json]=$UNIT_TIMEOUT [speed_schedule]=$UNIT_TIMEOUT
+                            [experiment_config]=$UNIT_TIMEOUT)
+declare -A MAX_ALLOC_MB=([csv]=2048 [mat]=256 [model_json]=2048 [speed_schedule]=2048 [experiment_config]=2048)
 
 # The targets write each input to a scratch file under $TMPDIR (fuzz_checks.hpp).
 export TMPDIR=$WORK/scratch

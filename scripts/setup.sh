@@ -6,9 +6,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PACKAGES=(build-essential cmake pkg-config git
-  libeigen3-dev libsundials-dev libmatio-dev nlohmann-json3-dev libcli11-dev
+  libeigen3-dev libsundials-dev libmatio-dev zlib1g-dev nlohmann-json3-dev libcli11-dev
   libceres-dev coinor-libipopt-dev libnlopt-cxx-dev libtomlplusplus-dev
-  libgtest-dev libbenchmark-dev)
+  libgtest-dev libbenchmark-dev
+  clang-14 libclang-rt-14-dev)  # clang-14 + libFuzzer/ASan runtimes: scripts/fuzz.sh
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -1,10 +1,25 @@
 #!/usr/bin/env bash
-# The test command: installs what is missing, builds Release, runs every test.
+# The test command: installs what is missing, builds Release, runs every test,
+# then the reliability stages:
+#   sanitize  the whole gtest suite built with ASan + UBSan (scripts/sanitize.sh),
+#             failing on any report
+#   fuzz      every libFuzzer target for REVDMP_FUZZ_SECONDS (default 45) from
+#             its seed corpus, after replaying the kept regression inputs
+#             (scripts/fuzz.sh), failing on any crash, leak, hang or broken
+#             property
 # Real-data tests read ../shared/data (or $REVDMP_DATA_DIR); with
 # REVDMP_REQUIRE_DATA=1 a run in which they were skipped fails.
+#
+# Environment (local use only; .ci/run clears the SKIP variables):
+#   REVDMP_SKIP_SANITIZE=1   skip the sanitizer stage
+#   REVDMP_SKIP_FUZZ=1       skip the fuzz stage
+#   REVDMP_FUZZ_SECONDS      seconds per fuzz target (default 45)
+# The duration of each stage is printed at the end.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+t_start=$(date +%s)
 scripts/setup.sh
+t_built=$(date +%s)
 . scripts/data_dir.sh
 echo "test: REVDMP_DATA_DIR=${REVDMP_DATA_DIR:-<unset: real-data tests will be skipped>}"
 log=$(mktemp)
@@ -18,3 +33,25 @@ if [ "${REVDMP_REQUIRE_DATA:-0}" = "1" ] && grep -q "Skipped" "$log"; then
   echo "test: FAILED: real-data tests were skipped (REVDMP_DATA_DIR=${REVDMP_DATA_DIR:-unset})"
   exit 1
 fi
+t_tested=$(date +%s)
+
+stages="setup+build $((t_built - t_start)) s, tests $((t_tested - t_built)) s"
+if [ "${REVDMP_SKIP_SANITIZE:-0}" = 1 ]; then
+  echo "test: sanitizer stage SKIPPED (REVDMP_SKIP_SANITIZE=1)"
+  stages="$stages, sanitize skipped"
+else
+  echo "test: sanitizer stage (ASan + UBSan, whole suite)"
+  scripts/sanitize.sh
+  t_san=$(date +%s)
+  stages="$stages, sanitize $((t_san - t_tested)) s"
+fi
+t_fuzz0=$(date +%s)
+if [ "${REVDMP_SKIP_FUZZ:-0}" = 1 ]; then
+  echo "test: fuzz stage SKIPPED (REVDMP_SKIP_FUZZ=1)"
+  stages="$stages, fuzz skipped"
+else
+  echo "test: fuzz stage (${REVDMP_FUZZ_SECONDS:-45} s per target)"
+  scripts/fuzz.sh "${REVDMP_FUZZ_SECONDS:-45}"
+  stages="$stages, fuzz $(($(date +%s) - t_fuzz0)) s"
+fi
+echo "test: ok ($stages; total $(($(date +%s) - t_start)) s)"

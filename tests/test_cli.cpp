@@ -173,6 +173,35 @@ TEST_F(Cli, NumericalFailuresAreReportedWithoutOutput) {
   }
 }
 
+// As many basis functions as samples and no ridge: the reversible DMP's
+// normal matrix is singular to working precision (Cholesky fails). Refused
+// naming it, exit 3, no model file. More basis functions than samples are
+// refused before the regression.
+TEST_F(Cli, SingularRegressionIsReportedWithoutOutput) {
+  Write("short.csv", Demo(60));
+  const std::string out = Path("m.json");
+  const Result r = RunCli("learn " + Path("short.csv") + " -o " + out + " --basis 60 --ridge 0");
+  EXPECT_EQ(r.code, 3) << r.out;
+  EXPECT_NE(r.out.find("short.csv: least-squares normal matrix is singular; increase the regularisation (ridge)"),
+            std::string::npos)
+      << r.out;
+  EXPECT_FALSE(Exists(out));
+  ExpectFailure("learn " + Path("short.csv") + " -o " + out + " --basis 61", "60 samples are fewer than the 61 basis functions",
+                out);
+}
+
+// Ipopt told that iterates beyond 1e-3 diverge stops with Diverging_Iterates:
+// the optimiser's failure is named, exit 6, no tuned model file (even though
+// its last point meets these loose limits).
+TEST_F(Cli, DivergingOptimiserIsReportedWithoutOutput) {
+  const std::string out = Path("tuned.json");
+  const Result r = RunCli("tune " + Path("demo.csv") + " -o " + out +
+                          " --vmax 10,10 --ipopt-option diverging_iterates_tol=1e-3");
+  EXPECT_EQ(r.code, 6) << r.out;
+  EXPECT_NE(r.out.find("failure: the optimiser failed (Ipopt: Diverging_Iterates)"), std::string::npos) << r.out;
+  EXPECT_FALSE(Exists(out));
+}
+
 TEST_F(Cli, RobotGlitchesAreReportedAndRepairedOnRequest) {
   REVDMP_REQUIRE_DATA();
   const std::string demo = testing::DataDir() + "/robot3d/3D_sink.mat";

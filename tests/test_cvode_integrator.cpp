@@ -19,6 +19,7 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <cstring>
 #include <iostream>
 #include <limits>
 #include <stdexcept>
@@ -433,6 +434,47 @@ TEST_P(CvodeMethodTest, TooMuchWork) {
   EXPECT_GT(integ.time(), 0.0);
   EXPECT_LT(integ.time(), 100.0);
   std::cout << "[too much work] " << st.message << "\n";
+}
+
+// x' = 1e9 * w(t) with w a hash of the bits of t into [-1, 1]: a function
+// of t alone (the corrector converges at once), but rough at every scale.
+// From a first step of 0.1, the local error estimate
+// (~ h * 1e9) stays far above the tolerance over the 7 step reductions CVODE
+// allows one step (each at most 10x), so its error test fails every time.
+class NoisyRhs : public OdeSystem {
+ public:
+  int state_size() const override { return 1; }
+  void Derivatives(double t, const ConstVecRef&, VecRef xdot) override {
+    unsigned long long z;
+    std::memcpy(&z, &t, sizeof z);
+    z += 0x9e3779b97f4a7c15ull;  // splitmix64
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    z ^= z >> 31;
+    xdot[0] = 1e9 * (static_cast<double>(z >> 11) / 4503599627370496.0 - 1.0);
+  }
+  bool HasJacobian() const override { return true; }
+  void Jacobian(double, const ConstVecRef&, MatRef J) override { J(0, 0) = 0.0; }
+};
+
+// Repeated error-test failures end the call with CVODE's own cause, not a
+// hang or a wrong result.
+TEST_P(CvodeMethodTest, RepeatedErrorTestFailuresAreAFailureNamingTheCause) {
+  NoisyRhs sys;
+  CvodeOptions o = MakeOptions(GetParam(), 1e-8, 1e-12);
+  o.initial_step = 0.1;
+  CvodeIntegrator integ(o);
+  Eigen::VectorXd x0(1), x(1);
+  x0 << 1.0;
+  integ.Reset(sys, 1.0, x0);
+  x.setConstant(-7.0);
+  IntegratorStatus st = integ.IntegrateTo(2.0, x);
+  ASSERT_FALSE(st.ok);
+  std::cout << "[error test] " << st.message << "\n";
+  EXPECT_TRUE(Contains(st.message, "CVODE failed at t = "));
+  EXPECT_TRUE(Contains(st.message, "CV_ERR_FAILURE"));
+  EXPECT_EQ(x[0], -7.0);  // x untouched on failure
+  EXPECT_LT(integ.time(), 1.0 + 1e-6);
 }
 
 TEST_P(CvodeMethodTest, KinkIsLocatedAndRestarted) {

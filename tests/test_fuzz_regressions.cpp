@@ -69,6 +69,7 @@ INSTANTIATE_TEST_SUITE_P(Targets, FuzzRegressions, ::testing::ValuesIn(fuzz::Tar
 TEST(FuzzRegressions, InputsArePresent) {
   EXPECT_FALSE(KeptInputs("model_json").empty());
   EXPECT_FALSE(KeptInputs("mat").empty());
+  EXPECT_FALSE(KeptInputs("experiment_config").empty());
 }
 
 // The fixes, pinned on the message (not only "no crash").
@@ -97,7 +98,11 @@ TEST(FuzzRegressions, MatStructWithoutFieldTableIsAnInputError) {
     LoadMat(path);
     ADD_FAILURE() << "accepted";
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("the struct could not be read"), std::string::npos) << e.what();
+    // Since the structural check (src/io/mat_check.hpp) the file is refused
+    // before matio reads it; StructReadable stays as a second line.
+    EXPECT_NE(std::string(e.what()).find("not a valid MAT-file: variable 2: data element of 1584 bytes, but only 116 remain"),
+              std::string::npos)
+        << e.what();
   }
 }
 
@@ -109,7 +114,55 @@ TEST(FuzzRegressions, MatMatrixLargerThanTheFileIsAnInputError) {
     LoadMat(path, o);
     ADD_FAILURE() << "accepted";
   } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("more data than the file holds"), std::string::npos) << e.what();
+    // Refused by the structural check before matio allocates the matrix.
+    EXPECT_NE(std::string(e.what()).find("variable 1 (`demos`){1}.pos: data element of 1095565312 bytes, but only 104 remain"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+// matio 1.5.23 returned `pos` unread (uninitialised memory) when its data
+// element has an undefined type; the structural check refuses the file.
+TEST(FuzzRegressions, MatDataElementOfUnknownTypeIsRefusedBeforeMatio) {
+  const auto path = testing::SourcePath("tests/fuzz_regressions/mat/unknown_data_type_unread_by_matio.mat");
+  try {
+    LoadMat(path);
+    ADD_FAILURE() << "accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("not a valid MAT-file: variable 2 (`demos`){1}.pos: data element of unknown type 19"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+std::string KeptText(const std::string& name) {
+  return ReadBytes(testing::SourcePath("tests/fuzz_regressions/experiment_config/" + name));
+}
+
+TEST(FuzzRegressions, SweepPointCountDoesNotWrapAround) {
+  // 65536^4 = 2^64 points wrapped to 0 in a size_t: a sweep of no points.
+  try {
+    ParseExperimentConfig(KeptText("point_count_wraps_to_zero.toml"), "c.toml", ".");
+    ADD_FAILURE() << "accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("c.toml: the sweep has more than 10^6 points"), std::string::npos) << e.what();
+  }
+}
+
+TEST(FuzzRegressions, ControlCharactersInStringsAreWrittenBackEscaped) {
+  const ExperimentConfig cfg = ParseExperimentConfig(KeptText("control_char_in_string.toml"), "c.toml", ".");
+  EXPECT_EQ(cfg.params.Str("experiment.name"), "a\x01" "b\rc");
+  const std::string resolved = cfg.ResolvedToml();
+  EXPECT_NE(resolved.find("name = \"a\\u0001b\\u000Dc\""), std::string::npos) << resolved;
+  EXPECT_EQ(ParseExperimentConfig(resolved, "r.toml", ".").params.Str("experiment.name"), "a\x01" "b\rc");
+}
+
+TEST(FuzzRegressions, IntegerRangeBeyondInt64IsAnInputError) {
+  try {
+    ParseExperimentConfig(KeptText("int_range_beyond_int64.toml"), "c.toml", ".");
+    ADD_FAILURE() << "accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("too large for an integer range"), std::string::npos) << e.what();
   }
 }
 

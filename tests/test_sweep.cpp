@@ -10,7 +10,11 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <map>
+#include <pwd.h>
+#include <random>
 #include <cstdio>
+#include <iostream>
 #include <fstream>
 #include <sstream>
 #include <thread>
@@ -47,21 +51,9 @@ int CountPoints(const std::string& dir) {
   return n;
 }
 
-// Starts the CLI with `args` (stdout/stderr to `log`); returns the pid.
-pid_t Spawn(const std::vector<std::string>& args, const std::string& log) {
-  const pid_t pid = fork();
-  if (pid == 0) {
-    FILE* f = std::freopen(log.c_str(), "w", stdout);
-    (void)f;
-    dup2(fileno(stdout), STDERR_FILENO);
-    std::vector<char*> argv;
-    argv.push_back(const_cast<char*>(REVDMP_CLI_PATH));
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    execv(REVDMP_CLI_PATH, argv.data());
-    _exit(127);
-  }
-  return pid;
+pid_t Spawn(const std::vector<std::string>& args, const std::string& log,
+            const std::vector<std::pair<std::string, std::string>>& env = {}) {
+  return testing::SpawnCli(args, log, env);
 }
 
 int Wait(pid_t pid) {
@@ -70,7 +62,35 @@ int Wait(pid_t pid) {
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
-int RunCli(const std::vector<std::string>& args, const std::string& log) { return Wait(Spawn(args, log)); }
+int RunCli(const std::vector<std::string>& args, const std::string& log,
+           const std::vector<std::pair<std::string, std::string>>& env = {}) {
+  return Wait(Spawn(args, log, env));
+}
+
+// Every file below `dir` (relative path -> contents), directories as "<dir>".
+std::map<std::string, std::string> Tree(const std::string& dir, const std::string& rel = "") {
+  std::map<std::string, std::string> t;
+  for (const auto& n : List(dir + (rel.empty() ? "" : "/" + rel))) {
+    const std::string r = rel.empty() ? n : rel + "/" + n;
+    struct stat st {};
+    stat((dir + "/" + r).c_str(), &st);
+    if (S_ISDIR(st.st_mode)) {
+      t[r] = "<dir>";
+      for (auto& [k, v] : Tree(dir, r)) t[k] = v;
+    } else {
+      t[r] = ReadAll(dir + "/" + r);
+    }
+  }
+  return t;
+}
+
+// The result set of a sweep directory: everything but provenance.json (which
+// holds the run time and the resume counts).
+std::map<std::string, std::string> Results(const std::string& dir) {
+  auto t = Tree(dir);
+  t.erase("provenance.json");
+  return t;
+}
 
 class Sweep : public ::testing::Test {
  protected:
@@ -85,8 +105,12 @@ class Sweep : public ::testing::Test {
                            << "\"sd.stiffness\" = [50, 100, 200]\n"
                            << "\"rdmp.gating_m\" = [2.0, 3.0]\n";
   }
-  void TearDown() override { std::system(("rm -rf '" + dir_ + "'").c_str()); }
+  void TearDown() override { std::system(("chmod -R u+w '" + dir_ + "'; rm -rf '" + dir_ + "'").c_str()); }
   std::string Path(const std::string& n) const { return dir_ + "/" + n; }
+  void MakeRo(const std::string& d) const {
+    mkdir(d.c_str(), 0755);
+    chmod(d.c_str(), 0555);
+  }
   std::string dir_, config_;
   static constexpr int kPoints = 4 * 3 * 2;
 };
@@ -127,6 +151,132 @@ TEST_F(Sweep, KilledAndResumedGivesExactlyTheFullSet) {
   std::ofstream(Path("grid.toml"), std::ios::app) << "\"rdmp.epsilon\" = [0.01, 0.02]\n";
   EXPECT_EQ(RunCli({"sweep", config_, "--out", Path("killed"), "--resume"}, Path("other.log")), 2);
   EXPECT_NE(ReadAll(Path("other.log")).find("another config"), std::string::npos) << ReadAll(Path("other.log"));
+}
+
+// SIGKILL at 20 random moments (seeded), each time resuming the same
+// directory: start-up, manifest, points in flight, merge. The final result set
+// is exactly that of an uninterrupted run: the same files, byte for byte, and
+// nothing else (no temporary file, no duplicate, no missing point).
+TEST_F(Sweep, KilledAtRandomMomentsManyTimesResumesToExactlyTheFullSet) {
+  const auto f0 = std::chrono::steady_clock::now();
+  ASSERT_EQ(RunCli({"sweep", config_, "--out", Path("full"), "--jobs", "2"}, Path("full.log")), 0) << ReadAll(Path("full.log"));
+  const double full_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - f0).count();
+  const auto full = Results(Path("full"));
+  ASSERT_EQ(CountPoints(Path("full")), kPoints);
+
+  std::mt19937 rng(20190704);
+  // Kill within the first half of an uninterrupted run's time (start-up
+  // included): most runs get through some points before they are killed, so
+  // the kills fall over the whole sweep and, once every point is done, into
+  // the start-up and the merge.
+  std::uniform_real_distribution<double> delay_ms(0.0, full_ms / 2.0);
+  const std::string out = Path("killed");
+  int killed = 0, finished = 0, before_any = 0, mid = 0, after_all = 0, last = 0;
+  for (int rep = 0; rep < 20; ++rep) {
+    const pid_t pid = Spawn({"sweep", config_, "--out", out, "--jobs", "2", "--resume"}, Path("run.log"));
+    std::this_thread::sleep_for(std::chrono::microseconds(static_cast<long>(1000.0 * delay_ms(rng))));
+    kill(pid, SIGKILL);
+    int status = 0;
+    waitpid(pid, &status, 0);
+    if (WIFSIGNALED(status)) {
+      ++killed;
+    } else {
+      ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "run " << rep << ":\n" << ReadAll(Path("run.log"));
+      ++finished;
+    }
+    const int now = CountPoints(out);
+    EXPECT_GE(now, last) << "run " << rep << " lost points";  // nothing once written disappears
+    last = now;
+    if (now == 0) ++before_any;
+    else if (now < kPoints) ++mid;
+    else ++after_all;
+    // Every point file present is complete and correct.
+    for (const auto& f : List(out + "/points")) {
+      if (f[0] != 'p') continue;
+      EXPECT_EQ(ReadAll(out + "/points/" + f), full.at("points/" + f)) << "run " << rep << ": " << f;
+    }
+  }
+  std::cout << "[          ] 20 runs: " << killed << " killed by SIGKILL, " << finished << " finished first; after them "
+            << before_any << " with no point, " << mid << " part-way, " << after_all << " with every point\n";
+  EXPECT_GE(killed, 10);
+  EXPECT_GE(mid, 2) << "the kills did not fall inside the sweep";
+  ASSERT_EQ(RunCli({"sweep", config_, "--out", out, "--jobs", "2", "--resume"}, Path("final.log")), 0)
+      << ReadAll(Path("final.log"));
+  const auto got = Results(out);
+  EXPECT_EQ(got.size(), full.size());
+  for (const auto& [k, v] : full) {
+    auto it = got.find(k);
+    if (it == got.end()) ADD_FAILURE() << "missing: " << k;
+    else EXPECT_EQ(it->second, v) << k;
+  }
+  for (const auto& [k, v] : got) EXPECT_TRUE(full.count(k)) << "extra file: " << k;
+}
+
+// A directory that cannot be written, and a file system without room, are
+// reported before the first point runs (the data is never loaded).
+TEST_F(Sweep, ReadOnlyOrFullOutputIsReportedBeforeWork) {
+  // Read-only: as root, permissions do not stop writes, so the check runs in
+  // a child that drops to the unprivileged user `nobody`.
+  chmod(dir_.c_str(), 0755);
+  chmod(config_.c_str(), 0644);
+  MakeRo(Path("ro"));
+  MakeRo(Path("ro_existing"));
+  mkdir(Path("ro_existing/out").c_str(), 0555);
+  for (const std::string& o : {Path("ro/out"), Path("ro_existing/out")}) {
+    const pid_t pid = fork();
+    if (pid == 0) {
+      if (geteuid() == 0) {
+        const passwd* nobody = getpwnam("nobody");
+        if (!nobody || setgid(nobody->pw_gid) != 0 || setuid(nobody->pw_uid) != 0) _exit(10);
+      }
+      SweepOptions opt;
+      opt.config = config_;
+      opt.out = o;
+      std::freopen("/dev/null", "w", stdout);
+      try {
+        RunSweepCommand(opt);
+        _exit(11);
+      } catch (const InputError& e) {
+        const std::string m = e.what();
+        _exit(m.find("Permission denied") != std::string::npos ? 0 : 12);
+      } catch (...) {
+        _exit(13);
+      }
+    }
+    EXPECT_EQ(Wait(pid), 0) << o << " (10: cannot drop privileges, 11: accepted, 12: other message, 13: other exception)";
+    EXPECT_FALSE(std::ifstream(o + "/sweep.json").good()) << o;
+    EXPECT_TRUE(List(o).empty()) << o << " holds files";
+  }
+
+  // Full: the free space the file system reports (test hook) is too little.
+  EXPECT_EQ(RunCli({"sweep", config_, "--out", Path("full_disk")}, Path("full_disk.log"),
+                   {{"REVDMP_FAULT_FREE_BYTES", "200000"}}),
+            2);
+  const std::string log = ReadAll(Path("full_disk.log"));
+  EXPECT_NE(log.find("output directory '" + Path("full_disk") + "': only 0.2 MB free, the results need about 1.2 MB"),
+            std::string::npos)
+      << log;
+  EXPECT_TRUE(List(Path("full_disk")).empty());
+}
+
+// The disk fills while the sweep runs: the point being written fails (no
+// partial file), the sweep stops naming the cause, and --resume completes
+// exactly the full set.
+TEST_F(Sweep, DiskFillingDuringTheSweepLosesNothing) {
+  ASSERT_EQ(RunCli({"sweep", config_, "--out", Path("full"), "--jobs", "2"}, Path("full.log")), 0) << ReadAll(Path("full.log"));
+  // 3 writes before the points (probe, sweep.json, config.toml), then 5 points.
+  EXPECT_EQ(RunCli({"sweep", config_, "--out", Path("out"), "--jobs", "1"}, Path("enospc.log"),
+                   {{"REVDMP_FAULT_ENOSPC_AFTER", "8"}}),
+            2);
+  const std::string log = ReadAll(Path("enospc.log"));
+  EXPECT_NE(log.find("point p000005"), std::string::npos) << log;
+  EXPECT_NE(log.find("p000005.csv: write failed: No space left on device"), std::string::npos) << log;
+  EXPECT_EQ(CountPoints(Path("out")), 5);
+  for (const auto& f : List(Path("out") + "/points")) EXPECT_EQ(f[0], 'p') << "left over: " << f;
+  EXPECT_FALSE(std::ifstream(Path("out") + "/sweep.csv").good());
+  ASSERT_EQ(RunCli({"sweep", config_, "--out", Path("out"), "--jobs", "2", "--resume"}, Path("resume.log")), 0)
+      << ReadAll(Path("resume.log"));
+  EXPECT_EQ(Results(Path("out")), Results(Path("full")));
 }
 
 TEST_F(Sweep, ShardsMergedEqualTheUnshardedRun) {

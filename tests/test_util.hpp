@@ -3,8 +3,14 @@
 
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <cstdio>
 #include <cstdlib>
+#include <iostream>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace revdmp::testing {
 
@@ -18,6 +24,29 @@ inline std::string DataDir() {
 /// Path of a file below the project's source tree.
 inline std::string SourcePath(const std::string& rel) {
   return std::string(REVDMP_SOURCE_DIR) + "/" + rel;
+}
+
+/// Starts the CLI (REVDMP_CLI_PATH) with `args`, its stdout and stderr to the
+/// file `log`, the environment variables `env` added; returns the child's pid
+/// (wait for it with waitpid / wait4).
+inline pid_t SpawnCli(const std::vector<std::string>& args, const std::string& log,
+                      const std::vector<std::pair<std::string, std::string>>& env = {}) {
+  std::cout.flush();
+  std::fflush(nullptr);  // no copy of buffered output in the child
+  const pid_t pid = fork();
+  if (pid == 0) {
+    for (const auto& [k, v] : env) setenv(k.c_str(), v.c_str(), 1);
+    FILE* f = std::freopen(log.c_str(), "w", stdout);
+    (void)f;
+    dup2(fileno(stdout), STDERR_FILENO);
+    std::vector<char*> argv;
+    argv.push_back(const_cast<char*>(REVDMP_CLI_PATH));
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(REVDMP_CLI_PATH, argv.data());
+    _exit(127);
+  }
+  return pid;
 }
 
 }  // namespace revdmp::testing

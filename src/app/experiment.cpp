@@ -6,6 +6,7 @@
 #include <matio_pubconf.h>
 #include <sundials/sundials_config.h>
 #include <sys/stat.h>
+#include <sys/statvfs.h>
 #include <sys/utsname.h>
 #include <toml++/impl/version.h>
 #include <unistd.h>
@@ -16,6 +17,8 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <ctime>
 #include <exception>
 #include <iostream>
@@ -90,7 +93,35 @@ void MakeDirectories(const std::string& path) {
       if (!S_ISDIR(st.st_mode)) throw InputError("'" + cur + "' exists and is not a directory");
       continue;
     }
-    if (mkdir(cur.c_str(), 0777) != 0 && errno != EEXIST) throw InputError("cannot create directory '" + cur + "'");
+    if (mkdir(cur.c_str(), 0777) != 0 && errno != EEXIST) {
+      const int err = errno;
+      throw InputError("cannot create directory '" + cur + "': " + std::strerror(err));
+    }
+  }
+}
+
+void CheckOutputDirectory(const std::string& dir, unsigned long long needed_bytes) {
+  MakeDirectories(dir);
+  const std::string probe = dir + "/.revdmp-write-probe." + std::to_string(getpid());
+  try {
+    WriteFileAtomically(probe, "revdmp write probe\n");
+  } catch (const InputError& e) {
+    throw InputError(std::string("output directory '") + dir + "' is not writable: " + e.what());
+  }
+  ::unlink(probe.c_str());
+  unsigned long long free_bytes = 0;
+  if (const char* fault = std::getenv("REVDMP_FAULT_FREE_BYTES"); fault && *fault) {
+    free_bytes = std::strtoull(fault, nullptr, 10);
+  } else {
+    struct statvfs vfs {};
+    if (statvfs(dir.c_str(), &vfs) != 0) return;  // unknown: the atomic writes still report a full disk
+    free_bytes = static_cast<unsigned long long>(vfs.f_bavail) * static_cast<unsigned long long>(vfs.f_frsize);
+  }
+  if (free_bytes < needed_bytes) {
+    char msg[160];
+    std::snprintf(msg, sizeof msg, "only %.1f MB free, the results need about %.1f MB", free_bytes / 1048576.0,
+                  needed_bytes / 1048576.0);
+    throw InputError("output directory '" + dir + "': " + msg + " (file system full?)");
   }
 }
 
@@ -799,6 +830,10 @@ void PrintSummary(const Table& t, std::ostream& os) {
 
 }  // namespace
 
+// Free space an experiment's results directory needs at least (its tables
+// and trajectories are a few MB at most).
+constexpr unsigned long long kExperimentOutputBytes = 16ull << 20;
+
 int RunExperimentCommand(const std::string& config_path, const std::string& out_dir_in, int jobs,
                          const std::vector<std::string>& data_override, const std::string& command_line) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -818,7 +853,9 @@ int RunExperimentCommand(const std::string& config_path, const std::string& out_
   std::string out = out_dir;
   while (out.size() > 1 && out.back() == '/') out.pop_back();
   const auto slash = out.find_last_of('/');
-  if (slash != std::string::npos && slash > 0) MakeDirectories(out.substr(0, slash));
+  // Before the work: the results directory is written next to `out`.
+  CheckOutputDirectory(slash == std::string::npos ? std::string(".") : (slash == 0 ? std::string("/") : out.substr(0, slash)),
+                       kExperimentOutputBytes);
 
   const ExperimentOutput res = RunExperimentKind(cfg.params, cfg.dir, jobs);
 

@@ -99,6 +99,14 @@ int RunExperimentCommand(const std::string& config_path, const std::string& out_
 /// Makes a directory and its parents (mkdir -p). Throws InputError.
 void MakeDirectories(const std::string& path);
 
+/// Checks, before any work, that results can be written into `dir` (created
+/// if missing): a probe file is written atomically (temporary file, fsync,
+/// rename) and removed, and the file system must have `needed_bytes` free
+/// (statvfs f_bavail; the environment variable REVDMP_FAULT_FREE_BYTES, a
+/// test hook, replaces what statvfs reports). Throws InputError naming the
+/// directory and the cause (read-only, permission denied, only N MB free).
+void CheckOutputDirectory(const std::string& dir, unsigned long long needed_bytes);
+
 /// Removes a directory tree (best effort; used for replaced results).
 void RemoveTree(const std::string& path);
 

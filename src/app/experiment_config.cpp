@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <optional>
 #include <set>
 #include <sstream>
@@ -42,11 +43,21 @@ std::string FormatDouble(double d) {
   return s;
 }
 
+// A TOML basic string. Control characters (U+0000-U+001F, U+007F) may not
+// appear raw in one: they are written as \uXXXX (\n as \n), so that any string
+// toml++ accepted is written back readable.
 std::string QuoteToml(const std::string& s) {
   std::string out = "\"";
   for (char c : s) {
+    const unsigned char u = static_cast<unsigned char>(c);
     if (c == '"' || c == '\\') out += '\\';
     if (c == '\n') { out += "\\n"; continue; }
+    if (u < 0x20 || u == 0x7f) {
+      char esc[8];
+      std::snprintf(esc, sizeof esc, "\\u%04X", static_cast<unsigned>(u));
+      out += esc;
+      continue;
+    }
     out += c;
   }
   return out + "\"";
@@ -374,6 +385,11 @@ std::vector<ParamValue> ExpandRange(const toml::table& t, const ParamSpec& spec,
       const double r = std::round(v);
       if (std::abs(r - v) > 1e-9 * (1.0 + std::abs(v)))
         throw InputError(where + ": sweep '" + key + "': range value " + FormatDouble(v) + " is not an integer");
+      // Beyond 2^53 a double no longer holds every integer (and beyond 2^63
+      // the conversion is undefined).
+      if (!(std::abs(r) <= 9007199254740992.0))
+        throw InputError(where + ": sweep '" + key + "': range value " + FormatDouble(v) +
+                         " is too large for an integer range (|value| <= 2^53)");
       out.emplace_back(static_cast<long long>(r));
     } else {
       out.emplace_back(v);
@@ -556,8 +572,14 @@ std::string ParamSet::ToToml() const {
 }
 
 std::size_t ExperimentConfig::PointCount() const {
+  // Saturates instead of wrapping: six axes of 100000 values are 10^30 points
+  // (which ParseExperimentConfig refuses), not that number modulo 2^64.
   std::size_t n = 1;
-  for (const auto& a : sweep) n *= a.values.size();
+  for (const auto& a : sweep) {
+    const std::size_t k = a.values.size();
+    if (k != 0 && n > std::numeric_limits<std::size_t>::max() / k) return std::numeric_limits<std::size_t>::max();
+    n *= k;
+  }
   return n;
 }
 

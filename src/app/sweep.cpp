@@ -68,6 +68,24 @@ long PointIndexOf(const std::string& name) {
   return v;
 }
 
+// Free space a sweep needs before it starts: a margin for the manifest,
+// config and provenance, and per point its file (one or two 4 KB blocks) and
+// its rows in sweep.csv.
+constexpr unsigned long long kSweepBaseBytes = 1ull << 20;
+constexpr unsigned long long kSweepBytesPerPoint = 8ull << 10;
+
+// A temporary file of WriteFileAtomically (".NAME.tmp.PID.N") or the write
+// probe of CheckOutputDirectory, left behind by a killed run.
+bool IsStaleTemporary(const std::string& name) {
+  return name.size() > 1 && name[0] == '.' &&
+         (name.find(".tmp.") != std::string::npos || name.rfind(".revdmp-write-probe.", 0) == 0);
+}
+
+void RemoveStaleTemporaries(const std::string& dir) {
+  for (const auto& name : ListDir(dir))
+    if (IsStaleTemporary(name)) unlink((dir + "/" + name).c_str());
+}
+
 std::string Manifest(const ExperimentConfig& cfg, const std::string& hash) {
   nlohmann::ordered_json j;
   j["format"] = kManifestFormat;
@@ -256,15 +274,22 @@ int RunSweepCommand(const SweepOptions& opt) {
     if (m.hash != hash)
       throw InputError("'" + out + "' holds a sweep of another config (hash " + m.hash + ", this config " + hash +
                        "); use another --out");
-  } else if (FileExists(out) && !ListDir(out).empty()) {
-    throw InputError("'" + out + "' exists and is not a sweep directory");
+  } else if (FileExists(out)) {
+    // A run killed before it wrote sweep.json leaves at most its temporary files.
+    for (const auto& name : ListDir(out))
+      if (!IsStaleTemporary(name)) throw InputError("'" + out + "' exists and is not a sweep directory");
   }
-  MakeDirectories(out + "/points");
-  // Stale temporary files of a killed run.
-  for (const auto& name : ListDir(out + "/points"))
-    if (name[0] == '.' && name.find(".tmp.") != std::string::npos) unlink((out + "/points/" + name).c_str());
-  WriteFileAtomically(out + "/config.toml", resolved);
+  // Before any work: the directory is writable and has room for every point
+  // file and sweep.csv (a read-only or full disk is reported now, not after
+  // the first point).
+  CheckOutputDirectory(out, kSweepBaseBytes + kSweepBytesPerPoint * static_cast<unsigned long long>(total));
+  // Stale temporary files of a killed run (of a point, the manifest, the merge).
+  RemoveStaleTemporaries(out);
+  RemoveStaleTemporaries(out + "/points");
+  // The manifest first: from then on the directory is a resumable sweep.
   WriteFileAtomically(out + "/sweep.json", Manifest(cfg, hash));
+  WriteFileAtomically(out + "/config.toml", resolved);
+  MakeDirectories(out + "/points");
 
   std::vector<std::size_t> todo;
   std::size_t already = 0;

@@ -18,8 +18,17 @@
 // Kill and resume: a point's file exists only once the point is complete, so
 // a sweep killed at any moment loses at most the points in progress;
 // `--resume` checks that the directory holds the same config (hash), removes
-// stale temporary files and runs only the missing points. No point is lost or
-// duplicated: the merge keys rows by point id.
+// stale temporary files (in the directory and in points/) and runs only the
+// missing points. No point is lost or duplicated: the merge keys rows by point
+// id. sweep.json is written first, so a run killed before it leaves only
+// temporary files, which --resume accepts as a fresh directory. (Two sweeps
+// into one directory at the same time are not supported.)
+//
+// Before any work the directory is probed (a file written atomically and
+// removed) and must have 1 MB + 8 KB per point free: a read-only, unwritable
+// or full output directory is an error before the first point. A disk that
+// fills during the sweep fails the point being written (its temporary file is
+// removed), stops the sweep with the cause, and --resume completes it.
 //
 // Shards: `--shard i/n` (0 <= i < n) runs the points whose index is i modulo
 // n. `revdmp sweep merge A B ... --out C` combines shard directories of the

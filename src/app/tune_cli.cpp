@@ -299,7 +299,16 @@ TuneSummary TuneGains(const Demonstration& demo, const RdmpOptions& base, const 
   Attempt a = SolveVerified(p, options, u0, dt, &s);
   std::ostringstream msg;
   msg.precision(6);
-  if (a.program_feasible && a.dense_ok) {
+  const bool solver_failed = !s.runs.empty() && s.runs.back().status == SolverStatus::kFailure;
+  if (a.program_feasible && a.dense_ok && solver_failed) {
+    // A failed optimiser (diverging iterates, restoration failure, NaN in a
+    // step): its last point is not written even if it meets the limits.
+    Fill(p, a, &s);
+    s.status = TuneStatus::kFailure;
+    const SolverRunSummary& last = s.runs.back();
+    msg << "the optimiser failed (" << last.message << "); its last point meets the limits on the dense rollout (max ratio "
+        << DenseRatio(a.check) << ") but is not written";
+  } else if (a.program_feasible && a.dense_ok) {
     Fill(p, a, &s);
     s.status = TuneStatus::kFeasible;
     msg << "the limits hold on the dense rollout (max ratio " << DenseRatio(a.check) << ")";

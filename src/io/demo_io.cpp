@@ -39,6 +39,7 @@
 #include <string_view>
 #include <vector>
 
+#include "io/mat_check.hpp"
 #include "revdmp/error.hpp"
 
 namespace revdmp {
@@ -47,7 +48,7 @@ namespace {
 // ----------------------------------------------------------------- limits ---
 constexpr long kMaxSamples = 10'000'000;    // data rows / time stamps
 constexpr long kMaxColumns = 1000;          // CSV columns, including `t`
-constexpr long kMaxValues = 100'000'000;    // samples x columns (800 MB of doubles)
+constexpr long kMaxValues = 25'000'000;     // samples x columns (200 MB of doubles); see README, Limits
 constexpr size_t kMaxLineBytes = 1u << 20;  // one CSV line
 
 // ---------------------------------------------------------------- helpers ---
@@ -304,8 +305,9 @@ Demonstration LoadCsv(const std::string& path, const DemoLoadOptions& options) {
     }
     if ((rows + 1) * columns > kMaxValues) {
       throw InputError(path + ":" + std::to_string(ln) + ": more than " +
-                       std::to_string(kMaxValues) + " values (" + std::to_string(columns) +
-                       " columns); refusing to load the file");
+                       std::to_string(kMaxValues) + " values (samples x " + std::to_string(columns) +
+                       " columns), the limit that bounds memory (200 MB of doubles); refusing to load "
+                       "the file (downsample the recording or split its DOFs)");
     }
     for (long c = 0; c < columns; ++c) {
       // "FILE:LINE:COLUMN: column COLUMN (`name`)", built only for a message.
@@ -431,6 +433,10 @@ MatPtr OpenMat(const std::string& path) {
                        " (MATLAB v4 files are not supported)");
     }
   }
+  // Every data element well formed before matio sees the file (mat_check.hpp):
+  // matio 1.5.23 returns a matrix whose data element has an unknown type
+  // unread (uninitialised memory as positions; tests/fuzz_regressions/mat/unknown_data_type_unread_by_matio.mat).
+  CheckMatFileStructure(path);
   MatPtr mat(Mat_Open(path.c_str(), MAT_ACC_RDONLY));
   if (!mat) {
     throw InputError("cannot open " + path + " as a MAT-file (unreadable, or not a MATLAB " +
@@ -893,6 +899,21 @@ void WriteTrajectoryCsv(const std::string& path, const std::vector<std::string>&
   WriteFileAtomically(path, out);
 }
 
+namespace {
+// Fault injection for the tests (see demo_io.hpp): REVDMP_FAULT_ENOSPC_AFTER=N
+// lets the first N atomic writes of the process succeed and fails every later
+// one as a full disk would (write() -> ENOSPC).
+bool InjectedDiskFull() {
+  static const long long limit = [] {
+    const char* v = std::getenv("REVDMP_FAULT_ENOSPC_AFTER");
+    return v && *v ? std::strtoll(v, nullptr, 10) : -1LL;
+  }();
+  if (limit < 0) return false;
+  static std::atomic<long long> writes{0};
+  return writes.fetch_add(1) >= limit;
+}
+}  // namespace
+
 void WriteFileAtomically(const std::string& path, const std::string& contents) {
   const size_t slash = path.find_last_of('/');
   const std::string dir = slash == std::string::npos
@@ -924,6 +945,7 @@ void WriteFileAtomically(const std::string& path, const std::string& contents) {
   if (::stat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode)) {
     (void)::fchmod(fd, st.st_mode & 07777);  // keep an existing file's permissions
   }
+  if (InjectedDiskFull()) fail("write failed", ENOSPC);
   const char* p = contents.data();
   size_t left = contents.size();
   while (left > 0) {

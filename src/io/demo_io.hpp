@@ -46,7 +46,11 @@ Demonstration LoadDemonstration(const std::string& path, const DemoLoadOptions& 
 void WriteTrajectoryCsv(const std::string& path, const std::vector<std::string>& dof_names,
                         const Eigen::VectorXd& t, const Eigen::MatrixXd& y);
 
-/// Atomic write of a text file (temporary file + fsync + rename).
+/// Atomic write of a text file (temporary file + fsync + rename). On any
+/// failure the temporary is removed and an existing target is left as it was.
+/// Test hook: with REVDMP_FAULT_ENOSPC_AFTER=N in the environment, the first N
+/// calls in the process succeed and every later one fails like a full disk
+/// ("write failed: No space left on device").
 void WriteFileAtomically(const std::string& path, const std::string& contents);
 
 }  // namespace revdmp

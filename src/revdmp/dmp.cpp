@@ -74,6 +74,7 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options) {
     model.amplitude[static_cast<size_t>(j)] =
         MakeDofAmplitude(demo.y(0, j), demo.y(K - 1, j), range, o.amplitude, demo.dof_names[static_cast<size_t>(j)]);
   }
+  CheckDesignSize(K, N, demo.source);
   Eigen::MatrixXd phi(K, N);
   Eigen::VectorXd xs(K), row(N);
   for (int k = 0; k < K; ++k) {

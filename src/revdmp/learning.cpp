@@ -25,6 +25,16 @@ bool FromString(const std::string& s, RegressionMethod* m) {
   return false;
 }
 
+void CheckDesignSize(long long samples, long long basis, const std::string& what) {
+  if (samples > 0 && basis > 0 && samples > kMaxDesignEntries / basis) {
+    throw InputError(what + ": " + std::to_string(samples) + " samples x " + std::to_string(basis) +
+                     " basis functions is a design matrix of more than " + std::to_string(kMaxDesignEntries) +
+                     " entries (200 MB), the limit that bounds learning's memory; use fewer basis functions (--basis " +
+                     std::to_string(std::max<long long>(1, kMaxDesignEntries / samples)) +
+                     " or less) or a downsampled demonstration");
+  }
+}
+
 Eigen::VectorXd FitWeights(const Eigen::MatrixXd& phi, const Eigen::VectorXd& multiplier,
                            const Eigen::VectorXd& target, const RegressionOptions& options,
                            const std::string& what) {

@@ -68,6 +68,16 @@ Eigen::MatrixXd LearningVelocities(const Demonstration& demo, VelocitySource sou
 /// differences. Exact for quadratics.
 Eigen::MatrixXd SmoothedDerivative(const Eigen::VectorXd& t, const Eigen::MatrixXd& y, int h);
 
+/// Largest design matrix (samples x basis functions) a regression builds:
+/// 2.5e7 entries, 200 MB of doubles; learning holds it about three times
+/// (the basis values, the weighted copy, a product).
+constexpr long long kMaxDesignEntries = 25'000'000;
+
+/// Throws InputError (naming `what`, the sizes and the ways out) if a
+/// regression of `samples` x `basis` would exceed kMaxDesignEntries, before
+/// anything of that size is allocated.
+void CheckDesignSize(long long samples, long long basis, const std::string& what);
+
 /// Regression of the forcing weights of several DOFs that share one phase.
 /// DOF j's multiplier is phase_factor_k * amplitude_j, so its normal matrix
 /// Phi' diag(m^2) Phi is the same for every DOF up to amplitude_j^2: it is

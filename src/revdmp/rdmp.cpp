@@ -182,6 +182,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   }
 
   // Phase, gating and basis at every sample.
+  CheckDesignSize(K, N, demo.source);
   Eigen::MatrixXd phi(K, N);
   Eigen::VectorXd gate(K);
   Eigen::VectorXd row(N);
