@@ -41,7 +41,7 @@ if [ "${REVDMP_SKIP_SANITIZE:-0}" = 1 ]; then
   stages="$stages, sanitize skipped"
 else
   echo "test: sanitizer stage (ASan + UBSan, whole suite)"
-  scripts/sanitize.sh
+  bash scripts/sanitize.sh
   t_san=$(date +%s)
   stages="$stages, sanitize $((t_san - t_tested)) s"
 fi
@@ -51,7 +51,7 @@ if [ "${REVDMP_SKIP_FUZZ:-0}" = 1 ]; then
   stages="$stages, fuzz skipped"
 else
   echo "test: fuzz stage (${REVDMP_FUZZ_SECONDS:-45} s per target)"
-  scripts/fuzz.sh "${REVDMP_FUZZ_SECONDS:-45}"
+  bash scripts/fuzz.sh "${REVDMP_FUZZ_SECONDS:-45}"
   stages="$stages, fuzz $(($(date +%s) - t_fuzz0)) s"
 fi
 echo "test: ok ($stages; total $(($(date +%s) - t_start)) s)"

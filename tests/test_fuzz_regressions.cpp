@@ -157,6 +157,33 @@ TEST(FuzzRegressions, ControlCharactersInStringsAreWrittenBackEscaped) {
   EXPECT_EQ(ParseExperimentConfig(resolved, "r.toml", ".").params.Str("experiment.name"), "a\x01" "b\rc");
 }
 
+// toml++ 3.3.0 asserts (debug) or assumes (release: undefined behaviour) in
+// parse_key on these table headers; they are refused before it parses.
+TEST(FuzzRegressions, TableHeadersThatBreakTomlppAreRefusedFirst) {
+  for (const char* name : {"tomlpp_table_header_nul.toml", "tomlpp_table_header_bracket.toml"}) {
+    try {
+      ParseExperimentConfig(KeptText(name), "c.toml", ".");
+      ADD_FAILURE() << name << ": accepted";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("c.toml:1: TOML syntax error: "), std::string::npos) << e.what();
+    }
+  }
+  for (const char* text : {"[[=\n", "[ ]\n", "[[[]]\n"}) {
+    try {
+      ParseExperimentConfig(text, "c.toml", ".");
+      ADD_FAILURE() << text << ": accepted";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("c.toml:1: TOML syntax error: a table header must start with a key"),
+                std::string::npos)
+          << e.what();
+    }
+  }
+  // Valid headers still parse.
+  EXPECT_EQ(ParseExperimentConfig("[ experiment ]\nkind = \"accuracy\"\n[\"rdmp\"]\nbasis_count = 20\n", "c.toml", ".")
+                .params.Int("rdmp.basis_count"),
+            20);
+}
+
 TEST(FuzzRegressions, IntegerRangeBeyondInt64IsAnInputError) {
   try {
     ParseExperimentConfig(KeptText("int_range_beyond_int64.toml"), "c.toml", ".");

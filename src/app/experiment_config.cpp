@@ -3,6 +3,7 @@
 
 #include <toml++/toml.h>
 
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -612,7 +613,49 @@ std::string ExperimentConfig::ResolvedToml() const {
   return s;
 }
 
+namespace {
+
+// toml++ 3.3.0 (Debian 12) enters parse_key() from a table header whose key
+// does not start with a key character ("[\0", "[[[1]]]", "[[="): an assertion
+// in debug builds and __builtin_assume, i.e. undefined behaviour, in release
+// builds (found by fuzz_experiment_config; upstream marzer/tomlplusplus#301).
+// Such text is refused before toml++ sees it, as are control characters,
+// which TOML allows nowhere but tab. (A line of a multi-line string starting
+// with such a "header" is refused too: no config key holds one.)
+void PrecheckToml(const std::string& text, const std::string& origin) {
+  long line = 1;
+  size_t line_start = 0;
+  for (size_t i = 0; i <= text.size(); ++i) {
+    if (i == text.size() || text[i] == '\n') {
+      size_t j = line_start;
+      while (j < i && (text[j] == ' ' || text[j] == '\t')) ++j;
+      if (j < i && text[j] == '[') {
+        ++j;
+        if (j < i && text[j] == '[') ++j;
+        while (j < i && (text[j] == ' ' || text[j] == '\t')) ++j;
+        const char c = j < i ? text[j] : '\n';
+        const bool key_start = std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-' || c == '"' || c == '\'';
+        if (!key_start)
+          throw InputError(origin + ":" + std::to_string(line) + ": TOML syntax error: a table header must start with a key");
+      }
+      ++line;
+      line_start = i + 1;
+      continue;
+    }
+    const unsigned char u = static_cast<unsigned char>(text[i]);
+    if ((u < 0x20 && u != '\t' && u != '\r') || u == 0x7f) {
+      char code[8];
+      std::snprintf(code, sizeof code, "%04X", static_cast<unsigned>(u));
+      throw InputError(origin + ":" + std::to_string(line) + ": TOML syntax error: control character U+" + code +
+                       " (write it as \\u" + code + " inside a string)");
+    }
+  }
+}
+
+}  // namespace
+
 ExperimentConfig ParseExperimentConfig(const std::string& text, const std::string& origin, const std::string& dir) {
+  PrecheckToml(text, origin);
   toml::table root;
   try {
     root = toml::parse(text, origin);
