@@ -3,9 +3,11 @@
 
 #include <toml++/toml.h>
 
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <optional>
 #include <set>
 #include <sstream>
@@ -42,11 +44,21 @@ std::string FormatDouble(double d) {
   return s;
 }
 
+// A TOML basic string. Control characters (U+0000-U+001F, U+007F) may not
+// appear raw in one: they are written as \uXXXX (\n as \n), so that any string
+// toml++ accepted is written back readable.
 std::string QuoteToml(const std::string& s) {
   std::string out = "\"";
   for (char c : s) {
+    const unsigned char u = static_cast<unsigned char>(c);
     if (c == '"' || c == '\\') out += '\\';
     if (c == '\n') { out += "\\n"; continue; }
+    if (u < 0x20 || u == 0x7f) {
+      char esc[8];
+      std::snprintf(esc, sizeof esc, "\\u%04X", static_cast<unsigned>(u));
+      out += esc;
+      continue;
+    }
     out += c;
   }
   return out + "\"";
@@ -375,6 +387,11 @@ std::vector<ParamValue> ExpandRange(const toml::table& t, const ParamSpec& spec,
       const double r = std::round(v);
       if (std::abs(r - v) > 1e-9 * (1.0 + std::abs(v)))
         throw InputError(where + ": sweep '" + key + "': range value " + FormatDouble(v) + " is not an integer");
+      // Beyond 2^53 a double no longer holds every integer (and beyond 2^63
+      // the conversion is undefined).
+      if (!(std::abs(r) <= 9007199254740992.0))
+        throw InputError(where + ": sweep '" + key + "': range value " + FormatDouble(v) +
+                         " is too large for an integer range (|value| <= 2^53)");
       out.emplace_back(static_cast<long long>(r));
     } else {
       out.emplace_back(v);
@@ -557,8 +574,14 @@ std::string ParamSet::ToToml() const {
 }
 
 std::size_t ExperimentConfig::PointCount() const {
+  // Saturates instead of wrapping: six axes of 100000 values are 10^30 points
+  // (which ParseExperimentConfig refuses), not that number modulo 2^64.
   std::size_t n = 1;
-  for (const auto& a : sweep) n *= a.values.size();
+  for (const auto& a : sweep) {
+    const std::size_t k = a.values.size();
+    if (k != 0 && n > std::numeric_limits<std::size_t>::max() / k) return std::numeric_limits<std::size_t>::max();
+    n *= k;
+  }
   return n;
 }
 
@@ -591,7 +614,49 @@ std::string ExperimentConfig::ResolvedToml() const {
   return s;
 }
 
+namespace {
+
+// toml++ 3.3.0 (Debian 12) enters parse_key() from a table header whose key
+// does not start with a key character ("[\0", "[[[1]]]", "[[="): an assertion
+// in debug builds and __builtin_assume, i.e. undefined behaviour, in release
+// builds (found by fuzz_experiment_config; upstream marzer/tomlplusplus#301).
+// Such text is refused before toml++ sees it, as are control characters,
+// which TOML allows nowhere but tab. (A line of a multi-line string starting
+// with such a "header" is refused too: no config key holds one.)
+void PrecheckToml(const std::string& text, const std::string& origin) {
+  long line = 1;
+  size_t line_start = 0;
+  for (size_t i = 0; i <= text.size(); ++i) {
+    if (i == text.size() || text[i] == '\n') {
+      size_t j = line_start;
+      while (j < i && (text[j] == ' ' || text[j] == '\t')) ++j;
+      if (j < i && text[j] == '[') {
+        ++j;
+        if (j < i && text[j] == '[') ++j;
+        while (j < i && (text[j] == ' ' || text[j] == '\t')) ++j;
+        const char c = j < i ? text[j] : '\n';
+        const bool key_start = std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-' || c == '"' || c == '\'';
+        if (!key_start)
+          throw InputError(origin + ":" + std::to_string(line) + ": TOML syntax error: a table header must start with a key");
+      }
+      ++line;
+      line_start = i + 1;
+      continue;
+    }
+    const unsigned char u = static_cast<unsigned char>(text[i]);
+    if ((u < 0x20 && u != '\t' && u != '\r') || u == 0x7f) {
+      char code[8];
+      std::snprintf(code, sizeof code, "%04X", static_cast<unsigned>(u));
+      throw InputError(origin + ":" + std::to_string(line) + ": TOML syntax error: control character U+" + code +
+                       " (write it as \\u" + code + " inside a string)");
+    }
+  }
+}
+
+}  // namespace
+
 ExperimentConfig ParseExperimentConfig(const std::string& text, const std::string& origin, const std::string& dir) {
+  PrecheckToml(text, origin);
   toml::table root;
   try {
     root = toml::parse(text, origin);
