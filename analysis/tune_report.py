@@ -106,6 +106,9 @@ def main():
     w("")
     if meta.get("note"):
         w("- Note: " + meta["note"])
+    if meta.get("interrupted"):
+        w("- **Interrupted**: " + meta["interrupted"] + " The runs marked *not run* below were not made; "
+          "every number here is from the runs that finished.")
     w("")
     w("Columns. *objective*: the program's objective at the returned point. *vs best*: objective / the lowest "
       "objective any solver reached on that file and level - 1 (0 = the best). *max violation*: "

@@ -14,7 +14,9 @@
 //     limit by more than `verify_tolerance` (relative) although the program's
 //     sample points satisfy it, the program's margin is tightened by the excess
 //     and the program solved again from the last point (at most
-//     `max_refinements` times);
+//     `max_refinements` times; with lambda free, from that point slowed by
+//     the exact time scaling until it is feasible for the tightened program,
+//     which is kept if the optimiser returns no feasible point);
 //  3. if no feasible point was found at the demonstrated timing, the limit is
 //     reported as infeasible there, and the program is solved once more with the
 //     time scale lambda free (from a feasible start: the best gains slowed by
