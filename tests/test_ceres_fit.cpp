@@ -479,8 +479,9 @@ class CeresFitCli : public ::testing::Test {
     struct stat st {};
     return stat(path.c_str(), &st) == 0;
   }
-  void ExpectRefused(const std::string& flags, const std::string& needle) {
-    const CliResult r = RunRevdmp("learn " + Path("demo.csv") + " -o " + Path("bad.json") + " --basis 8 " + flags);
+  void ExpectRefused(const std::string& flags, const std::string& needle) { ExpectRefusedOn(Path("demo.csv"), flags, needle); }
+  void ExpectRefusedOn(const std::string& demo, const std::string& flags, const std::string& needle) {
+    const CliResult r = RunRevdmp("learn " + demo + " -o " + Path("bad.json") + " --basis 8 " + flags);
     EXPECT_EQ(r.code, 2) << flags << "\n" << r.out;
     EXPECT_NE(r.out.find(needle), std::string::npos) << flags << ": message lacks '" << needle << "':\n" << r.out;
     EXPECT_FALSE(Exists(Path("bad.json"))) << flags;
@@ -533,6 +534,28 @@ TEST_F(CeresFitCli, ModelFileRecordsTheFitAndLoads) {
   r = RunRevdmp("learn " + Path("demo.csv") + " -o " + Path("ls.json") + " --basis 8 --fit lwr");
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_EQ(ReadJson("ls.json")["fit"]["method"], "lwr");
+}
+
+TEST_F(CeresFitCli, SeveralDemonstrationsOneModel) {
+  REVDMP_REQUIRE_DATA();
+  const std::string angle = testing::DataDir() + "/lasa/Angle.mat";
+  CliResult r = RunRevdmp("learn " + angle + " --demos 0,1,2 --basis 10 --fit ceres-trajectory --fit-iterations 3 -o " +
+                          Path("multi.json"));
+  ASSERT_EQ(r.code, 0) << r.out;
+  const nlohmann::json j = ReadJson("multi.json");
+  EXPECT_EQ(j["fit"]["demonstrations"], 3);
+  EXPECT_EQ(j["fit"]["start"], "ls (stacked targets)");
+  // Each demonstration is reproduced at its own duration with --lambda auto.
+  r = RunRevdmp("evaluate " + Path("multi.json") + " " + angle + " --index 1 --lambda auto");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("at lambda = "), std::string::npos) << r.out;
+  r = RunRevdmp("evaluate " + Path("multi.json") + " " + angle + " --lambda -1");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("--lambda: '-1' is neither auto nor a finite number > 0"), std::string::npos) << r.out;
+  ExpectRefusedOn(angle, "--demos all --fit lwr", "--fit lwr cannot fit several demonstrations");
+  ExpectRefusedOn(angle, "--demos 0,0", "--demos: index 0 is given twice");
+  ExpectRefusedOn(angle, "--demos 1 --index 2", "--demos and --index exclude each other");
+  ExpectRefusedOn(angle, "--demos 7", "--demos: index 7 is out of range: the file has 7 demonstration(s)");
 }
 
 TEST_F(CeresFitCli, NoConvergenceWritesTheBestModelMarked) {

@@ -303,8 +303,13 @@ int RunCli(int argc, char** argv) {
   IntegratorFlags ev_integ;
   evaluate->add_option("model", ev_model, "Model file (JSON)")->required();
   evaluate->add_option("demo", ev_demo, "Demonstration file")->required();
+  std::string ev_lambda = "1";
   ev_demo_flags.Add(evaluate);
   ev_integ.Add(evaluate);
+  evaluate->add_option("--lambda", ev_lambda,
+                       "Speed of the reproduction: a number > 0, or auto = model duration / demonstration duration "
+                       "(a model of several demonstrations reproduces each at its own duration)")
+      ->capture_default_str();
 
   // synth
   CLI::App* synth = app.add_subcommand("synth", "Write the project's synthetic demonstrations into a directory");
@@ -398,7 +403,17 @@ int RunCli(int argc, char** argv) {
       ev_integ.Apply(&o);
       auto sys = p.MakeSystem();
       std::printf("%s on %s (%s):\n", ToString(p.kind()).c_str(), demo.source.c_str(), FitInfoBrief(p.info().fit).c_str());
-      PrintErrors(ReproductionErrors(*sys, demo, o));
+      double lambda = 1.0;
+      if (ev_lambda == "auto") {
+        lambda = p.duration() / demo.duration();
+      } else {
+        char* end = nullptr;
+        lambda = std::strtod(ev_lambda.c_str(), &end);
+        if (ev_lambda.empty() || end != ev_lambda.c_str() + ev_lambda.size() || !(lambda > 0.0) || !std::isfinite(lambda))
+          throw InputError("--lambda: '" + ev_lambda + "' is neither auto nor a finite number > 0");
+      }
+      if (lambda != 1.0) std::printf("  at lambda = %.6g\n", lambda);
+      PrintErrors(ReproductionErrors(*sys, demo, o, lambda));
       return 0;
     }
     if (synth->parsed()) {
