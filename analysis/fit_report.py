@@ -322,7 +322,8 @@ def restrictions(meta):
         out.append("LASA: only demonstrations %s (0-based) of each of the 30 shapes have a model of their own (the "
                    "issue asks for all 7); the one-model-per-shape fits use all 7." % st["LASA_DEMOS"])
     if st.get("ROBOT_DEMOS", "all") != "all":
-        out.append("robot3d: only demonstrations %s of each of the 6 files (of 9 to 21 per file)." % st["ROBOT_DEMOS"])
+        out.append("robot3d: only demonstrations %s (0-based) of each of the 6 files (of 9 to 21 per file; 83 in all)."
+                   % st["ROBOT_DEMOS"])
     if st.get("MULTI_METHODS", "ls,ceres-target,ceres-trajectory") != "ls,ceres-target,ceres-trajectory":
         out.append("One model per shape: methods %s only." % st["MULTI_METHODS"])
     it = st.get("FIT_ITERATIONS", "100")

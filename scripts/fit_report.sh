@@ -16,7 +16,8 @@
 #   LASA_DEMOS       LASA demonstrations with a model each: all (default),
 #                    indices i,j,... or a range i-j; several selections
 #                    separated by spaces ("0-2 3-6") run as separate stages
-#   ROBOT_DEMOS      robot3d demonstrations per file, same syntax (default all)
+#   ROBOT_DEMOS      robot3d demonstrations per file, same syntax, several
+#                    selections as separate stages too (default all)
 #   MULTI_METHODS    methods of the one-model-per-shape fits (default
 #                    ls,ceres-target,ceres-trajectory)
 #   FIT_ITERATIONS   Ceres iteration limit per stage (default: CeresFitOptions'
@@ -73,7 +74,9 @@ stage() {
 
 # The two Cshape files have no dt: 100 Hz (as the tests assume); the
 # recordings have gaps (jumps): re-timed (--glitches repair).
-stage robot3d "$REVDMP_DATA_DIR"/robot3d/*.mat --demos "$ROBOT_DEMOS" --rate 100 --glitches repair
+for sel in $ROBOT_DEMOS; do
+  stage "robot3d_$sel" "$REVDMP_DATA_DIR"/robot3d/*.mat --demos "$sel" --rate 100 --glitches repair
+done
 for sel in $LASA_DEMOS; do
   stage "lasa_single_$sel" "$REVDMP_DATA_DIR"/lasa/*.mat --demos "$sel"
 done
@@ -88,15 +91,17 @@ fi
 {
   echo "report assembled $(date -u +%Y-%m-%dT%H:%M:%SZ) at commit $(git rev-parse --short HEAD)$(git diff --quiet HEAD -- src solvers || echo ' (with uncommitted changes to src/ or solvers/)'); the stages below may have run earlier (kept CSVs)"
   echo "host: $(nproc) CPUs (shared), load average at the end: $(cut -d' ' -f1-3 /proc/loadavg)"
-  lasa=""
+  lasa="" robot=""
   for sel in $LASA_DEMOS; do lasa="$lasa${lasa:+,}$sel"; done
-  echo "settings: LASA_DEMOS=$lasa ROBOT_DEMOS=$ROBOT_DEMOS $COMMON"
-  cat "$OUT"/robot3d.time
+  for sel in $ROBOT_DEMOS; do robot="$robot${robot:+,}$sel"; done
+  echo "settings: LASA_DEMOS=$lasa ROBOT_DEMOS=$robot $COMMON"
+  for sel in $ROBOT_DEMOS; do cat "$OUT/robot3d_$sel.time"; done
   for sel in $LASA_DEMOS; do cat "$OUT/lasa_single_$sel.time"; done
   cat "$OUT"/lasa_multi.time
 } > "$OUT/meta.txt"
-LASA_CSV=()
+LASA_CSV=() ROBOT_CSV=()
 for sel in $LASA_DEMOS; do LASA_CSV+=("$OUT/lasa_single_$sel.csv"); done
-"$PY" analysis/fit_report.py --lasa "${LASA_CSV[@]}" "$OUT/lasa_multi.csv" --robot "$OUT/robot3d.csv" --bench "$OUT/bench_fit.json" \
+for sel in $ROBOT_DEMOS; do ROBOT_CSV+=("$OUT/robot3d_$sel.csv"); done
+"$PY" analysis/fit_report.py --lasa "${LASA_CSV[@]}" "$OUT/lasa_multi.csv" --robot "${ROBOT_CSV[@]}" --bench "$OUT/bench_fit.json" \
   --meta "$OUT/meta.txt" -o analysis/fit_report.md
 log "wrote analysis/fit_report.md"
