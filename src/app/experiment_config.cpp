@@ -644,6 +644,20 @@ void PrecheckToml(const std::string& text, const std::string& origin) {
       continue;
     }
     const unsigned char u = static_cast<unsigned char>(text[i]);
+    if (u == 0xEF && i + 2 < text.size()) {
+      // toml++ 3.3's whitespace test reaches TOML_UNREACHABLE (undefined
+      // behaviour) for U+FAF6..U+FEFE (found by fuzz_experiment_config): such
+      // characters are refused before toml++ sees them.
+      const unsigned cp = ((u & 0x0Fu) << 12) | ((static_cast<unsigned char>(text[i + 1]) & 0x3Fu) << 6) |
+                          (static_cast<unsigned char>(text[i + 2]) & 0x3Fu);
+      if (cp >= 0xFAF6 && cp <= 0xFEFE) {
+        char code[8];
+        std::snprintf(code, sizeof code, "%04X", cp);
+        throw InputError(origin + ":" + std::to_string(line) + ": character U+" + code +
+                         " is not accepted (the TOML parser mishandles U+FAF6..U+FEFE; write it as \\u" + code +
+                         " inside a string)");
+      }
+    }
     if ((u < 0x20 && u != '\t' && u != '\r') || u == 0x7f) {
       char code[8];
       std::snprintf(code, sizeof code, "%04X", static_cast<unsigned>(u));

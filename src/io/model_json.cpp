@@ -284,8 +284,10 @@ std::string ModelToJson(const Primitive& p) {
     j["alpha_x"] = d.alpha_x;
     j["options"] = {{"basis_count", o.basis_count}, {"alpha_y", o.alpha_y},
                     {"beta_y", o.beta_y},           {"x_end", o.x_end},
-                    {"forcing_ends_at_T", o.forcing_ends_at_T},
                     {"amplitude", AmplitudeToJson(o.amplitude)}, {"regression", RegressionToJson(o.regression, o.velocities, o.smoothing)}};
+    // Written only when true: a file without it (written before the option
+    // existed) means false, so every file reads back exactly as written.
+    if (o.forcing_ends_at_T) j["options"]["forcing_ends_at_T"] = true;
     j["basis"] = {{"centres", VecToJson(d.basis.centres())}, {"widths", VecToJson(d.basis.widths())}};
     j["dofs"] = DofsToJson(d.amplitude);
     j["weights"] = MatToJson(d.w);
