@@ -29,6 +29,10 @@
 #   REVDMP_FUZZ_TARGETS   default "csv mat model_json speed_schedule experiment_config"
 #   REVDMP_FUZZ_JOBS      targets fuzzed at the same time; default min(2, nproc)
 #   REVDMP_FUZZ_BUILD_DIR default build-fuzz/ in the project
+#   REVDMP_FUZZ_SEED      libFuzzer's -seed (default 1, so that the test
+#                         command's fuzz stage repeats the same mutations up to
+#                         timing and a green run stays green; 0 = random, for
+#                         exploratory runs)
 #   REVDMP_FUZZ_TIMEOUT   seconds one input may take before it counts as a hang
 #                         (default 10; 60 for mat)
 set -euo pipefail
@@ -97,6 +101,12 @@ fi
 cmake --build "$BUILD" -j2 >"$WORK/cmake-build.log" 2>&1 ||
   { tail -50 "$WORK/cmake-build.log" >&2; echo "fuzz.sh: build failed (full log: $WORK/cmake-build.log)" >&2; exit 2; }
 BIN=$BUILD/bin
+
+# libFuzzer seed of round r (a round repeats a run after a known matio timeout).
+fuzz_seed() {
+  local base=${REVDMP_FUZZ_SEED:-1}
+  if [ "$base" = 0 ]; then echo 0; else echo $((base + $1 - 1)); fi
+}
 
 # ----------------------------------------------------------------- seeds ---
 SEEDS=$WORK/seeds
@@ -204,7 +214,7 @@ run_target() {
     rc=0
     # The outer timeout only guards against libFuzzer itself wedging.
     ASAN_OPTIONS=$(asan_options_for "$t") timeout --kill-after=30 $(( remaining + 120 + 3 * ${UNIT_TIMEOUT_OF[$t]} )) \
-      "$BIN/fuzz_$t" -max_total_time="$remaining" -print_final_stats=1 \
+      "$BIN/fuzz_$t" -max_total_time="$remaining" -print_final_stats=1 -seed="$(fuzz_seed "$round")" \
         -timeout="${UNIT_TIMEOUT_OF[$t]}" -rss_limit_mb=2048 -max_len="${MAX_LEN[$t]}" "${dict[@]}" \
         -artifact_prefix="$WORK/artifacts/$t/" "$WORK/corpus/$t" "$SEEDS/$t" \
         >"$rlog" 2>&1 || rc=$?

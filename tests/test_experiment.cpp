@@ -362,5 +362,24 @@ TEST(ContactSim, CounterUniformIsUniformAndForceModelBehaves) {
   EXPECT_FALSE(hole.inside());
 }
 
+TEST(ExperimentConfig, NonAsciiOnlyInsideStringsAndComments) {
+  // Accepted inside comments and strings (paths with umlauts), refused
+  // elsewhere (a TOML syntax error, and undefined behaviour in toml++ 3.3).
+  const ExperimentConfig c = ParseExperimentConfig(
+      "# \xC3\x9C" "bung \xEF\xBB\xBE\n[experiment]\nname = \"\xC3\x9C" "bung\"\n[data]\npaths = ['/home/j\xC3\xBCrgen']\n",
+      "u.toml", ".");
+  EXPECT_EQ(c.params.Str("experiment.name"), "\xC3\x9C" "bung");
+  for (const char* bad : {"[experiment]\n\xC3\xA4name = \"x\"\n", "[experiment]\nname\xEF\xBB\xBE = \"x\"\n",
+                          "[experiment]\nname = \"\"\"a\\\n \xC3\xA4\"\"\"\n"}) {
+    try {
+      ParseExperimentConfig(bad, "bad.toml", ".");
+      ADD_FAILURE() << "accepted: " << bad;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("non-ASCII"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("bad.toml:"), std::string::npos) << e.what();
+    }
+  }
+}
+
 }  // namespace
 }  // namespace revdmp

@@ -623,7 +623,77 @@ namespace {
 // Such text is refused before toml++ sees it, as are control characters,
 // which TOML allows nowhere but tab. (A line of a multi-line string starting
 // with such a "header" is refused too: no config key holds one.)
+// Non-ASCII characters outside strings and comments are a syntax error in
+// TOML 1.0 (bare keys and all other values are ASCII) — and toml++ 3.3's
+// generated whitespace test reaches TOML_UNREACHABLE (undefined behaviour) for
+// U+00A1..U+0499, U+2CEE..U+30E7 and U+FB26..U+FEFE (found by
+// fuzz_experiment_config). So they are refused before toml++ sees them: a
+// small lexer tracks comments and the four kinds of strings; after a
+// line-ending backslash in a multi-line basic string (where toml++ skips
+// whitespace) the first character must be ASCII too.
+void PrecheckNonAscii(const std::string& text, const std::string& origin) {
+  enum class St { kNormal, kComment, kBasic, kLiteral, kMlBasic, kMlLiteral } st = St::kNormal;
+  long line = 1;
+  const size_t n = text.size();
+  auto starts = [&](size_t i, const char* s3) { return i + 2 < n && text.compare(i, 3, s3) == 0; };
+  for (size_t i = 0; i < n; ++i) {
+    const char c = text[i];
+    if (c == '\n') ++line;
+    switch (st) {
+      case St::kNormal:
+        if (static_cast<unsigned char>(c) >= 0x80)
+          throw InputError(origin + ":" + std::to_string(line) +
+                           ": TOML syntax error: a non-ASCII character outside a string or comment");
+        if (c == '#') st = St::kComment;
+        else if (starts(i, "\"\"\"")) { st = St::kMlBasic; i += 2; }
+        else if (starts(i, "'''")) { st = St::kMlLiteral; i += 2; }
+        else if (c == '"') st = St::kBasic;
+        else if (c == '\'') st = St::kLiteral;
+        break;
+      case St::kComment:
+        if (c == '\n') st = St::kNormal;
+        break;
+      case St::kBasic:
+        if (c == '\\' && i + 1 < n && text[i + 1] != '\n') ++i;
+        else if (c == '"' || c == '\n') st = St::kNormal;
+        break;
+      case St::kLiteral:
+        if (c == '\'' || c == '\n') st = St::kNormal;
+        break;
+      case St::kMlBasic:
+        if (c == '\\' && i + 1 < n) {
+          size_t j = i + 1;
+          if (text[j] == ' ' || text[j] == '\t' || text[j] == '\r' || text[j] == '\n') {
+            while (j < n && (text[j] == ' ' || text[j] == '\t' || text[j] == '\r' || text[j] == '\n')) {
+              if (text[j] == '\n') ++line;
+              ++j;
+            }
+            if (j < n && static_cast<unsigned char>(text[j]) >= 0x80)
+              throw InputError(origin + ":" + std::to_string(line) +
+                               ": a non-ASCII character right after a line-ending backslash is not accepted");
+            i = j - 1;
+          } else {
+            ++i;  // an escape
+          }
+        } else if (starts(i, "\"\"\"")) {
+          st = St::kNormal;
+          i += 2;
+          for (int q = 0; q < 2 && i + 1 < n && text[i + 1] == '"'; ++q) ++i;  //  and " end in quotes
+        }
+        break;
+      case St::kMlLiteral:
+        if (starts(i, "'''")) {
+          st = St::kNormal;
+          i += 2;
+          for (int q = 0; q < 2 && i + 1 < n && text[i + 1] == '\''; ++q) ++i;
+        }
+        break;
+    }
+  }
+}
+
 void PrecheckToml(const std::string& text, const std::string& origin) {
+  PrecheckNonAscii(text, origin);
   long line = 1;
   size_t line_start = 0;
   for (size_t i = 0; i <= text.size(); ++i) {
@@ -644,20 +714,6 @@ void PrecheckToml(const std::string& text, const std::string& origin) {
       continue;
     }
     const unsigned char u = static_cast<unsigned char>(text[i]);
-    if (u == 0xEF && i + 2 < text.size()) {
-      // toml++ 3.3's whitespace test reaches TOML_UNREACHABLE (undefined
-      // behaviour) for U+FAF6..U+FEFE (found by fuzz_experiment_config): such
-      // characters are refused before toml++ sees them.
-      const unsigned cp = ((u & 0x0Fu) << 12) | ((static_cast<unsigned char>(text[i + 1]) & 0x3Fu) << 6) |
-                          (static_cast<unsigned char>(text[i + 2]) & 0x3Fu);
-      if (cp >= 0xFAF6 && cp <= 0xFEFE) {
-        char code[8];
-        std::snprintf(code, sizeof code, "%04X", cp);
-        throw InputError(origin + ":" + std::to_string(line) + ": character U+" + code +
-                         " is not accepted (the TOML parser mishandles U+FAF6..U+FEFE; write it as \\u" + code +
-                         " inside a string)");
-      }
-    }
     if ((u < 0x20 && u != '\t' && u != '\r') || u == 0x7f) {
       char code[8];
       std::snprintf(code, sizeof code, "%04X", static_cast<unsigned>(u));

@@ -270,7 +270,13 @@ void CheckMatV5Structure(const std::string& bytes, const std::string& path) {
   uint16_t version;
   std::memcpy(&version, b + 124, 2);
   if (swap) version = __builtin_bswap16(version);
-  if (version == 0x0200) return;  // MAT 7.3: HDF5, read by libhdf5
+  // MAT 7.3 files are HDF5, read by libhdf5 through matio; fuzz_mat found an
+  // ASan memcpy-param-overlap inside libhdf5 (H5HG_read, from H5Aread) on a
+  // malformed one. No checked structure walk exists for HDF5 here, so they are
+  // refused (every file of ../shared/data is level 5).
+  if (version == 0x0200)
+    throw InputError(path + ": MAT 7.3 (HDF5) files are not supported; save it as a level-5 MAT-file "
+                     "(MATLAB: save(name, '-v7'))");
   Checker(path, swap).TopLevel(Buffer{b, bytes.size(), "the file"});
 }
 
