@@ -33,6 +33,9 @@
 #                         command's fuzz stage repeats the same mutations up to
 #                         timing and a green run stays green; 0 = random, for
 #                         exploratory runs)
+#   REVDMP_FUZZ_RUNS      1 (default): at most RUNS_OF executions per target
+#                         (see below; deterministic with the fixed seed); 0: only
+#                         the time limit
 #   REVDMP_FUZZ_TIMEOUT   seconds one input may take before it counts as a hang
 #                         (default 10; 60 for mat)
 set -euo pipefail
@@ -157,6 +160,12 @@ declare -A MAX_LEN=([csv]=4096 [mat]=32768 [model_json]=8192 [speed_schedule]=10
 declare -A UNIT_TIMEOUT_OF=([csv]=$UNIT_TIMEOUT [mat]=${REVDMP_FUZZ_TIMEOUT:-30}
                             [model_json]=$UNIT_TIMEOUT [speed_schedule]=$UNIT_TIMEOUT
                             [experiment_config]=$UNIT_TIMEOUT)
+# Executions per target (libFuzzer -runs) when REVDMP_FUZZ_RUNS is not 0: with
+# the fixed seed the stage is then deterministic — the same inputs in the same
+# order on every machine, the time limit only cutting a slow machine short —
+# so a run that passed here passes in CI. About 20-35 s each on this machine.
+# REVDMP_FUZZ_RUNS=0: no execution limit, only the time (exploratory runs).
+declare -A RUNS_OF=([csv]=50000 [mat]=15000 [model_json]=150000 [speed_schedule]=800000 [experiment_config]=30000)
 declare -A MAX_ALLOC_MB=([csv]=2048 [mat]=256 [model_json]=2048 [speed_schedule]=2048 [experiment_config]=2048)
 
 # The targets write each input to a scratch file under $TMPDIR (fuzz_checks.hpp).
@@ -207,6 +216,8 @@ run_target() {
   mkdir -p "$WORK/corpus/$t" "$WORK/artifacts/$t"
   : >"$WORK/logs/$t.log"
   : >"$WORK/logs/$t.known"
+  local runs=()
+  [ "${REVDMP_FUZZ_RUNS:-1}" != 0 ] && runs=(-runs="${RUNS_OF[$t]}")
   while [ "$remaining" -gt 0 ]; do
     round=$((round + 1))
     rlog=$WORK/logs/$t.round$round.log
@@ -214,7 +225,7 @@ run_target() {
     rc=0
     # The outer timeout only guards against libFuzzer itself wedging.
     ASAN_OPTIONS=$(asan_options_for "$t") timeout --kill-after=30 $(( remaining + 120 + 3 * ${UNIT_TIMEOUT_OF[$t]} )) \
-      "$BIN/fuzz_$t" -max_total_time="$remaining" -print_final_stats=1 -seed="$(fuzz_seed "$round")" \
+      "$BIN/fuzz_$t" -max_total_time="$remaining" -print_final_stats=1 -seed="$(fuzz_seed "$round")" "${runs[@]}" \
         -timeout="${UNIT_TIMEOUT_OF[$t]}" -rss_limit_mb=2048 -max_len="${MAX_LEN[$t]}" "${dict[@]}" \
         -artifact_prefix="$WORK/artifacts/$t/" "$WORK/corpus/$t" "$SEEDS/$t" \
         >"$rlog" 2>&1 || rc=$?

@@ -635,6 +635,16 @@ void PrecheckNonAscii(const std::string& text, const std::string& origin) {
   enum class St { kNormal, kComment, kBasic, kLiteral, kMlBasic, kMlLiteral } st = St::kNormal;
   long line = 1;
   const size_t n = text.size();
+  // Brackets of values (after '=' or inside an array / inline table): a
+  // closer of the wrong kind (`[1, }`) makes toml++ 3.3 call parse_value on a
+  // value terminator, an assumption that is undefined behaviour in release
+  // builds (found by fuzz_experiment_config). Table headers are not values.
+  std::string open;  // stack of '[' and '{'
+  bool in_value = false;
+  auto bad_closer = [&](char c) {
+    throw InputError(origin + ":" + std::to_string(line) + ": TOML syntax error: unexpected '" + std::string(1, c) +
+                     "'" + (open.empty() ? std::string() : " (expected '" + std::string(1, open.back() == '[' ? ']' : '}') + "')"));
+  };
   auto starts = [&](size_t i, const char* s3) { return i + 2 < n && text.compare(i, 3, s3) == 0; };
   for (size_t i = 0; i < n; ++i) {
     const char c = text[i];
@@ -644,6 +654,17 @@ void PrecheckNonAscii(const std::string& text, const std::string& origin) {
         if (static_cast<unsigned char>(c) >= 0x80)
           throw InputError(origin + ":" + std::to_string(line) +
                            ": TOML syntax error: a non-ASCII character outside a string or comment");
+        if (c == '\n' && open.empty()) in_value = false;
+        if (c == '=' && open.empty()) in_value = true;
+        if ((c == '[' || c == '{') && (in_value || !open.empty())) open.push_back(c);
+        if (c == ']' && !open.empty()) {
+          if (open.back() != '[') bad_closer(c);
+          open.pop_back();
+        }
+        if (c == '}' && (in_value || !open.empty())) {
+          if (open.empty() || open.back() != '{') bad_closer(c);
+          open.pop_back();
+        }
         if (c == '#') st = St::kComment;
         else if (starts(i, "\"\"\"")) { st = St::kMlBasic; i += 2; }
         else if (starts(i, "'''")) { st = St::kMlLiteral; i += 2; }
