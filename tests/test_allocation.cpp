@@ -1,6 +1,11 @@
 // The real-time step never allocates: every heap allocation of the process
-// (malloc, calloc, realloc, and operator new, which calls malloc) is counted
-// while a flag is set, by interposing glibc's allocator in this test binary.
+// is counted while a flag is set.
+// - Normal builds interpose glibc's allocator in this test binary (malloc,
+//   calloc, realloc; operator new calls malloc).
+// - Under AddressSanitizer the interposition would replace ASan's own malloc
+//   while its free stays in place (memory from glibc freed by ASan: the
+//   binary crashed in ASan's start-up, before any test), so the count comes
+//   from ASan's allocator hooks instead, which see every allocation it makes.
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -11,31 +16,55 @@
 #include "revdmp/fixed_step.hpp"
 #include "revdmp/rdmp.hpp"
 
+#if defined(__SANITIZE_ADDRESS__)
+#define REVDMP_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define REVDMP_ASAN 1
+#endif
+#endif
+
+namespace {
+std::atomic<bool> g_counting{false};
+std::atomic<long> g_allocations{0};
+void CountOne() {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+}
+}  // namespace
+
+#ifdef REVDMP_ASAN
+// Declared here: gcc 12 ships <sanitizer/asan_interface.h> but not
+// <sanitizer/allocator_interface.h>; libasan (gcc and clang) exports it.
+extern "C" int __sanitizer_install_malloc_and_free_hooks(void (*malloc_hook)(const volatile void*, size_t),
+                                                         void (*free_hook)(const volatile void*));
+namespace {
+void OnMalloc(const volatile void*, size_t) { CountOne(); }
+void OnFree(const volatile void*) {}
+// Installed before main (static initialisation of this file).
+const int g_hooks_installed = __sanitizer_install_malloc_and_free_hooks(OnMalloc, OnFree);
+}  // namespace
+#else
 extern "C" {
 void* __libc_malloc(size_t);
 void* __libc_calloc(size_t, size_t);
 void* __libc_realloc(void*, size_t);
 }
 
-namespace {
-std::atomic<bool> g_counting{false};
-std::atomic<long> g_allocations{0};
-}  // namespace
-
 extern "C" {
 void* malloc(size_t n) {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  CountOne();
   return __libc_malloc(n);
 }
 void* calloc(size_t a, size_t b) {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  CountOne();
   return __libc_calloc(a, b);
 }
 void* realloc(void* p, size_t n) {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  CountOne();
   return __libc_realloc(p, n);
 }
 }
+#endif
 
 namespace revdmp {
 namespace {
@@ -50,7 +79,10 @@ struct CountAllocations {
 };
 
 TEST(Allocation, CounterSeesAllocations) {
-  // The test would be vacuous if the interposition did not work.
+  // The test would be vacuous if the interposition (or ASan's hooks) did not work.
+#ifdef REVDMP_ASAN
+  ASSERT_NE(g_hooks_installed, 0) << "ASan refused the allocator hooks";
+#endif
   long n;
   {
     CountAllocations c;
