@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 
 #include "app/rollout.hpp"
 #include "model_fixtures.hpp"
@@ -442,6 +443,57 @@ TEST(RdmpKernel, FastDerivativesEqualTheTemplatedKernel) {
   x(0) = std::nan("");
   sys.Derivatives(0.0, x, xdot);
   EXPECT_FALSE(xdot.tail(3).allFinite());
+}
+
+TEST(RdmpKernel, PhaseCacheGivesTheUncachedResult) {
+  // Derivatives() keeps the phase part (phase, gating, kernels) of the last
+  // phase state s. A second system that never hits the cache (its phase is
+  // changed by a call at another s in between) must give bit-identical
+  // right-hand sides for every sequence of calls: same s with other
+  // positions, speeds of both signs (the other forcing term), goals changed
+  // in between, Jacobians (which use their own scratch) in between, and a
+  // NaN phase followed by the same finite phase again.
+  const Demonstration demo = testing::InsertionDemo();
+  const RdmpModel m = LearnRdmp(demo, {});
+  RdmpSystem cached(m), fresh(m);
+  const double s_end = -m.s_start;
+  Eigen::VectorXd x(4), a(4), b(4), junk(4);
+  Eigen::MatrixXd J(4, 4);
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int compared = 0;
+  for (int k = 0; k < 400; ++k) {
+    const double s = (k % 50 == 7) ? std::nan("") : 1.3 * s_end * u(rng);
+    for (int rep = 0; rep < 3; ++rep) {  // the same s three times: cache hits
+      for (int j = 0; j < 3; ++j)
+        x(1 + j) = m.amplitude[static_cast<size_t>(j)].y0 + u(rng) * m.amplitude[static_cast<size_t>(j)].range;
+      x(0) = s;
+      const double lambda = rep == 1 ? -0.7 : 1.0;
+      cached.SetSpeed(lambda);
+      fresh.SetSpeed(lambda);
+      if (rep == 2) {
+        Eigen::VectorXd g = cached.goal();
+        g(1) += 0.01;
+        cached.SetGoal(g);
+        fresh.SetGoal(g);
+        cached.Jacobian(0.0, x, J);
+      }
+      cached.Derivatives(0.0, x, a);
+      Eigen::VectorXd other = x;
+      other(0) = s + 0.25;  // moves fresh's cache away from s
+      fresh.Derivatives(0.0, other, junk);
+      fresh.Derivatives(0.0, x, b);
+      for (int i = 0; i < 4; ++i) {
+        if (std::isnan(b(i))) {
+          ASSERT_TRUE(std::isnan(a(i))) << "k = " << k << " rep " << rep;
+        } else {
+          ASSERT_EQ(a(i), b(i)) << "k = " << k << " rep " << rep << " component " << i;
+        }
+      }
+      ++compared;
+    }
+  }
+  EXPECT_EQ(compared, 1200);
 }
 
 TEST(RdmpKernel, TemplatedRk4RolloutEqualsTheFixedStepIntegrator) {

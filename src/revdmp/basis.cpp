@@ -1,7 +1,9 @@
 // Normalised Gaussian radial basis. See basis.hpp.
 #include "revdmp/basis.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -21,6 +23,7 @@ GaussianBasis::GaussianBasis(Eigen::VectorXd centres, Eigen::VectorXd widths)
                                   " must be positive and finite");
     }
   }
+  BuildIndex();
 }
 
 GaussianBasis GaussianBasis::FromCentres(const Eigen::VectorXd& centres) {
@@ -52,29 +55,25 @@ GaussianBasis GaussianBasis::FromCentres(const Eigen::VectorXd& centres) {
 // vectorised (Eigen's packet exp). NaN / inf in q still give NaN, so
 // integrators see a non-finite right-hand side as before.
 namespace {
-constexpr double kNegligibleExponent = 40.0;
-}  // namespace
 
-double GaussianKernelWindow(const double* c, const double* h, int n, double q, double* psi, double* scratch, int* lo,
-                            int* hi) {
-  Eigen::Map<Eigen::ArrayXd> e(scratch, n);
-  e = Eigen::Map<const Eigen::ArrayXd>(h, n) * (q - Eigen::Map<const Eigen::ArrayXd>(c, n)).square();
-  const double emin = e.minCoeff();
+/// The window's exponentials and sum on [first, last] of exponents e
+/// (already computed there) with the smallest exponent emin; see
+/// GaussianKernelWindow. Returns the sum; sets the window.
+double WindowFromExponents(const double* e, int first, int last, double emin, double* psi, int* lo, int* hi) {
   const double cut = emin + kNegligibleExponent;
   // From the first to the last kernel under the cut-off (for ordered centres
   // every kernel between them is; the fix-up below keeps any order exact).
   // A NaN (non-finite q) is never under it.
-  int first = 0, last = n - 1;
-  while (first < n && !(scratch[first] <= cut)) ++first;
-  if (first == n) {
-    *lo = n;
-    *hi = -1;
+  while (first <= last && !(e[first] <= cut)) ++first;
+  if (first > last) {
+    *lo = 1;
+    *hi = 0;
     return std::numeric_limits<double>::quiet_NaN();
   }
-  while (!(scratch[last] <= cut)) --last;
+  while (!(e[last] <= cut)) --last;
   const int m = last - first + 1;
   Eigen::Map<Eigen::ArrayXd> p(psi + first, m);
-  p = (emin - e.segment(first, m)).exp();  // packet exp; psi may alias the exponents
+  p = (emin - Eigen::Map<const Eigen::ArrayXd>(e + first, m)).exp();  // packet exp; psi may alias e
   // Kernels inside the window but above the cut-off (only with unordered
   // centres): exactly 0, as outside. psi_i = exp(emin - e_i) < e^-40 there.
   constexpr double kFloor = 4.248354255291589e-18;  // e^-40 = exp(-kNegligibleExponent)
@@ -88,13 +87,85 @@ double GaussianKernelWindow(const double* c, const double* h, int n, double q, d
   return sum;
 }
 
+}  // namespace
+
+double GaussianKernelWindow(const double* c, const double* h, int n, double q, double* psi, double* scratch, int* lo,
+                            int* hi) {
+  Eigen::Map<Eigen::ArrayXd> e(scratch, n);
+  e = Eigen::Map<const Eigen::ArrayXd>(h, n) * (q - Eigen::Map<const Eigen::ArrayXd>(c, n)).square();
+  const double emin = e.minCoeff();
+  const double sum = WindowFromExponents(scratch, 0, n - 1, emin, psi, lo, hi);
+  if (*hi < *lo) {
+    *lo = n;
+    *hi = -1;
+  }
+  return sum;
+}
+
+void GaussianBasis::BuildIndex() {
+  const int n = size();
+  bool inc = true, dec = true;
+  for (int i = 1; i < n; ++i) {
+    inc = inc && centres_(i) > centres_(i - 1);
+    dec = dec && centres_(i) < centres_(i - 1);
+  }
+  order_ = n < 2 ? 0 : inc ? 1 : dec ? -1 : 0;
+  if (order_ == 0) return;
+  // Reach r_i = sqrt(E / h_i), E = kNegligibleExponent + kWindowMinCap, made
+  // larger by 1e-9 (relative) so that the rounding of q - c_i, its square and
+  // h_i (q - c_i)^2 (a few ulps) can never put an excluded kernel under E.
+  constexpr double kReachExponent = kNegligibleExponent + kWindowMinCap;
+  Eigen::ArrayXd r = (kReachExponent / widths_.array()).sqrt() * (1.0 + 1e-9);
+  reach_lo_.resize(n);
+  reach_hi_.resize(n);
+  if (order_ > 0) {
+    // Kernels k < a with max_{i<=k} (c_i + r_i) <= q: q - c_i >= r_i.
+    // Kernels k > b with min_{i>=k} (c_i - r_i) >= q: c_i - q >= r_i.
+    reach_lo_(0) = centres_(0) + r(0);
+    for (int i = 1; i < n; ++i) reach_lo_(i) = std::max(reach_lo_(i - 1), centres_(i) + r(i));
+    reach_hi_(n - 1) = centres_(n - 1) - r(n - 1);
+    for (int i = n - 2; i >= 0; --i) reach_hi_(i) = std::min(reach_hi_(i + 1), centres_(i) - r(i));
+  } else {
+    // Decreasing: kernels k < a with min_{i<=k} (c_i - r_i) >= q, and k > b
+    // with max_{i>=k} (c_i + r_i) <= q.
+    reach_lo_(0) = centres_(0) - r(0);
+    for (int i = 1; i < n; ++i) reach_lo_(i) = std::min(reach_lo_(i - 1), centres_(i) - r(i));
+    reach_hi_(n - 1) = centres_(n - 1) + r(n - 1);
+    for (int i = n - 2; i >= 0; --i) reach_hi_(i) = std::max(reach_hi_(i + 1), centres_(i) + r(i));
+  }
+}
+
+double GaussianBasis::Window(double q, double* psi, int* lo, int* hi) const {
+  const int n = size();
+  const double* c = centres_.data();
+  const double* h = widths_.data();
+  if (order_ != 0 && std::isfinite(q)) {
+    const double* L = reach_lo_.data();
+    const double* H = reach_hi_.data();
+    int a, b;
+    if (order_ > 0) {
+      a = static_cast<int>(std::upper_bound(L, L + n, q) - L);      // first with c_i + r_i > q
+      b = static_cast<int>(std::lower_bound(H, H + n, q) - H) - 1;  // last with c_i - r_i < q
+    } else {
+      a = static_cast<int>(std::upper_bound(L, L + n, q, std::greater<double>()) - L);      // first c_i - r_i < q
+      b = static_cast<int>(std::lower_bound(H, H + n, q, std::greater<double>()) - H) - 1;  // last c_i + r_i > q
+    }
+    if (a <= b) {
+      const int m = b - a + 1;
+      Eigen::Map<Eigen::ArrayXd> e(psi + a, m);
+      e = Eigen::Map<const Eigen::ArrayXd>(h + a, m) * (q - Eigen::Map<const Eigen::ArrayXd>(c + a, m)).square();
+      const double emin = e.minCoeff();
+      if (emin <= kWindowMinCap) return WindowFromExponents(psi, a, b, emin, psi, lo, hi);
+    }
+  }
+  return GaussianKernelWindow(c, h, n, q, psi, psi, lo, hi);
+}
+
 namespace {
 
-/// phi (size n, normalised, 0 outside the window) and the window. The
-/// exponents are computed in phi itself (psi == scratch is allowed: the
-/// window's exponentials are coefficient-wise).
-void Weights(const double* c, const double* h, int n, double q, double* phi, int* lo, int* hi) {
-  const double sum = GaussianKernelWindow(c, h, n, q, phi, phi, lo, hi);
+/// phi (size n): the window's kernels (in phi, sum `sum`) normalised, 0
+/// outside the window; NaN everywhere for an empty window.
+void Normalise(int n, double sum, double* phi, const int* lo, const int* hi) {
   if (*hi < *lo) {
     for (int i = 0; i < n; ++i) phi[i] = std::numeric_limits<double>::quiet_NaN();
     return;
@@ -109,12 +180,14 @@ void Weights(const double* c, const double* h, int n, double q, double* phi, int
 
 void NormalisedGaussianWeights(const double* c, const double* h, int N, const double& q, double* phi) {
   int lo, hi;
-  Weights(c, h, N, q, phi, &lo, &hi);
+  // The exponents are computed in phi itself (psi == scratch is allowed: the
+  // window's exponentials are coefficient-wise).
+  Normalise(N, GaussianKernelWindow(c, h, N, q, phi, phi, &lo, &hi), phi, &lo, &hi);
 }
 
 void GaussianBasis::Evaluate(double q, Eigen::Ref<Eigen::VectorXd> phi) const {
   int lo, hi;
-  Weights(centres_.data(), widths_.data(), size(), q, phi.data(), &lo, &hi);
+  Normalise(size(), Window(q, phi.data(), &lo, &hi), phi.data(), &lo, &hi);
 }
 
 void GaussianBasis::EvaluateWithDerivative(double q, Eigen::Ref<Eigen::VectorXd> phi,
@@ -122,7 +195,7 @@ void GaussianBasis::EvaluateWithDerivative(double q, Eigen::Ref<Eigen::VectorXd>
   // psi_i' = -2 h_i (q - c_i) psi_i ;  Phi_i' = (psi_i' - Phi_i sum psi') / sum psi
   const int n = size();
   int lo, hi;
-  Weights(centres_.data(), widths_.data(), n, q, phi.data(), &lo, &hi);
+  Normalise(n, Window(q, phi.data(), &lo, &hi), phi.data(), &lo, &hi);
   if (hi < lo) {
     dphi.setConstant(std::numeric_limits<double>::quiet_NaN());
     return;

@@ -45,6 +45,10 @@ void NormalisedGaussianWeights(const T* c, const T* h, int N, const T& q, T* phi
 double GaussianKernelWindow(const double* c, const double* h, int n, double q, double* psi, double* scratch, int* lo,
                             int* hi);
 
+/// Kernels whose exponent exceeds the smallest by more than this are
+/// negligible (basis.cpp): psi_i / max psi < e^-40 = 4.2e-18.
+constexpr double kNegligibleExponent = 40.0;
+
 /// The template above for T = double, through the fast path (the kernels
 /// outside the window set to 0). Overload resolution picks it for double.
 void NormalisedGaussianWeights(const double* c, const double* h, int N, const double& q, double* phi);
@@ -69,9 +73,38 @@ class GaussianBasis {
   void EvaluateWithDerivative(double q, Eigen::Ref<Eigen::VectorXd> phi,
                               Eigen::Ref<Eigen::VectorXd> dphi) const;
 
+  /// GaussianKernelWindow on this basis, with the same result (tested
+  /// bit-for-bit), but exponents computed only on a candidate range found by
+  /// bisection when the centres are monotone: psi (size N) receives the
+  /// unnormalised kernels on [*lo, *hi] (entries outside are unspecified),
+  /// the return value is their sum. Allocation-free.
+  ///
+  /// Candidate range: kernel i's exponent is below kReachExponent =
+  /// kNegligibleExponent + kWindowMinCap only for |q - c_i| < r_i =
+  /// sqrt(kReachExponent / h_i) (the reach). With prefix maxima of c_i + r_i
+  /// and suffix minima of c_i - r_i (both monotone, so searchable by
+  /// bisection) every kernel outside [a, b] has an exponent >= kReachExponent.
+  /// If the smallest exponent on [a, b] is <= kWindowMinCap, every kernel
+  /// outside exceeds it by > kNegligibleExponent: the window lies inside
+  /// [a, b] and the minimum is the global one, so the result equals the full
+  /// scan's. Otherwise (q far outside the centres, or a basis with gaps)
+  /// the full scan runs. O(log N + window) instead of O(N).
+  double Window(double q, double* psi, int* lo, int* hi) const;
+
+  /// Exponent margin of the candidate range (see Window).
+  static constexpr double kWindowMinCap = 8.0;
+
  private:
+  void BuildIndex();
   Eigen::VectorXd centres_;
   Eigen::VectorXd widths_;
+  // Window() index: 0 none (centres not monotone: always the full scan),
+  // +1 increasing, -1 decreasing centres. For increasing centres reach_lo_
+  // holds prefix maxima of c_i + r_i and reach_hi_ suffix minima of c_i - r_i
+  // (both non-decreasing); for decreasing ones prefix minima of c_i - r_i and
+  // suffix maxima of c_i + r_i (both non-increasing).
+  int order_ = 0;
+  Eigen::VectorXd reach_lo_, reach_hi_;
 };
 
 }  // namespace revdmp

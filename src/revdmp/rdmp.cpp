@@ -238,6 +238,8 @@ RdmpSystem::RdmpSystem(const RdmpModel& model) : model_(model), dofs_(model.dofs
   const int N = model.basis.size();
   phi_.resize(N);
   dphi_.resize(N);
+  psi_.resize(N);
+  forcing_.resize(2 * dofs_);
   f_.resize(dofs_);
   df_.resize(dofs_);
   start_.resize(dofs_);
@@ -341,6 +343,38 @@ double FastGating::Value(double s, double z, double w) const {
   return std::pow(q, inv_2m_);
 }
 
+namespace {
+
+/// f = sum_{i in [lo, hi]} W_i psi_i for the D x N column-major weights W:
+/// D-sized accumulators (vectorised for the fixed sizes).
+template <int D>
+void AccumulateForcing(const double* W, const double* psi, int lo, int hi, double* f) {
+  Eigen::Matrix<double, D, 1> acc = Eigen::Matrix<double, D, 1>::Zero();
+  for (int i = lo; i <= hi; ++i) acc += Eigen::Map<const Eigen::Matrix<double, D, 1>>(W + D * i) * psi[i];
+  Eigen::Map<Eigen::Matrix<double, D, 1>> out(f);
+  out = acc;
+}
+
+void AccumulateForcing(int D, const double* W, const double* psi, int lo, int hi, double* f) {
+  switch (D) {
+    case 1: return AccumulateForcing<1>(W, psi, lo, hi, f);
+    case 2: return AccumulateForcing<2>(W, psi, lo, hi, f);
+    case 3: return AccumulateForcing<3>(W, psi, lo, hi, f);
+    case 4: return AccumulateForcing<4>(W, psi, lo, hi, f);
+    case 6: return AccumulateForcing<6>(W, psi, lo, hi, f);
+    case 7: return AccumulateForcing<7>(W, psi, lo, hi, f);
+    default:
+      for (int j = 0; j < D; ++j) f[j] = 0.0;
+      for (int i = lo; i <= hi; ++i) {
+        const double p = psi[i];
+        const double* Wi = W + D * i;
+        for (int j = 0; j < D; ++j) f[j] += Wi[j] * p;
+      }
+  }
+}
+
+}  // namespace
+
 // The double fast path of rdmp_kernel::Derivatives (the same equations; the
 // template serves automatic differentiation and is the reference it is tested
 // against, test_rdmp.cpp). Per call: one expm1 for the phase (z = tanh s and
@@ -349,29 +383,45 @@ double FastGating::Value(double s, double z, double w) const {
 // integer m (1 - (1 - w)^m = w sum_k (1 - w)^k: no cancellation, no log) and
 // one pow, the kernels of the window only (basis.hpp), and the weights
 // applied on the window before normalising (D divisions instead of N).
+// The kernels' window comes from the basis' bisection index (basis.hpp).
 void RdmpSystem::Derivatives(double /*t*/, const ConstVecRef& x, VecRef xdot) {
   const RdmpOptions& o = model_.options;
   const double s = x(0);
-  double z, w;
-  PhaseOfState(s, &z, &w);
-  const double v = gating_.Value(s, z, w);
-  const int N = model_.basis.size();
-  int lo, hi;
-  double* psi = phi_.data();
-  const double sum = GaussianKernelWindow(model_.basis.centres().data(), model_.basis.widths().data(), N, z, psi, psi,
-                                          &lo, &hi);
+  // The phase part (z, w, gating, kernels, and the forcing sums per
+  // direction) depends on s alone; it is kept for the last s (the same bits
+  // give the same results, tested). RK4's second and third stages share
+  // their s exactly (ds/dt is constant), and so, in practice, do a step's
+  // last stage and the next step's first; CVODE re-evaluates at one time
+  // too. In an RK4 step half the calls hit.
+  PhaseCache& pc = phase_cache_;
+  if (!(s == pc.s)) {  // NaN never hits
+    PhaseOfState(s, &pc.z, &pc.w);
+    pc.v = gating_.Value(s, pc.z, pc.w);
+    if (pc.v == 0.0 && pc.z == pc.z) {
+      // Gating off (outside the phase-end support): the forcing is 0 exactly
+      // (finite kernels and weights times 0); the kernels are not needed.
+      pc.lo = 1;
+      pc.hi = 0;
+      pc.sum = 1.0;
+    } else {
+      pc.sum = model_.basis.Window(pc.z, psi_.data(), &pc.lo, &pc.hi);
+    }
+    pc.s = s;
+    pc.forcing = 0;
+  }
+  const double z = pc.z, w = pc.w;
   const bool fwd = lambda_ >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
-  const double* W = (fwd ? model_.w_fwd : model_.w_rev).data();
   const int D = dofs_;
-  double* f = f_.data();
-  for (int j = 0; j < D; ++j) f[j] = 0.0;
-  for (int i = lo; i <= hi; ++i) {
-    const double p = psi[i];
-    const double* Wi = W + D * i;
-    for (int j = 0; j < D; ++j) f[j] += Wi[j] * p;
+  // Unnormalised forcing sums sum_i W_ji psi_i of the window (the weights
+  // applied before normalising: D divisions instead of N).
+  const int dir = fwd ? 1 : 2;
+  double* f = forcing_.data() + (fwd ? 0 : D);
+  if (!(pc.forcing & dir)) {
+    AccumulateForcing(D, (fwd ? model_.w_fwd : model_.w_rev).data(), psi_.data(), pc.lo, pc.hi, f);
+    pc.forcing |= dir;
   }
   const double cl = o.speed_scales_forcing ? lambda_ : 1.0;
-  const double gate = cl * v / sum;  // NaN for a non-finite phase (empty window)
+  const double gate = cl * pc.v / pc.sum;  // NaN for a non-finite phase (empty window)
   const double sigma = 0.5 * (1.0 + z);
   const double offset_rate = lambda_ * o.alpha_z * 0.5 * w;
   xdot(0) = lambda_ * o.alpha_z;

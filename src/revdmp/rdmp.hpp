@@ -32,6 +32,7 @@
 // with lambda = -1.
 #pragma once
 
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -231,6 +232,18 @@ class RdmpSystem final : public MovementSystem {
   };
   std::vector<FastDof> fast_;
   FastGating gating_;
+  // Derivatives(): the phase part at the last phase state s (see rdmp.cpp).
+  // Valid because the model does not change while a system executes it
+  // (its gating constants are taken at construction as well).
+  struct PhaseCache {
+    double s = std::numeric_limits<double>::quiet_NaN();
+    double z = 0.0, w = 0.0, v = 0.0, sum = 1.0;
+    int lo = 1, hi = 0;
+    int forcing = 0;  // bit 1: forward sums in forcing_ valid; bit 2: reverse
+  };
+  PhaseCache phase_cache_;
+  VectorXd psi_;      // the kernels of the cached window
+  VectorXd forcing_;  // forcing sums at the cached s: forward (D), reverse (D)
 };
 
 /// Gating v(z) = (1 - |z|^(2m))^(1/(2m)) computed from w = 1 - z^2 without

@@ -1,0 +1,146 @@
+// The Gaussian basis' fast paths against their references:
+// - GaussianBasis::Window (candidate range by bisection on the kernels'
+//   reach) returns exactly what the full scan GaussianKernelWindow returns:
+//   the same window, the same kernels and the same sum, bit for bit, for
+//   increasing, decreasing and unordered centres, equal and unequal widths,
+//   phases inside, at and far beyond the centres, and non-finite phases.
+// - Evaluate equals the template NormalisedGaussianWeights (the formula used
+//   for automatic differentiation) to round-off.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "revdmp/basis.hpp"
+
+namespace revdmp {
+namespace {
+
+/// Centres evenly spaced in time mapped to the RDMP phase z = tanh(s),
+/// s in [-s_end, s_end] (the layout LearnRdmp uses).
+GaussianBasis TanhBasis(int n, double epsilon) {
+  const double s_end = std::atanh(1.0 - epsilon);
+  Eigen::VectorXd c(n);
+  for (int i = 0; i < n; ++i) c(i) = std::tanh(-s_end + 2.0 * s_end * i / (n - 1));
+  return GaussianBasis::FromCentres(c);
+}
+
+/// Decreasing centres exp(-a t_i) on [0, 1] (the classic DMP's layout).
+GaussianBasis ExpBasis(int n) {
+  Eigen::VectorXd c(n);
+  for (int i = 0; i < n; ++i) c(i) = std::exp(-4.0 * i / (n - 1));
+  return GaussianBasis::FromCentres(c);
+}
+
+/// Increasing centres with random gaps and random widths (a Ceres fit's
+/// output can look like this): the reach differs from kernel to kernel.
+GaussianBasis RandomBasis(int n, unsigned seed, bool ordered) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> gap(0.002, 0.2), logw(std::log(10.0), std::log(1e6));
+  Eigen::VectorXd c(n), h(n);
+  double x = -1.0;
+  for (int i = 0; i < n; ++i) {
+    x += gap(rng);
+    c(i) = x;
+    h(i) = std::exp(logw(rng));
+  }
+  if (!ordered) std::shuffle(c.data(), c.data() + n, rng);
+  return GaussianBasis(c, h);
+}
+
+std::vector<double> Phases(const GaussianBasis& b) {
+  const double lo = b.centres().minCoeff(), hi = b.centres().maxCoeff();
+  const double span = hi - lo;
+  std::vector<double> q;
+  for (int k = 0; k <= 2000; ++k) q.push_back(lo - 0.3 * span + 1.6 * span * k / 2000.0);
+  for (int i = 0; i < b.size(); ++i) {
+    const double c = b.centres()(i);
+    q.push_back(c);
+    q.push_back(std::nextafter(c, -1e9));
+    q.push_back(std::nextafter(c, 1e9));
+    if (i + 1 < b.size()) q.push_back(0.5 * (c + b.centres()(i + 1)));
+  }
+  for (const double far : {1e3, -1e3, 1e300, -1e300, 1.0, -1.0, 0.0}) q.push_back(far);
+  return q;
+}
+
+void ExpectWindowEqualsFullScan(const GaussianBasis& b, const std::string& name) {
+  const int n = b.size();
+  std::vector<double> full(static_cast<size_t>(n)), fast(static_cast<size_t>(n));
+  int checked = 0;
+  for (const double q : Phases(b)) {
+    int lo_f, hi_f, lo, hi;
+    const double sum_f = GaussianKernelWindow(b.centres().data(), b.widths().data(), n, q, full.data(), full.data(),
+                                              &lo_f, &hi_f);
+    const double sum = b.Window(q, fast.data(), &lo, &hi);
+    ASSERT_EQ(lo, lo_f) << name << " q = " << q;
+    ASSERT_EQ(hi, hi_f) << name << " q = " << q;
+    if (std::isnan(sum_f)) {  // |q| ~ 1e300: the exponents overflow (inf - inf) in both
+      ASSERT_TRUE(std::isnan(sum)) << name << " q = " << q;
+      continue;
+    }
+    ASSERT_EQ(sum, sum_f) << name << " q = " << q;  // bit for bit
+    for (int i = lo; i <= hi; ++i) ASSERT_EQ(fast[static_cast<size_t>(i)], full[static_cast<size_t>(i)]) << name << " q = " << q << " i = " << i;
+    ++checked;
+  }
+  EXPECT_GT(checked, 2000) << name;
+}
+
+TEST(GaussianBasis, WindowEqualsTheFullScanBitForBit) {
+  for (const int n : {2, 3, 10, 50, 100, 500}) {
+    ExpectWindowEqualsFullScan(TanhBasis(n, 1e-3), "tanh N=" + std::to_string(n));
+    ExpectWindowEqualsFullScan(TanhBasis(n, 1e-8), "tanh eps=1e-8 N=" + std::to_string(n));
+    ExpectWindowEqualsFullScan(ExpBasis(n), "exp (decreasing) N=" + std::to_string(n));
+  }
+  for (unsigned seed = 1; seed <= 20; ++seed) {
+    ExpectWindowEqualsFullScan(RandomBasis(40, seed, true), "random ordered seed " + std::to_string(seed));
+    ExpectWindowEqualsFullScan(RandomBasis(40, seed, false), "random unordered seed " + std::to_string(seed));
+  }
+  Eigen::VectorXd c1(1), h1(1);
+  c1 << 0.3;
+  h1 << 50.0;
+  ExpectWindowEqualsFullScan(GaussianBasis(c1, h1), "one kernel");
+}
+
+TEST(GaussianBasis, WindowOfANonFinitePhaseHasANaNSum) {
+  const GaussianBasis b = TanhBasis(50, 1e-3);
+  std::vector<double> psi(50);
+  for (const double q : {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity(),
+                         -std::numeric_limits<double>::infinity()}) {
+    int lo, hi;
+    const double sum = b.Window(q, psi.data(), &lo, &hi);
+    if (std::isnan(q)) EXPECT_GT(lo, hi);  // empty; for +-inf every exponent is inf (and inf - inf = NaN)
+    EXPECT_TRUE(std::isnan(sum)) << q;
+  }
+}
+
+TEST(GaussianBasis, EvaluateEqualsTheTemplateToRoundOff) {
+  // The template (automatic differentiation) exponentiates every kernel;
+  // the fast path drops kernels below e^-40 of the largest, 1/25 of the
+  // round-off of the sum (>= 1): the normalised weights agree to a few ulps
+  // of the exponents, whose rounding is relative to their size: e_min + 40
+  // for the kernels that count (large beyond the centres).
+  constexpr double kUlps = 8 * std::numeric_limits<double>::epsilon();
+  for (const GaussianBasis& b : {TanhBasis(50, 1e-3), ExpBasis(30), RandomBasis(40, 7, true), RandomBasis(40, 7, false)}) {
+    const int n = b.size();
+    Eigen::VectorXd phi(n), ref(n);
+    for (const double q : Phases(b)) {
+      if (std::abs(q) > 1e100) continue;  // the template's exponents overflow there
+      b.Evaluate(q, phi);
+      // The template for T = double is shadowed by the fast overload; it is
+      // used through long double (more precise: a stricter reference).
+      std::vector<long double> cl(b.centres().data(), b.centres().data() + n), hl(b.widths().data(), b.widths().data() + n),
+          pl(static_cast<size_t>(n));
+      NormalisedGaussianWeights<long double>(cl.data(), hl.data(), n, static_cast<long double>(q), pl.data());
+      const double emin = (b.widths().array() * (q - b.centres().array()).square()).minCoeff();
+      const double tolerance = kUlps * (1.0 + emin + kNegligibleExponent);
+      for (int i = 0; i < n; ++i) ASSERT_NEAR(phi(i), static_cast<double>(pl[static_cast<size_t>(i)]), tolerance) << "q = " << q << " i = " << i;
+    }
+  }
+}
+
+}  // namespace
+}  // namespace revdmp
