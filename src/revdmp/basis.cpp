@@ -72,8 +72,11 @@ double WindowFromExponents(const double* e, int first, int last, double emin, do
   }
   while (!(e[last] <= cut)) --last;
   const int m = last - first + 1;
+  // Eigen's packet exp; which entries it computes in packets and which as
+  // scalars (bits may differ) depends only on the index parity of psi's
+  // aligned storage and the window, so both scans give the same bits.
   Eigen::Map<Eigen::ArrayXd> p(psi + first, m);
-  p = (emin - Eigen::Map<const Eigen::ArrayXd>(e + first, m)).exp();  // packet exp; psi may alias e
+  p = (emin - Eigen::Map<const Eigen::ArrayXd>(e + first, m)).exp();  // psi may alias e
   // Kernels inside the window but above the cut-off (only with unordered
   // centres): exactly 0, as outside. psi_i = exp(emin - e_i) < e^-40 there.
   constexpr double kFloor = 4.248354255291589e-18;  // e^-40 = exp(-kNegligibleExponent)

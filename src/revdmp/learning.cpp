@@ -46,51 +46,90 @@ Eigen::VectorXd FitWeights(const Eigen::MatrixXd& phi, const Eigen::VectorXd& mu
   return SharedPhaseRegression(phi, multiplier, options, what).Fit(1.0, target, what);
 }
 
+void BandedRows::Append(int first, int n, const double* v, double scale) {
+  lo.push_back(n > 0 ? first : 0);
+  const size_t at = values.size();
+  values.resize(at + static_cast<size_t>(n));
+  double* out = values.data() + at;
+  for (int i = 0; i < n; ++i) out[i] = v[i] * scale;
+  offset.push_back(values.size());
+}
+
+BandedRows BandedRows::FromDense(const Eigen::MatrixXd& m) {
+  BandedRows r(static_cast<int>(m.cols()));
+  const Eigen::Index N = m.cols();
+  std::vector<double> row(static_cast<size_t>(N));
+  for (Eigen::Index k = 0; k < m.rows(); ++k) {
+    Eigen::Index a = 0, b = N - 1;
+    while (a < N && m(k, a) == 0.0) ++a;
+    while (b > a && m(k, b) == 0.0) --b;
+    for (Eigen::Index i = a; i <= b && a < N; ++i) row[static_cast<size_t>(i - a)] = m(k, i);
+    r.Append(static_cast<int>(a), a < N ? static_cast<int>(b - a + 1) : 0, row.data(), 1.0);
+  }
+  return r;
+}
+
+Eigen::MatrixXd BandedRows::Dense() const {
+  Eigen::MatrixXd m = Eigen::MatrixXd::Zero(rows(), cols);
+  for (int k = 0; k < rows(); ++k)
+    for (int i = 0; i < width(k); ++i) m(k, lo[static_cast<size_t>(k)] + i) = row(k)[i];
+  return m;
+}
+
 SharedPhaseRegression::SharedPhaseRegression(const Eigen::MatrixXd& phi, const Eigen::VectorXd& phase_factor,
                                              const RegressionOptions& options, const std::string& what)
-    : options_(options), factor_(phase_factor) {
-  const Eigen::Index K = phi.rows(), N = phi.cols();
+    : SharedPhaseRegression(BandedRows::FromDense(phi), phase_factor, options, what) {}
+
+SharedPhaseRegression::SharedPhaseRegression(BandedRows phi, const Eigen::VectorXd& phase_factor,
+                                             const RegressionOptions& options, const std::string& what)
+    : options_(options), phi_(std::move(phi)), factor_(phase_factor) {
+  const int K = phi_.rows(), N = phi_.cols;
   if (phase_factor.size() != K)
     throw std::invalid_argument("SharedPhaseRegression: expected " + std::to_string(K) + " phase factors, got " +
                                 std::to_string(phase_factor.size()));
   if (!phase_factor.allFinite()) throw NumericalError(what + ": phase factor not finite");
   if (options.method == RegressionMethod::kLwr) {
-    B_ = phi;
-    lwr_den_ = phi.transpose() * phase_factor.cwiseAbs2();
+    lwr_den_ = Eigen::VectorXd::Zero(N);
+    for (int k = 0; k < K; ++k) {
+      const double f2 = factor_(k) * factor_(k);
+      const double* r = phi_.row(k);
+      double* d = lwr_den_.data() + phi_.lo[static_cast<size_t>(k)];
+      for (int i = 0; i < phi_.width(k); ++i) d[i] += r[i] * f2;
+    }
     return;
   }
-  // Least squares works on Bt = (diag(phase_factor) Phi)' (N x K): one
-  // sample's row is a contiguous column.
-  B_ = (phase_factor.asDiagonal() * phi).transpose();
-  // The rows' non-zero windows; banded when they are narrow.
-  lo_.resize(static_cast<size_t>(K));
-  hi_.resize(static_cast<size_t>(K));
-  Eigen::Index widest = 0;
-  for (Eigen::Index k = 0; k < K; ++k) {
-    const double* row = B_.col(k).data();
-    Eigen::Index a = 0, b = N - 1;
-    while (a < N && row[a] == 0.0) ++a;
-    while (b > a && row[b] == 0.0) --b;
-    if (a == N) b = a - 1;  // an all-zero row
-    lo_[static_cast<size_t>(k)] = static_cast<int>(a);
-    hi_[static_cast<size_t>(k)] = static_cast<int>(b);
-    widest = std::max(widest, b - a + 1);
+  // Least squares: G = B' B with B = diag(phase_factor) Phi, from each row's
+  // window (sum_k w_k^2 / 2 products instead of K N^2 / 2), unless the
+  // windows are so wide that the dense rank update (blocked, several times
+  // faster per product) wins: banded while its products are at most a
+  // quarter of the dense ones.
+  int widest = 0;
+  double banded_work = 0.0;
+  for (int k = 0; k < K; ++k) {
+    const int w = phi_.width(k);
+    widest = std::max(widest, w);
+    banded_work += 0.5 * w * (w + 1.0);
   }
   Eigen::MatrixXd G = Eigen::MatrixXd::Zero(N, N);
-  if (2 * widest <= N) {
-    for (Eigen::Index k = 0; k < K; ++k) {
-      const double* row = B_.col(k).data();
-      const int a = lo_[static_cast<size_t>(k)], b = hi_[static_cast<size_t>(k)];
-      for (int c = a; c <= b; ++c) {
-        const double bc = row[c];
-        double* Gc = G.col(c).data();
-        for (int r = c; r <= b; ++r) Gc[r] += row[r] * bc;  // lower triangle
+  if (banded_work <= 0.25 * 0.5 * K * N * (N + 1.0)) {
+    std::vector<double> b(static_cast<size_t>(widest));
+    double* bb = b.data();
+    for (int k = 0; k < K; ++k) {
+      const int a = phi_.lo[static_cast<size_t>(k)], w = phi_.width(k);
+      const double* r = phi_.row(k);
+      const double fk = factor_(k);
+      for (int i = 0; i < w; ++i) bb[i] = fk * r[i];
+      for (int c = 0; c < w; ++c) {
+        const double bc = bb[c];
+        double* Gc = G.col(a + c).data() + a;
+        for (int i = c; i < w; ++i) Gc[i] += bb[i] * bc;  // lower triangle
       }
     }
   } else {
-    lo_.clear();
-    hi_.clear();
-    G.selfadjointView<Eigen::Lower>().rankUpdate(B_);
+    Eigen::MatrixXd Bt = Eigen::MatrixXd::Zero(N, K);  // (diag(factor) Phi)'
+    for (int k = 0; k < K; ++k)
+      for (int i = 0; i < phi_.width(k); ++i) Bt(phi_.lo[static_cast<size_t>(k)] + i, k) = factor_(k) * phi_.row(k)[i];
+    G.selfadjointView<Eigen::Lower>().rankUpdate(Bt);
   }
   G = G.selfadjointView<Eigen::Lower>();
   const double mean_diag = G.trace() / static_cast<double>(N);
@@ -107,8 +146,7 @@ SharedPhaseRegression::SharedPhaseRegression(const Eigen::MatrixXd& phi, const E
 }
 
 Eigen::VectorXd SharedPhaseRegression::Fit(double amplitude, const Eigen::VectorXd& target, const std::string& what) const {
-  const bool lwr = options_.method == RegressionMethod::kLwr;
-  const Eigen::Index K = lwr ? B_.rows() : B_.cols(), N = lwr ? B_.cols() : B_.rows();
+  const int K = phi_.rows(), N = phi_.cols;
   if (target.size() != K)
     throw std::invalid_argument("SharedPhaseRegression::Fit: expected " + std::to_string(K) + " targets, got " +
                                 std::to_string(target.size()));
@@ -118,26 +156,43 @@ Eigen::VectorXd SharedPhaseRegression::Fit(double amplitude, const Eigen::Vector
   Eigen::VectorXd w(N);
   if (options_.method == RegressionMethod::kLwr) {
     // w_i = sum_k m_k psi_ik f_k / sum_k m_k^2 psi_ik with m = factor * amplitude.
-    const Eigen::VectorXd num = B_.transpose() * factor_.cwiseProduct(target);
-    for (Eigen::Index i = 0; i < N; ++i) w(i) = lwr_den_(i) > 1e-300 ? num(i) / (amplitude * lwr_den_(i)) : 0.0;
+    Eigen::VectorXd num = Eigen::VectorXd::Zero(N);
+    for (int k = 0; k < K; ++k) {
+      const double ft = factor_(k) * target(k);
+      const double* r = phi_.row(k);
+      double* n = num.data() + phi_.lo[static_cast<size_t>(k)];
+      for (int i = 0; i < phi_.width(k); ++i) n[i] += r[i] * ft;
+    }
+    for (int i = 0; i < N; ++i) w(i) = lwr_den_(i) > 1e-300 ? num(i) / (amplitude * lwr_den_(i)) : 0.0;
   } else if (zero_) {
     w.setZero();
   } else {
-    Eigen::VectorXd rhs;
-    if (lo_.empty()) {
-      rhs = B_ * target;
-    } else {
-      rhs = Eigen::VectorXd::Zero(N);
-      for (Eigen::Index k = 0; k < K; ++k) {
-        const double* row = B_.col(k).data();
-        const double tk = target(k);
-        for (int i = lo_[static_cast<size_t>(k)]; i <= hi_[static_cast<size_t>(k)]; ++i) rhs(i) += row[i] * tk;
-      }
+    Eigen::VectorXd rhs = Eigen::VectorXd::Zero(N);
+    for (int k = 0; k < K; ++k) {
+      const double fk = factor_(k), tk = target(k);
+      const double* r = phi_.row(k);
+      double* h = rhs.data() + phi_.lo[static_cast<size_t>(k)];
+      const int w = phi_.width(k);
+      for (int i = 0; i < w; ++i) h[i] += (fk * r[i]) * tk;
     }
     w = llt_.solve(rhs) / amplitude;
   }
   if (!w.allFinite()) throw NumericalError(what + ": fitted weights are not finite");
   return w;
+}
+
+Eigen::VectorXd SharedPhaseRegression::Predict(double amplitude, const Eigen::VectorXd& w) const {
+  const int K = phi_.rows();
+  Eigen::VectorXd out(K);
+  for (int k = 0; k < K; ++k) {
+    const double* r = phi_.row(k);
+    const double* wk = w.data() + phi_.lo[static_cast<size_t>(k)];
+    double acc = 0.0;
+    const int width = phi_.width(k);
+    for (int i = 0; i < width; ++i) acc += r[i] * wk[i];
+    out(k) = acc * factor_(k) * amplitude;
+  }
+  return out;
 }
 
 std::string ToString(VelocitySource v) {

@@ -78,6 +78,27 @@ constexpr long long kMaxDesignEntries = 25'000'000;
 /// anything of that size is allocated.
 void CheckDesignSize(long long samples, long long basis, const std::string& what);
 
+/// A design matrix (samples x basis functions) stored by rows, each row
+/// non-zero only on a window of consecutive columns (a Gaussian basis'
+/// kernel window: about 8-20 of N columns). Row k holds values[offset[k] ..
+/// offset[k+1]) for columns lo[k], lo[k] + 1, ...; an empty row is all zero.
+struct BandedRows {
+  int cols = 0;
+  std::vector<int> lo;
+  std::vector<size_t> offset{0};
+  std::vector<double> values;
+
+  explicit BandedRows(int columns = 0) : cols(columns) {}
+  int rows() const { return static_cast<int>(lo.size()); }
+  int width(int k) const { return static_cast<int>(offset[static_cast<size_t>(k) + 1] - offset[static_cast<size_t>(k)]); }
+  const double* row(int k) const { return values.data() + offset[static_cast<size_t>(k)]; }
+  /// Appends v[0..n) * scale at columns first..first+n-1 (n = 0: an empty row).
+  void Append(int first, int n, const double* v, double scale);
+  /// The rows of a dense matrix, each from its first to its last non-zero.
+  static BandedRows FromDense(const Eigen::MatrixXd& m);
+  Eigen::MatrixXd Dense() const;
+};
+
 /// Regression of the forcing weights of several DOFs that share one phase.
 /// DOF j's multiplier is phase_factor_k * amplitude_j, so its normal matrix
 /// Phi' diag(m^2) Phi is the same for every DOF up to amplitude_j^2: it is
@@ -90,22 +111,24 @@ class SharedPhaseRegression {
   /// a phase factor is not finite.
   SharedPhaseRegression(const Eigen::MatrixXd& phi, const Eigen::VectorXd& phase_factor,
                         const RegressionOptions& options, const std::string& what);
+  /// The same from banded rows (no dense K x N matrix: O(K w^2) work and
+  /// O(K w) memory for windows of w columns). Equal results (the dense
+  /// constructor goes through this one).
+  SharedPhaseRegression(BandedRows phi, const Eigen::VectorXd& phase_factor, const RegressionOptions& options,
+                        const std::string& what);
   /// Weights (size N) for one DOF. Throws NumericalError naming `what` and
   /// the sample if the target is not finite.
   Eigen::VectorXd Fit(double amplitude, const Eigen::VectorXd& target, const std::string& what) const;
+  /// The fitted forcing at every sample: phase_factor_k * amplitude * Phi_k w.
+  Eigen::VectorXd Predict(double amplitude, const Eigen::VectorXd& w) const;
 
  private:
   RegressionOptions options_;
-  Eigen::MatrixXd B_;          // (diag(phase_factor) Phi)' (least squares, N x K), or Phi (LWR, K x N)
+  BandedRows phi_;             // Phi (K x N, banded)
   Eigen::VectorXd factor_;     // phase factors
   Eigen::VectorXd lwr_den_;    // LWR: Phi' factor^2
   Eigen::LLT<Eigen::MatrixXd> llt_;
   bool zero_ = false;          // nothing excites the forcing term
-  // Least squares with a banded Phi (the basis' window: a row is 0 outside
-  // about 8 kernels): the first and last non-zero column of each row, used
-  // for the normal matrix and the right-hand sides instead of the dense
-  // products (K w^2 / 2 instead of K N^2 / 2). Empty: dense.
-  std::vector<int> lo_, hi_;
 };
 
 /// Default number of basis functions for a demonstration of `duration`

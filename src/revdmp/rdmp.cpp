@@ -181,19 +181,30 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
         MakeDofAmplitude(demo.y(0, j), demo.y(K - 1, j), range, o.amplitude, demo.dof_names[static_cast<size_t>(j)]);
   }
 
-  // Phase, gating and basis at every sample.
+  // Phase, gating and the basis' window at every sample, stored as banded
+  // rows (no dense K x N matrix); rows where the gating is 0 are empty (they
+  // do not enter the regression), as in RdmpSystem::Derivatives.
   CheckDesignSize(K, N, demo.source);
-  Eigen::MatrixXd phi(K, N);
+  BandedRows phi(N);
+  phi.lo.reserve(static_cast<size_t>(K));
+  phi.offset.reserve(static_cast<size_t>(K) + 1);
+  phi.values.reserve(static_cast<size_t>(K) * static_cast<size_t>(std::min(N, 24)));
   Eigen::VectorXd gate(K);
-  Eigen::VectorXd row(N);
+  Eigen::VectorXd psi(N);
   const FastGating gating(o, -model.s_start);
   for (int k = 0; k < K; ++k) {
     const double s = model.s_start + o.alpha_z * (demo.t(k) - demo.t(0));
     double z, w;
     PhaseOfState(s, &z, &w);
     gate(k) = gating.Value(s, z, w);
-    model.basis.Evaluate(z, row);
-    phi.row(k) = row.transpose();
+    if (gate(k) == 0.0) {
+      phi.Append(0, 0, nullptr, 1.0);
+      continue;
+    }
+    int lo, hi;
+    const double sum = model.basis.Window(z, psi.data(), &lo, &hi);
+    if (!(hi >= lo) || !std::isfinite(sum)) throw NumericalError(demo.source + ": phase not finite at sample " + std::to_string(k + 1));
+    phi.Append(lo, hi - lo + 1, psi.data() + lo, 1.0 / sum);
   }
 
   model.w_fwd.resize(D, N);
@@ -201,7 +212,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   model.info.source = demo.source;
   model.info.samples = K;
   model.info.regression = ToString(o.regression.method);
-  const SharedPhaseRegression regression(phi, gate, o.regression, demo.source);
+  const SharedPhaseRegression regression(std::move(phi), gate, o.regression, demo.source);
   Eigen::VectorXd target_fwd(K), target_rev(K);
   for (int j = 0; j < D; ++j) {
     const DofAmplitude& a = model.amplitude[static_cast<size_t>(j)];
@@ -222,7 +233,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
     } else {
       model.w_rev.row(j) = model.w_fwd.row(j);
     }
-    const Eigen::VectorXd fit = (phi * model.w_fwd.row(j).transpose()).cwiseProduct(gate) * a.amplitude;
+    const Eigen::VectorXd fit = regression.Predict(a.amplitude, model.w_fwd.row(j).transpose());
     model.info.target_rms.push_back(std::sqrt(target_fwd.squaredNorm() / K));
     model.info.residual_rms.push_back(std::sqrt((fit - target_fwd).squaredNorm() / K));
   }

@@ -1,0 +1,106 @@
+// Banded least squares (learning.hpp): the regression from banded rows
+// equals the one from the dense design matrix, bit for bit, for least
+// squares and LWR, narrow windows (the banded normal matrix) and wide ones
+// (the dense rank update), rows that are empty; and LearnRdmp (which builds
+// banded rows directly from the basis' window) learns exactly the weights of
+// the dense regression on the normalised basis matrix.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "model_fixtures.hpp"
+#include "revdmp/learning.hpp"
+#include "revdmp/rdmp.hpp"
+#include "revdmp/rdmp_kernel.hpp"
+
+namespace revdmp {
+namespace {
+
+/// K x N rows with a window of `width` consecutive non-zeros sliding along
+/// the columns; every 7th row empty.
+Eigen::MatrixXd SlidingRows(int K, int N, int width, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(0.05, 1.0);
+  Eigen::MatrixXd m = Eigen::MatrixXd::Zero(K, N);
+  for (int k = 0; k < K; ++k) {
+    if (k % 7 == 3) continue;
+    const int lo = std::min(N - width, (k * (N - width + 1)) / K);
+    for (int i = 0; i < width; ++i) m(k, lo + i) = u(rng);
+  }
+  return m;
+}
+
+TEST(BandedRows, RoundTripThroughDense) {
+  const Eigen::MatrixXd m = SlidingRows(60, 12, 4, 1);
+  const BandedRows b = BandedRows::FromDense(m);
+  EXPECT_EQ(b.rows(), 60);
+  EXPECT_EQ(b.cols, 12);
+  EXPECT_EQ(b.width(3), 0);  // an empty row
+  EXPECT_EQ(b.width(4), 4);
+  EXPECT_EQ(b.Dense(), m);
+}
+
+TEST(BandedRows, RegressionEqualsTheDenseOneBitForBit) {
+  for (const int width : {3, 8, 40}) {  // 40 of 50: the dense rank update
+    const int K = 400, N = 50;
+    const Eigen::MatrixXd phi = SlidingRows(K, N, width, 7u + width);
+    Eigen::VectorXd factor(K), target(K);
+    for (int k = 0; k < K; ++k) {
+      factor(k) = 0.5 + std::sin(0.01 * k) * 0.4;
+      target(k) = std::cos(0.03 * k) + 0.1 * k / K;
+    }
+    for (const RegressionMethod method : {RegressionMethod::kLeastSquares, RegressionMethod::kLwr}) {
+      RegressionOptions o;
+      o.method = method;
+      const SharedPhaseRegression dense(phi, factor, o, "dense");
+      const SharedPhaseRegression banded(BandedRows::FromDense(phi), factor, o, "banded");
+      const Eigen::VectorXd wd = dense.Fit(1.7, target, "dense"), wb = banded.Fit(1.7, target, "banded");
+      EXPECT_EQ(wd, wb) << "width " << width << " " << ToString(method);
+      // The prediction is the design times the weights, scaled.
+      const Eigen::VectorXd expected = (phi * wb).cwiseProduct(factor) * 1.7;
+      EXPECT_LT((banded.Predict(1.7, wb) - expected).cwiseAbs().maxCoeff(), 1e-12 * expected.cwiseAbs().maxCoeff());
+    }
+  }
+}
+
+TEST(BandedRows, LearnRdmpEqualsTheDenseRegressionOnTheBasisMatrix) {
+  // The reference: the dense K x N matrix of normalised basis values at the
+  // samples' phases and the gating as phase factor, as LearnRdmp did before
+  // it built banded rows.
+  const Demonstration demo = testing::InsertionDemo();
+  for (const RegressionMethod method : {RegressionMethod::kLeastSquares, RegressionMethod::kLwr}) {
+    RdmpOptions o;
+    o.regression.method = method;
+    const RdmpModel m = LearnRdmp(demo, o);
+    const int K = demo.samples(), N = m.basis.size();
+    Eigen::MatrixXd phi(K, N);
+    Eigen::VectorXd gate(K), row(N);
+    const FastGating gating(m.options, -m.s_start);
+    for (int k = 0; k < K; ++k) {
+      const double s = m.s_start + m.options.alpha_z * (demo.t(k) - demo.t(0));
+      double z, w;
+      PhaseOfState(s, &z, &w);
+      gate(k) = gating.Value(s, z, w);
+      m.basis.Evaluate(z, row);
+      phi.row(k) = row.transpose();
+    }
+    const SharedPhaseRegression ref(phi, gate, m.options.regression, "reference");
+    const Eigen::MatrixXd yd = LearningVelocities(demo, m.options.velocities, nullptr, m.options.smoothing);
+    for (int j = 0; j < demo.dofs(); ++j) {
+      const DofAmplitude& a = m.amplitude[static_cast<size_t>(j)];
+      const double kappa = rdmp_kernel::Kappa(m.options.lde_form, a.amplitude, 1.0);
+      Eigen::VectorXd target(K);
+      for (int k = 0; k < K; ++k) {
+        const double y = demo.y(k, j);
+        const double L = m.options.alpha_y * kappa * (a.g - y) * (y - a.y0);
+        target(k) = yd(k, j) - rdmp_kernel::Flip(m.options.stabilisation, 1.0, y, a.y0, a.g, a.amplitude) * L;
+      }
+      const Eigen::VectorXd w = ref.Fit(a.amplitude, target, "reference");
+      EXPECT_EQ(Eigen::VectorXd(m.w_fwd.row(j).transpose()), w) << "DOF " << j << " " << ToString(method);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace revdmp
