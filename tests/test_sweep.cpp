@@ -164,17 +164,26 @@ TEST_F(Sweep, KilledAtRandomMomentsManyTimesResumesToExactlyTheFullSet) {
   const auto full = Results(Path("full"));
   ASSERT_EQ(CountPoints(Path("full")), kPoints);
 
+  // A resume of a complete directory: start-up and merge only.
+  const auto n0 = std::chrono::steady_clock::now();
+  ASSERT_EQ(RunCli({"sweep", config_, "--out", Path("full"), "--jobs", "2", "--resume"}, Path("noop.log")), 0)
+      << ReadAll(Path("noop.log"));
+  const double noop_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - n0).count();
+  ASSERT_EQ(Results(Path("full")), full) << "a resume of a complete sweep changed its results";
+
   std::mt19937 rng(20190704);
-  // Kill within the first half of an uninterrupted run's time (start-up
-  // included): most runs get through some points before they are killed, so
-  // the kills fall over the whole sweep and, once every point is done, into
-  // the start-up and the merge.
-  std::uniform_real_distribution<double> delay_ms(0.0, full_ms / 2.0);
+  // Kill at a uniformly random moment within 90 % of the run's expected
+  // time: start-up and merge plus the points still to do (from the two runs
+  // above), so the kills fall over the whole sweep and, once every point is
+  // done, into the start-up and the merge, however fast the points are.
+  std::uniform_real_distribution<double> unit(0.0, 0.9);
   const std::string out = Path("killed");
   int killed = 0, finished = 0, before_any = 0, mid = 0, after_all = 0, last = 0;
   for (int rep = 0; rep < 20; ++rep) {
+    const double remaining = static_cast<double>(kPoints - last) / kPoints;
+    const double expected_ms = noop_ms + remaining * std::max(0.0, full_ms - noop_ms);
     const pid_t pid = Spawn({"sweep", config_, "--out", out, "--jobs", "2", "--resume"}, Path("run.log"));
-    std::this_thread::sleep_for(std::chrono::microseconds(static_cast<long>(1000.0 * delay_ms(rng))));
+    std::this_thread::sleep_for(std::chrono::microseconds(static_cast<long>(1000.0 * expected_ms * unit(rng))));
     kill(pid, SIGKILL);
     int status = 0;
     waitpid(pid, &status, 0);
