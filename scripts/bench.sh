@@ -2,7 +2,10 @@
 # Builds revdmp in Release, runs the Google Benchmark suite (bench/), the
 # work-precision program and the streamed-rollout memory measurement, and
 # writes the report (Markdown table, scaling plots, work-precision diagram,
-# memory plot; PDF and PNG) into results/bench/.
+# memory plot; PDF and PNG) into results/bench/, and the paper's copy (the
+# targets table bench_targets.tex, the machine line bench_machine.tex and
+# fig_bench_*.pdf/.png) into paper/generated/ (tracked: the paper's Speed
+# section shows the last run made with this script).
 #
 # usage: scripts/bench.sh [extra Google Benchmark arguments]
 #   e.g. scripts/bench.sh --benchmark_filter='BM_RdmpStep.*'
@@ -64,5 +67,5 @@ if [ "${REVDMP_BENCH_SKIP_EXTRA:-0}" != 1 ]; then
   "$BUILD/bin/revdmp_stream_memory" --out "$OUT/stream_memory.csv"
 fi
 
-/usr/bin/python3 analysis/bench_report.py "$OUT/bench.json" --out "$OUT/"
-echo "bench.sh: report in $OUT/bench_table.md" >&2
+/usr/bin/python3 analysis/bench_report.py "$OUT/bench.json" --out "$OUT/" --paper "$ROOT/paper/generated"
+echo "bench.sh: report in $OUT/bench_table.md; targets table and plots for the paper in paper/generated/" >&2
