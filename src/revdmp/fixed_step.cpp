@@ -38,23 +38,34 @@ void FixedStepIntegrator::Reset(OdeSystem& system, double t0, const ConstVecRef&
 }
 
 bool FixedStepIntegrator::Step(double h) {
+  // Plain loops over the state (the same coefficient-wise arithmetic as the
+  // Eigen expressions they replace, in the same order: identical bits),
+  // without the expressions' per-call set-up: the state has 2-50 entries.
   OdeSystem& sys = *system_;
+  const Eigen::Index n = x_.size();
+  const double* x = x_.data();
+  double* t = tmp_.data();
+  bool finite = true;
   if (method_ == FixedStepMethod::kEuler) {
     sys.Derivatives(t_, x_, k1_);
-    tmp_ = x_ + h * k1_;
+    const double* a = k1_.data();
+    for (Eigen::Index i = 0; i < n; ++i) t[i] = x[i] + h * a[i];
     stats_.rhs_evaluations += 1;
   } else {
+    const double hh = 0.5 * h, h6 = h / 6.0;
+    const double *a = k1_.data(), *b = k2_.data(), *c = k3_.data(), *d = k4_.data();
     sys.Derivatives(t_, x_, k1_);
-    tmp_ = x_ + (0.5 * h) * k1_;
-    sys.Derivatives(t_ + 0.5 * h, tmp_, k2_);
-    tmp_ = x_ + (0.5 * h) * k2_;
-    sys.Derivatives(t_ + 0.5 * h, tmp_, k3_);
-    tmp_ = x_ + h * k3_;
+    for (Eigen::Index i = 0; i < n; ++i) t[i] = x[i] + hh * a[i];
+    sys.Derivatives(t_ + hh, tmp_, k2_);
+    for (Eigen::Index i = 0; i < n; ++i) t[i] = x[i] + hh * b[i];
+    sys.Derivatives(t_ + hh, tmp_, k3_);
+    for (Eigen::Index i = 0; i < n; ++i) t[i] = x[i] + h * c[i];
     sys.Derivatives(t_ + h, tmp_, k4_);
-    tmp_ = x_ + (h / 6.0) * (k1_ + 2.0 * k2_ + 2.0 * k3_ + k4_);
+    for (Eigen::Index i = 0; i < n; ++i) t[i] = x[i] + h6 * (a[i] + 2.0 * b[i] + 2.0 * c[i] + d[i]);
     stats_.rhs_evaluations += 4;
   }
-  if (!tmp_.allFinite()) return false;
+  for (Eigen::Index i = 0; i < n; ++i) finite = finite && std::isfinite(t[i]);
+  if (!finite) return false;
   x_.swap(tmp_);
   t_ += h;
   stats_.steps += 1;
