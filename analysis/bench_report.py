@@ -493,6 +493,21 @@ def main():
     else:
         md.append(f"(no memory data: {mem} missing)\n")
 
+    fit_json = os.path.join(here, "bench_fit.json")
+    if os.path.exists(fit_json):
+        _, fruns = load_runs(fit_json)
+        md.append("## Solvers (revdmp_bench_fit: Ceres fitting, Ipopt / NLopt gain tuning)\n")
+        md.append("One solve per repetition; wall and process CPU time (threads included).\n")
+        md.append("| benchmark | label | wall | CPU | counters |")
+        md.append("|---|---|---|---|---|")
+        for r in fruns:
+            if r.error:
+                md.append(f"| `{r.run_name}` | skipped: {r.error} | | | |")
+                continue
+            ctr = ", ".join(f"{k}={fmt_num(r.counter(k))}" for k in sorted(r.counters) if k not in ("D", "N", "K"))
+            md.append(f"| `{r.run_name}` | {r.label} | {fmt_time(r.real_median)} | {fmt_time(r.cpu_median)} | {ctr} |")
+        md.append("")
+
     md.append("## All benchmarks\n")
     md.append("Medians over the repetitions; CV = coefficient of variation of the CPU time across them.\n")
     md.append("| benchmark | label | wall | CPU | CPU CV | iterations | counters |")

@@ -7,7 +7,13 @@
 // REVDMP_DATA_DIR, the robot3d file 3D_viapoint_1.mat (first demonstration,
 // 3 DOF, glitches repaired; its own samples).
 //
-// One fit takes seconds, so each benchmark runs one iteration per
+// Gain tuning (src/app/tune_cli.hpp, solvers/ipopt, solvers/nlopt): the
+// synthetic 2-DOF sums of sines (K = 200), velocity limit 90 % of the
+// default-gain peak speed, free alpha_z, m, alpha_y, lambda, with Ipopt and
+// NLopt's SLSQP (the two fastest of analysis/tune_report.md); the whole
+// TuneGains call (solve, dense CVODE check, refinement).
+//
+// One fit or solve takes seconds, so each benchmark runs one iteration per
 // repetition; wall-clock (UseRealTime) and process CPU time are reported,
 // with counters for the Ceres iterations, the termination and the final RMS
 // error of the rollout (% of range).
@@ -15,6 +21,7 @@
 
 #include "app/prepare.hpp"
 #include "bench_common.hpp"
+#include "app/tune_cli.hpp"
 #include "ceres/ceres_fit.hpp"
 
 namespace revdmp::bench {
@@ -72,6 +79,34 @@ BENCHMARK(BM_FitTrajectorySines3x1000N50)->ArgName("threads")->Arg(1)->Arg(2)->I
 BENCHMARK(BM_FitTrajectoryRobot3dN50)->ArgName("threads")->Arg(1)->Arg(2)->Iterations(1)->Repetitions(2)
     ->UseRealTime()->MeasureProcessCPUTime()->Unit(benchmark::kSecond);
 BENCHMARK(BM_FitLsSines3x1000N50)->ArgName("threads")->Arg(1)->UseRealTime()->Unit(benchmark::kMillisecond);
+
+void RunTune(benchmark::State& state, TuneSolver solver) {
+  const Demonstration demo = SineDemo(2, 200);
+  tuning::GainProblemOptions probe;
+  probe.v_max = Eigen::VectorXd::Ones(2);
+  const Eigen::VectorXd peak = CheckLimits(LearnRdmp(demo, {}), probe, 5e-4).peak_speed;
+  TuneOptions o;
+  o.problem.v_max = 0.9 * peak;
+  o.problem.free = tuning::ParseGainList("alpha_z,m,alpha_y,lambda");
+  o.solver = solver;
+  TuneSummary s;
+  for (auto _ : state) {
+    RdmpModel tuned;
+    s = TuneGains(demo, {}, o, &tuned);
+    benchmark::DoNotOptimize(tuned.w_fwd.data());
+  }
+  if (s.status != TuneStatus::kFeasible) state.SkipWithError("the tuning did not end feasible");
+  state.counters["evaluations"] = static_cast<double>(s.function_evaluations);
+  state.counters["iterations"] = s.iterations;
+  state.counters["lambda"] = s.final_gains[tuning::Gain::kTimeScale];
+  state.SetLabel(ToString(solver));
+}
+void BM_TuneIpoptSines2x200(benchmark::State& state) { RunTune(state, TuneSolver::kIpopt); }
+void BM_TuneSlsqpSines2x200(benchmark::State& state) { RunTune(state, TuneSolver::kNloptSlsqp); }
+BENCHMARK(BM_TuneIpoptSines2x200)->Iterations(1)->Repetitions(2)->UseRealTime()->MeasureProcessCPUTime()
+    ->Unit(benchmark::kSecond);
+BENCHMARK(BM_TuneSlsqpSines2x200)->Iterations(1)->Repetitions(2)->UseRealTime()->MeasureProcessCPUTime()
+    ->Unit(benchmark::kSecond);
 
 }  // namespace
 }  // namespace revdmp::bench

@@ -49,7 +49,7 @@ if [ ${#need_apt[@]} -gt 0 ]; then
 fi
 
 cmake -S "$ROOT" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release -DREVDMP_BUILD_BENCH=ON >/dev/null
-cmake --build "$BUILD" -j"$(nproc)" --target revdmp_bench revdmp_work_precision revdmp_stream_memory
+cmake --build "$BUILD" -j"$(nproc)" --target revdmp_bench revdmp_bench_fit revdmp_work_precision revdmp_stream_memory
 mkdir -p "$OUT"
 
 echo "bench.sh: load average before the run: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
@@ -65,6 +65,10 @@ if [ "${REVDMP_BENCH_SKIP_EXTRA:-0}" != 1 ]; then
     echo "bench.sh: REVDMP_DATA_DIR/lasa/Angle.mat not found: no work-precision diagram" >&2
   fi
   "$BUILD/bin/revdmp_stream_memory" --out "$OUT/stream_memory.csv"
+  # The solvers: Ceres fitting (seconds per fit) and gain tuning with Ipopt
+  # and NLopt, one solve per repetition.
+  "$BUILD/bin/revdmp_bench_fit" --benchmark_out="$OUT/bench_fit.json" --benchmark_out_format=json \
+    --benchmark_display_aggregates_only=true
 fi
 
 /usr/bin/python3 analysis/bench_report.py "$OUT/bench.json" --out "$OUT/" --paper "$ROOT/paper/generated"
