@@ -69,7 +69,9 @@ std::vector<double> Phases(const GaussianBasis& b) {
 
 void ExpectWindowEqualsFullScan(const GaussianBasis& b, const std::string& name) {
   const int n = b.size();
-  std::vector<double> full(static_cast<size_t>(n)), fast(static_cast<size_t>(n));
+  std::vector<double> full(static_cast<size_t>(n)), fast(static_cast<size_t>(n)), hinted(static_cast<size_t>(n));
+  // A hint carried along the phases: sweeps in order, jumps between them.
+  GaussianBasis::WindowHint hint;
   int checked = 0;
   for (const double q : Phases(b)) {
     int lo_f, hi_f, lo, hi;
@@ -84,6 +86,12 @@ void ExpectWindowEqualsFullScan(const GaussianBasis& b, const std::string& name)
     }
     ASSERT_EQ(sum, sum_f) << name << " q = " << q;  // bit for bit
     for (int i = lo; i <= hi; ++i) ASSERT_EQ(fast[static_cast<size_t>(i)], full[static_cast<size_t>(i)]) << name << " q = " << q << " i = " << i;
+    int lo_h, hi_h;
+    const double sum_h = b.Window(q, hinted.data(), &lo_h, &hi_h, &hint);
+    ASSERT_EQ(lo_h, lo_f) << name << " (hinted) q = " << q;
+    ASSERT_EQ(hi_h, hi_f) << name << " (hinted) q = " << q;
+    ASSERT_EQ(sum_h, sum_f) << name << " (hinted) q = " << q;
+    for (int i = lo; i <= hi; ++i) ASSERT_EQ(hinted[static_cast<size_t>(i)], full[static_cast<size_t>(i)]) << name << " (hinted) q = " << q;
     ++checked;
   }
   EXPECT_GT(checked, 2000) << name;

@@ -10,6 +10,7 @@
 #include <random>
 
 #include "model_fixtures.hpp"
+#include "revdmp/dmp.hpp"
 #include "revdmp/learning.hpp"
 #include "revdmp/rdmp.hpp"
 #include "revdmp/rdmp_kernel.hpp"
@@ -98,6 +99,35 @@ TEST(BandedRows, LearnRdmpEqualsTheDenseRegressionOnTheBasisMatrix) {
       }
       const Eigen::VectorXd w = ref.Fit(a.amplitude, target, "reference");
       EXPECT_EQ(Eigen::VectorXd(m.w_fwd.row(j).transpose()), w) << "DOF " << j << " " << ToString(method);
+    }
+  }
+}
+
+TEST(BandedRows, LearnDmpEqualsTheDenseRegressionOnTheBasisMatrix) {
+  const Demonstration demo = testing::InsertionDemo();
+  for (const RegressionMethod method : {RegressionMethod::kLeastSquares, RegressionMethod::kLwr}) {
+    DmpOptions o;
+    o.regression.method = method;
+    const DmpModel m = LearnDmp(demo, o);
+    const int K = demo.samples(), N = m.basis.size();
+    const double tau = m.duration;
+    Eigen::MatrixXd phi(K, N);
+    Eigen::VectorXd xs(K), row(N);
+    for (int k = 0; k < K; ++k) {
+      xs(k) = std::exp(-m.alpha_x * (demo.t(k) - demo.t(0)) / tau);
+      m.basis.Evaluate(xs(k), row);
+      phi.row(k) = row.transpose();
+    }
+    const SharedPhaseRegression ref(phi, xs, m.options.regression, "reference");
+    const Eigen::MatrixXd yd = LearningVelocities(demo, m.options.velocities, nullptr, m.options.smoothing);
+    const Eigen::MatrixXd ydd = SmoothedDerivative(demo.t, yd, m.options.smoothing);
+    for (int j = 0; j < demo.dofs(); ++j) {
+      const DofAmplitude& a = m.amplitude[static_cast<size_t>(j)];
+      Eigen::VectorXd target(K);
+      for (int k = 0; k < K; ++k)
+        target(k) = tau * tau * ydd(k, j) - m.options.alpha_y * (m.options.beta_y * (a.g - demo.y(k, j)) - tau * yd(k, j));
+      EXPECT_EQ(Eigen::VectorXd(m.w.row(j).transpose()), ref.Fit(a.amplitude, target, "reference"))
+          << "DOF " << j << " " << ToString(method);
     }
   }
 }

@@ -138,21 +138,57 @@ void GaussianBasis::BuildIndex() {
   }
 }
 
-double GaussianBasis::Window(double q, double* psi, int* lo, int* hi) const {
+namespace {
+
+/// The first i in [0, n) with p(i) (n if none) for a predicate that is false
+/// then true along i, starting from the guess g: g, g + 1 and g - 1 are
+/// checked with one or two evaluations each, anything else by bisection.
+/// The result is the same whatever the guess.
+template <typename Pred>
+int FirstTrue(int n, int g, Pred p) {
+  if (g >= 0 && g <= n) {
+    const bool at = g == n || p(g);
+    const bool after_false = g == 0 || !p(g - 1);
+    if (at && after_false) return g;
+    if (!at && (g + 1 == n || p(g + 1))) return g + 1;                // !p(g): the answer is > g
+    if (at && !after_false && (g - 1 == 0 || !p(g - 2))) return g - 1;  // p(g - 1): the answer is < g
+  }
+  int lo = 0, len = n;  // bisection (std::partition_point on indices)
+  while (len > 0) {
+    const int half = len / 2;
+    if (!p(lo + half)) {
+      lo += half + 1;
+      len -= half + 1;
+    } else {
+      len = half;
+    }
+  }
+  return lo;
+}
+
+}  // namespace
+
+double GaussianBasis::Window(double q, double* psi, int* lo, int* hi, WindowHint* hint) const {
   const int n = size();
   const double* c = centres_.data();
   const double* h = widths_.data();
   if (order_ != 0 && std::isfinite(q)) {
     const double* L = reach_lo_.data();
     const double* H = reach_hi_.data();
-    int a, b;
+    const int ga = hint ? hint->a : -1, gb = hint ? hint->b : -1;
+    int a, b1;
     if (order_ > 0) {
-      a = static_cast<int>(std::upper_bound(L, L + n, q) - L);      // first with c_i + r_i > q
-      b = static_cast<int>(std::lower_bound(H, H + n, q) - H) - 1;  // last with c_i - r_i < q
+      a = FirstTrue(n, ga, [&](int i) { return L[i] > q; });      // first with c_i + r_i > q
+      b1 = FirstTrue(n, gb, [&](int i) { return H[i] >= q; });    // one past the last with c_i - r_i < q
     } else {
-      a = static_cast<int>(std::upper_bound(L, L + n, q, std::greater<double>()) - L);      // first c_i - r_i < q
-      b = static_cast<int>(std::lower_bound(H, H + n, q, std::greater<double>()) - H) - 1;  // last c_i + r_i > q
+      a = FirstTrue(n, ga, [&](int i) { return L[i] < q; });      // first with c_i - r_i < q
+      b1 = FirstTrue(n, gb, [&](int i) { return H[i] <= q; });    // one past the last with c_i + r_i > q
     }
+    if (hint) {
+      hint->a = a;
+      hint->b = b1;
+    }
+    const int b = b1 - 1;
     if (a <= b) {
       const int m = b - a + 1;
       Eigen::Map<Eigen::ArrayXd> e(psi + a, m);

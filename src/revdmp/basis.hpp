@@ -89,7 +89,16 @@ class GaussianBasis {
   /// [a, b] and the minimum is the global one, so the result equals the full
   /// scan's. Otherwise (q far outside the centres, or a basis with gaps)
   /// the full scan runs. O(log N + window) instead of O(N).
-  double Window(double q, double* psi, int* lo, int* hi) const;
+  ///
+  /// `hint` (optional, the caller's; the basis stays immutable and shareable
+  /// between threads) remembers the last candidate range: for a phase that
+  /// moved little since the last call (consecutive samples, integrator
+  /// stages) the bisection is replaced by one or two comparisons. The result
+  /// does not depend on the hint.
+  struct WindowHint {
+    int a = -1, b = -1;  // first index of the range, one past its end
+  };
+  double Window(double q, double* psi, int* lo, int* hi, WindowHint* hint = nullptr) const;
 
   /// Exponent margin of the candidate range (see Window).
   static constexpr double kWindowMinCap = 8.0;

@@ -74,19 +74,26 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options) {
     model.amplitude[static_cast<size_t>(j)] =
         MakeDofAmplitude(demo.y(0, j), demo.y(K - 1, j), range, o.amplitude, demo.dof_names[static_cast<size_t>(j)]);
   }
+  // The basis' window at every sample as banded rows (no dense K x N
+  // matrix; the same regression, learning.hpp).
   CheckDesignSize(K, N, demo.source);
-  Eigen::MatrixXd phi(K, N);
-  Eigen::VectorXd xs(K), row(N);
+  BandedRows phi(N);
+  phi.lo.reserve(static_cast<size_t>(K));
+  phi.offset.reserve(static_cast<size_t>(K) + 1);
+  Eigen::VectorXd xs(K), psi(N);
+  GaussianBasis::WindowHint hint;
   for (int k = 0; k < K; ++k) {
     xs(k) = std::exp(-model.alpha_x * (demo.t(k) - demo.t(0)) / tau);
-    model.basis.Evaluate(xs(k), row);
-    phi.row(k) = row.transpose();
+    int lo, hi;
+    const double sum = model.basis.Window(xs(k), psi.data(), &lo, &hi, &hint);
+    if (!(hi >= lo) || !std::isfinite(sum)) throw NumericalError(demo.source + ": phase not finite at sample " + std::to_string(k + 1));
+    phi.Append(lo, hi - lo + 1, psi.data() + lo, 1.0 / sum);
   }
   model.w.resize(D, N);
   model.info.source = demo.source;
   model.info.samples = K;
   model.info.regression = ToString(o.regression.method);
-  const SharedPhaseRegression regression(phi, xs, o.regression, demo.source);
+  const SharedPhaseRegression regression(std::move(phi), xs, o.regression, demo.source);
   Eigen::VectorXd target(K);
   for (int j = 0; j < D; ++j) {
     const DofAmplitude& a = model.amplitude[static_cast<size_t>(j)];
@@ -94,7 +101,7 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options) {
       target(k) = tau * tau * ydd(k, j) - o.alpha_y * (o.beta_y * (a.g - demo.y(k, j)) - tau * yd(k, j));
     model.w.row(j) =
         regression.Fit(a.amplitude, target, demo.source + " DOF '" + demo.dof_names[static_cast<size_t>(j)] + "'").transpose();
-    const Eigen::VectorXd fit = (phi * model.w.row(j).transpose()).cwiseProduct(xs) * a.amplitude;
+    const Eigen::VectorXd fit = regression.Predict(a.amplitude, model.w.row(j).transpose());
     model.info.target_rms.push_back(std::sqrt(target.squaredNorm() / K));
     model.info.residual_rms.push_back(std::sqrt((fit - target).squaredNorm() / K));
   }

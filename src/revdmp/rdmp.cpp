@@ -192,6 +192,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   Eigen::VectorXd gate(K);
   Eigen::VectorXd psi(N);
   const FastGating gating(o, -model.s_start);
+  GaussianBasis::WindowHint hint;  // consecutive samples: neighbouring windows
   for (int k = 0; k < K; ++k) {
     const double s = model.s_start + o.alpha_z * (demo.t(k) - demo.t(0));
     double z, w;
@@ -202,7 +203,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
       continue;
     }
     int lo, hi;
-    const double sum = model.basis.Window(z, psi.data(), &lo, &hi);
+    const double sum = model.basis.Window(z, psi.data(), &lo, &hi, &hint);
     if (!(hi >= lo) || !std::isfinite(sum)) throw NumericalError(demo.source + ": phase not finite at sample " + std::to_string(k + 1));
     phi.Append(lo, hi - lo + 1, psi.data() + lo, 1.0 / sum);
   }
@@ -415,7 +416,7 @@ void RdmpSystem::Derivatives(double /*t*/, const ConstVecRef& x, VecRef xdot) {
       pc.hi = 0;
       pc.sum = 1.0;
     } else {
-      pc.sum = model_.basis.Window(pc.z, psi_.data(), &pc.lo, &pc.hi);
+      pc.sum = model_.basis.Window(pc.z, psi_.data(), &pc.lo, &pc.hi, &pc.hint);
     }
     pc.s = s;
     pc.forcing = 0;

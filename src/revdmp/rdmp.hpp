@@ -240,6 +240,7 @@ class RdmpSystem final : public MovementSystem {
     double z = 0.0, w = 0.0, v = 0.0, sum = 1.0;
     int lo = 1, hi = 0;
     int forcing = 0;  // bit 1: forward sums in forcing_ valid; bit 2: reverse
+    GaussianBasis::WindowHint hint;  // the basis' search hint (any value is correct)
   };
   PhaseCache phase_cache_;
   VectorXd psi_;      // the kernels of the cached window
