@@ -16,6 +16,14 @@ option(REVDMP_SANITIZE "Build with AddressSanitizer + UBSan" OFF)
 
 if(REVDMP_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  # Eigen assumes glibc's malloc is 16-byte aligned except under ASan, where
+  # it switches to its own aligned allocator (an offset byte before each
+  # block). The system's Ceres is built without ASan and allocates Eigen
+  # matrices that our code frees (ceres::GradientChecker's results): with two
+  # allocators that is a heap-buffer-overflow in Eigen's free. Keep the
+  # system's ABI; ASan's malloc is 16-byte aligned, and Eigen's alignment
+  # assertion (on in the sanitizer build) would catch it if it were not.
+  add_compile_definitions(EIGEN_MALLOC_ALREADY_ALIGNED=1)
   add_link_options(-fsanitize=address,undefined)
 endif()
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
@@ -93,7 +101,12 @@ if(REVDMP_BUILD_TESTS)
     REVDMP_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   add_dependencies(revdmp_tests revdmp)
   include(GoogleTest)
-  gtest_discover_tests(revdmp_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  if(REVDMP_SANITIZE)
+    set(REVDMP_TEST_TIMEOUT 2400)  # ASan + UBSan at -O1 run several times slower
+  else()
+    set(REVDMP_TEST_TIMEOUT 600)
+  endif()
+  gtest_discover_tests(revdmp_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT ${REVDMP_TEST_TIMEOUT})
 endif()
 
 if(REVDMP_BUILD_BENCH AND EXISTS ${CMAKE_SOURCE_DIR}/bench/CMakeLists.txt)

@@ -1,10 +1,9 @@
 #!/usr/bin/env bash
 # The test command: installs what is missing, builds Release, runs every test,
 # then the reliability stages:
-#   sanitize  the whole gtest suite built with ASan + UBSan (scripts/sanitize.sh),
-#             failing on any report. NOT RUN by default yet (REVDMP_SANITIZE_STAGE=1
-#             runs it): its test binary segfaults at gtest discovery under ASan
-#             (issue 7, open), and a red stage would block every change.
+#   sanitize  the whole gtest suite built with ASan + UBSan (scripts/sanitize.sh,
+#             build-asan/, -O1), with the real data, failing on any report, failed
+#             or skipped test (about 25 min on 2 cores, most of it the build)
 #   fuzz      every libFuzzer target for REVDMP_FUZZ_SECONDS (default 45) from
 #             its seed corpus, after replaying the kept regression inputs
 #             (scripts/fuzz.sh), failing on any crash, leak, hang or broken
@@ -13,7 +12,7 @@
 # REVDMP_REQUIRE_DATA=1 a run in which they were skipped fails.
 #
 # Environment (local use only; .ci/run clears the SKIP variables):
-#   REVDMP_SANITIZE_STAGE=1  run the sanitizer stage (off by default, see above)
+#   REVDMP_SKIP_SANITIZE=1   skip the sanitizer stage
 #   REVDMP_SKIP_FUZZ=1       skip the fuzz stage
 #   REVDMP_FUZZ_SECONDS      seconds per fuzz target (default 45)
 # The duration of each stage is printed at the end.
@@ -38,9 +37,9 @@ fi
 t_tested=$(date +%s)
 
 stages="setup+build $((t_built - t_start)) s, tests $((t_tested - t_built)) s"
-if [ "${REVDMP_SANITIZE_STAGE:-0}" != 1 ]; then
-  echo "test: sanitizer stage NOT RUN (off until its known failure is fixed, issue 7; REVDMP_SANITIZE_STAGE=1 runs it)"
-  stages="$stages, sanitize not run"
+if [ "${REVDMP_SKIP_SANITIZE:-0}" = 1 ]; then
+  echo "test: sanitizer stage SKIPPED (REVDMP_SKIP_SANITIZE=1)"
+  stages="$stages, sanitize skipped"
 else
   echo "test: sanitizer stage (ASan + UBSan, whole suite)"
   bash scripts/sanitize.sh
