@@ -367,6 +367,24 @@ def memory(path, out, md):
 
 # ------------------------------------------------------------------- main --
 
+def run_table(md, runs, detailed):
+    """Markdown rows, one per benchmark: medians of wall and CPU time and the
+    counters; `detailed` adds the CPU time's CV and the iteration count."""
+    extra = ["CPU CV", "iterations"] if detailed else []
+    cols = ["benchmark", "label", "wall", "CPU"] + extra + ["counters"]
+    md.append("| " + " | ".join(cols) + " |")
+    md.append("|" + "---|" * len(cols))
+    for r in runs:
+        if r.error:
+            md.append(f"| `{r.run_name}` | skipped: {r.error} |" + " |" * (len(cols) - 2))
+            continue
+        ctr = ", ".join(f"{k}={fmt_num(r.counter(k))}" for k in sorted(r.counters) if k not in ("D", "N", "K"))
+        cells = [f"`{r.run_name}`", r.label, fmt_time(r.real_median), fmt_time(r.cpu_median)]
+        if detailed:
+            cells += [f"{r.cpu_cv * 100:.1f} %", str(int(np.median(r.iterations))) if r.iterations else "-"]
+        md.append("| " + " | ".join(cells + [ctr]) + " |")
+
+
 def tex_escape(t):
     t = str(t)
     for a, b in (("\\", "\\textbackslash{}"), ("&", "\\&"), ("%", "\\%"), ("_", "\\_"), ("#", "\\#"),
@@ -498,27 +516,12 @@ def main():
         _, fruns = load_runs(fit_json)
         md.append("## Solvers (revdmp_bench_fit: Ceres fitting, Ipopt / NLopt gain tuning)\n")
         md.append("One solve per repetition; wall and process CPU time (threads included).\n")
-        md.append("| benchmark | label | wall | CPU | counters |")
-        md.append("|---|---|---|---|---|")
-        for r in fruns:
-            if r.error:
-                md.append(f"| `{r.run_name}` | skipped: {r.error} | | | |")
-                continue
-            ctr = ", ".join(f"{k}={fmt_num(r.counter(k))}" for k in sorted(r.counters) if k not in ("D", "N", "K"))
-            md.append(f"| `{r.run_name}` | {r.label} | {fmt_time(r.real_median)} | {fmt_time(r.cpu_median)} | {ctr} |")
+        run_table(md, fruns, detailed=False)
         md.append("")
 
     md.append("## All benchmarks\n")
     md.append("Medians over the repetitions; CV = coefficient of variation of the CPU time across them.\n")
-    md.append("| benchmark | label | wall | CPU | CPU CV | iterations | counters |")
-    md.append("|---|---|---|---|---|---|---|")
-    for r in runs:
-        if r.error:
-            md.append(f"| `{r.run_name}` | skipped: {r.error} | | | | | |")
-            continue
-        ctr = ", ".join(f"{k}={fmt_num(r.counter(k))}" for k in sorted(r.counters) if k not in ("D", "N", "K"))
-        md.append(f"| `{r.run_name}` | {r.label} | {fmt_time(r.real_median)} | {fmt_time(r.cpu_median)} | "
-                  f"{r.cpu_cv * 100:.1f} % | {int(np.median(r.iterations)) if r.iterations else '-'} | {ctr} |")
+    run_table(md, runs, detailed=True)
     md.append("")
     with open(os.path.join(a.out, "bench_table.md"), "w") as f:
         f.write("\n".join(md) + "\n")

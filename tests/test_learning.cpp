@@ -32,6 +32,18 @@ Eigen::MatrixXd SlidingRows(int K, int N, int width, unsigned seed) {
   return m;
 }
 
+/// The dense K x N matrix of the normalised basis at the phases q (the
+/// reference: learning built this before it built banded rows).
+Eigen::MatrixXd DenseBasisMatrix(const GaussianBasis& basis, const Eigen::VectorXd& q) {
+  Eigen::MatrixXd phi(q.size(), basis.size());
+  Eigen::VectorXd row(basis.size());
+  for (Eigen::Index k = 0; k < q.size(); ++k) {
+    basis.Evaluate(q(k), row);
+    phi.row(k) = row.transpose();
+  }
+  return phi;
+}
+
 TEST(BandedRows, RoundTripThroughDense) {
   const Eigen::MatrixXd m = SlidingRows(60, 12, 4, 1);
   const BandedRows b = BandedRows::FromDense(m);
@@ -74,19 +86,16 @@ TEST(BandedRows, LearnRdmpEqualsTheDenseRegressionOnTheBasisMatrix) {
     RdmpOptions o;
     o.regression.method = method;
     const RdmpModel m = LearnRdmp(demo, o);
-    const int K = demo.samples(), N = m.basis.size();
-    Eigen::MatrixXd phi(K, N);
-    Eigen::VectorXd gate(K), row(N);
+    const int K = demo.samples();
+    Eigen::VectorXd gate(K), z(K);
     const FastGating gating(m.options, -m.s_start);
     for (int k = 0; k < K; ++k) {
       const double s = m.s_start + m.options.alpha_z * (demo.t(k) - demo.t(0));
-      double z, w;
-      PhaseOfState(s, &z, &w);
-      gate(k) = gating.Value(s, z, w);
-      m.basis.Evaluate(z, row);
-      phi.row(k) = row.transpose();
+      double w;
+      PhaseOfState(s, &z(k), &w);
+      gate(k) = gating.Value(s, z(k), w);
     }
-    const SharedPhaseRegression ref(phi, gate, m.options.regression, "reference");
+    const SharedPhaseRegression ref(DenseBasisMatrix(m.basis, z), gate, m.options.regression, "reference");
     const Eigen::MatrixXd yd = LearningVelocities(demo, m.options.velocities, nullptr, m.options.smoothing);
     for (int j = 0; j < demo.dofs(); ++j) {
       const DofAmplitude& a = m.amplitude[static_cast<size_t>(j)];
@@ -109,16 +118,11 @@ TEST(BandedRows, LearnDmpEqualsTheDenseRegressionOnTheBasisMatrix) {
     DmpOptions o;
     o.regression.method = method;
     const DmpModel m = LearnDmp(demo, o);
-    const int K = demo.samples(), N = m.basis.size();
+    const int K = demo.samples();
     const double tau = m.duration;
-    Eigen::MatrixXd phi(K, N);
-    Eigen::VectorXd xs(K), row(N);
-    for (int k = 0; k < K; ++k) {
-      xs(k) = std::exp(-m.alpha_x * (demo.t(k) - demo.t(0)) / tau);
-      m.basis.Evaluate(xs(k), row);
-      phi.row(k) = row.transpose();
-    }
-    const SharedPhaseRegression ref(phi, xs, m.options.regression, "reference");
+    Eigen::VectorXd xs(K);  // std::exp per sample, as LearnDmp (Eigen's packet exp may differ in the last bit)
+    for (int k = 0; k < K; ++k) xs(k) = std::exp(-m.alpha_x * (demo.t(k) - demo.t(0)) / tau);
+    const SharedPhaseRegression ref(DenseBasisMatrix(m.basis, xs), xs, m.options.regression, "reference");
     const Eigen::MatrixXd yd = LearningVelocities(demo, m.options.velocities, nullptr, m.options.smoothing);
     const Eigen::MatrixXd ydd = SmoothedDerivative(demo.t, yd, m.options.smoothing);
     for (int j = 0; j < demo.dofs(); ++j) {

@@ -1,6 +1,7 @@
 // Classic discrete DMP: learning and execution. Equations in dmp.hpp.
 #include "revdmp/dmp.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
@@ -78,16 +79,12 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options) {
   // matrix; the same regression, learning.hpp).
   CheckDesignSize(K, N, demo.source);
   BandedRows phi(N);
-  phi.lo.reserve(static_cast<size_t>(K));
-  phi.offset.reserve(static_cast<size_t>(K) + 1);
+  phi.Reserve(K, std::min(N, 24));
   Eigen::VectorXd xs(K), psi(N);
   GaussianBasis::WindowHint hint;
   for (int k = 0; k < K; ++k) {
     xs(k) = std::exp(-model.alpha_x * (demo.t(k) - demo.t(0)) / tau);
-    int lo, hi;
-    const double sum = model.basis.Window(xs(k), psi.data(), &lo, &hi, &hint);
-    if (!(hi >= lo) || !std::isfinite(sum)) throw NumericalError(demo.source + ": phase not finite at sample " + std::to_string(k + 1));
-    phi.Append(lo, hi - lo + 1, psi.data() + lo, 1.0 / sum);
+    phi.AppendBasis(model.basis, xs(k), psi.data(), &hint, demo.source, k);
   }
   model.w.resize(D, N);
   model.info.source = demo.source;

@@ -46,6 +46,21 @@ Eigen::VectorXd FitWeights(const Eigen::MatrixXd& phi, const Eigen::VectorXd& mu
   return SharedPhaseRegression(phi, multiplier, options, what).Fit(1.0, target, what);
 }
 
+void BandedRows::Reserve(int rows, int width) {
+  lo.reserve(static_cast<size_t>(rows));
+  offset.reserve(static_cast<size_t>(rows) + 1);
+  values.reserve(static_cast<size_t>(rows) * static_cast<size_t>(width));
+}
+
+void BandedRows::AppendBasis(const GaussianBasis& basis, double q, double* scratch, GaussianBasis::WindowHint* hint,
+                             const std::string& what, int sample) {
+  int first, last;
+  const double sum = basis.Window(q, scratch, &first, &last, hint);
+  if (!(last >= first) || !std::isfinite(sum))
+    throw NumericalError(what + ": phase not finite at sample " + std::to_string(sample + 1));
+  Append(first, last - first + 1, scratch + first, 1.0 / sum);
+}
+
 void BandedRows::Append(int first, int n, const double* v, double scale) {
   lo.push_back(n > 0 ? first : 0);
   const size_t at = values.size();

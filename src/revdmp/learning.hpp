@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "revdmp/basis.hpp"
 #include "revdmp/demonstration.hpp"
 
 namespace revdmp {
@@ -68,9 +69,9 @@ Eigen::MatrixXd LearningVelocities(const Demonstration& demo, VelocitySource sou
 /// differences. Exact for quadratics.
 Eigen::MatrixXd SmoothedDerivative(const Eigen::VectorXd& t, const Eigen::MatrixXd& y, int h);
 
-/// Largest design matrix (samples x basis functions) a regression builds:
-/// 2.5e7 entries, 200 MB of doubles; learning holds it about three times
-/// (the basis values, the weighted copy, a product).
+/// Largest design matrix (samples x basis functions) a regression may have:
+/// 2.5e7 entries, 200 MB of doubles. Learning stores only each row's window
+/// (BandedRows), and the dense matrix only when the windows are wide.
 constexpr long long kMaxDesignEntries = 25'000'000;
 
 /// Throws InputError (naming `what`, the sizes and the ways out) if a
@@ -92,8 +93,15 @@ struct BandedRows {
   int rows() const { return static_cast<int>(lo.size()); }
   int width(int k) const { return static_cast<int>(offset[static_cast<size_t>(k) + 1] - offset[static_cast<size_t>(k)]); }
   const double* row(int k) const { return values.data() + offset[static_cast<size_t>(k)]; }
+  /// Room for `rows` rows of about `width` values.
+  void Reserve(int rows, int width);
   /// Appends v[0..n) * scale at columns first..first+n-1 (n = 0: an empty row).
   void Append(int first, int n, const double* v, double scale);
+  /// Appends the normalised basis at phase q, its window only
+  /// (GaussianBasis::Window; `scratch` has the basis' size). Throws
+  /// NumericalError naming `what` and the sample if q is not finite.
+  void AppendBasis(const GaussianBasis& basis, double q, double* scratch, GaussianBasis::WindowHint* hint,
+                   const std::string& what, int sample);
   /// The rows of a dense matrix, each from its first to its last non-zero.
   static BandedRows FromDense(const Eigen::MatrixXd& m);
   Eigen::MatrixXd Dense() const;

@@ -186,9 +186,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   // do not enter the regression), as in RdmpSystem::Derivatives.
   CheckDesignSize(K, N, demo.source);
   BandedRows phi(N);
-  phi.lo.reserve(static_cast<size_t>(K));
-  phi.offset.reserve(static_cast<size_t>(K) + 1);
-  phi.values.reserve(static_cast<size_t>(K) * static_cast<size_t>(std::min(N, 24)));
+  phi.Reserve(K, std::min(N, 24));
   Eigen::VectorXd gate(K);
   Eigen::VectorXd psi(N);
   const FastGating gating(o, -model.s_start);
@@ -202,10 +200,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
       phi.Append(0, 0, nullptr, 1.0);
       continue;
     }
-    int lo, hi;
-    const double sum = model.basis.Window(z, psi.data(), &lo, &hi, &hint);
-    if (!(hi >= lo) || !std::isfinite(sum)) throw NumericalError(demo.source + ": phase not finite at sample " + std::to_string(k + 1));
-    phi.Append(lo, hi - lo + 1, psi.data() + lo, 1.0 / sum);
+    phi.AppendBasis(model.basis, z, psi.data(), &hint, demo.source, k);
   }
 
   model.w_fwd.resize(D, N);
