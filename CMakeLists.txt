@@ -38,6 +38,9 @@ find_package(ZLIB REQUIRED)  # src/io/mat_check.cpp inflates compressed MAT vari
 # --- core: models, learning, fixed-step integration (no solver libraries) ---
 file(GLOB REVDMP_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/revdmp/*.cpp)
 add_library(revdmp_core STATIC ${REVDMP_CORE_SOURCES})
+# The vector kernels must round as the baseline compilation does in their
+# AVX2 compilation too (simd.hpp): no contraction into fused multiply-adds.
+set_source_files_properties(${CMAKE_SOURCE_DIR}/src/revdmp/simd.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 target_include_directories(revdmp_core PUBLIC ${CMAKE_SOURCE_DIR}/src)
 target_link_libraries(revdmp_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json)
 

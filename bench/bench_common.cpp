@@ -1,11 +1,18 @@
 // Shared set-up of the benchmark suite. See bench_common.hpp.
 #include "bench_common.hpp"
 
+#include <benchmark/benchmark.h>
+
 #include <fstream>
 
 #include "app/prepare.hpp"
+#include "revdmp/simd.hpp"
 
 namespace revdmp::bench {
+
+// Which compilation of the vector kernels ran (simd.hpp), in every JSON
+// report's context: results are the same bits either way, speeds are not.
+[[maybe_unused]] static const bool kSimdContext = (benchmark::AddCustomContext("revdmp_simd", simd::ActiveIsa()), true);
 
 const std::vector<std::string>& LasaShapes() {
   static const std::vector<std::string> shapes = {

@@ -1,15 +1,21 @@
 // Banded least squares (learning.hpp): the regression from banded rows
 // equals the one from the dense design matrix, bit for bit, for least
 // squares and LWR, narrow windows (the banded normal matrix) and wide ones
-// (the dense rank update), rows that are empty; and LearnRdmp (which builds
-// banded rows directly from the basis' window) learns exactly the weights of
-// the dense regression on the normalised basis matrix.
+// (the dense rank update), rows that are empty; the blocked normal matrix
+// within the summation error bound of a long-double reference; several
+// targets at once equal to one at a time, bit for bit; and LearnRdmp (which
+// builds banded rows directly from the basis' window) learns exactly the
+// weights of the dense regression on the normalised basis matrix.
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
+#include <string>
+#include <vector>
 
 #include "model_fixtures.hpp"
+#include "revdmp/error.hpp"
 #include "revdmp/dmp.hpp"
 #include "revdmp/learning.hpp"
 #include "revdmp/rdmp.hpp"
@@ -73,6 +79,83 @@ TEST(BandedRows, RegressionEqualsTheDenseOneBitForBit) {
       // The prediction is the design times the weights, scaled.
       const Eigen::VectorXd expected = (phi * wb).cwiseProduct(factor) * 1.7;
       EXPECT_LT((banded.Predict(1.7, wb) - expected).cwiseAbs().maxCoeff(), 1e-12 * expected.cwiseAbs().maxCoeff());
+    }
+  }
+}
+
+TEST(BandedRows, NormalMatrixIsWithinTheSummationBound) {
+  // G_ij = sum_k f_k^2 Phi_ki Phi_kj, summed in blocks of rows and then over
+  // blocks: any order of n products obeys |G - G_exact| <= gamma_n sum_k
+  // |f_k^2 Phi_ki Phi_kj| with gamma_n = n u / (1 - n u) (Higham, Accuracy
+  // and Stability, 3.1), plus the rounding of each product (u). Checked
+  // against a long-double sum (64-bit mantissa: its own error is 2^11 times
+  // smaller) for narrow, medium and wide (dense rank update) windows.
+  constexpr double u = std::numeric_limits<double>::epsilon() / 2.0;
+  for (const int width : {3, 9, 14, 40}) {
+    const int K = 1500, N = 50;
+    const Eigen::MatrixXd phi = SlidingRows(K, N, width, 31u + width);
+    Eigen::VectorXd factor(K);
+    for (int k = 0; k < K; ++k) factor(k) = 0.2 + std::abs(std::sin(0.013 * k));
+    RegressionOptions o;
+    o.method = RegressionMethod::kLeastSquares;
+    const Eigen::MatrixXd G = SharedPhaseRegression(phi, factor, o, "test").NormalMatrix();
+    const double gamma = (K + 1) * u / (1.0 - (K + 1) * u);
+    int checked = 0;
+    for (int i = 0; i < N; ++i) {
+      for (int j = 0; j < N; ++j) {
+        long double exact = 0.0L, magnitude = 0.0L;
+        for (int k = 0; k < K; ++k) {
+          const long double b = static_cast<long double>(factor(k)) * phi(k, i) * factor(k) * phi(k, j);
+          exact += b;
+          magnitude += std::fabs(b);
+        }
+        ASSERT_LE(std::fabs(static_cast<long double>(G(i, j)) - exact), gamma * magnitude + 1e-300)
+            << "width " << width << " (" << i << ", " << j << ")";
+        checked += magnitude > 0.0L;
+      }
+    }
+    EXPECT_GT(checked, 2 * N) << width;
+    EXPECT_EQ(G, G.transpose()) << width;
+  }
+}
+
+TEST(BandedRows, SeveralTargetsAtOnceEqualOneAtATime) {
+  const int K = 700, N = 30;
+  for (const RegressionMethod method : {RegressionMethod::kLeastSquares, RegressionMethod::kLwr}) {
+    const Eigen::MatrixXd phi = SlidingRows(K, N, 7, 5);
+    Eigen::VectorXd factor(K);
+    for (int k = 0; k < K; ++k) factor(k) = 0.5 + 0.4 * std::cos(0.02 * k);
+    RegressionOptions o;
+    o.method = method;
+    const SharedPhaseRegression reg(phi, factor, o, "test");
+    for (const int M : {1, 3, 4, 6, 9}) {
+      Eigen::MatrixXd targets(K, M);
+      Eigen::VectorXd amplitudes(M);
+      std::vector<std::string> what;
+      for (int m = 0; m < M; ++m) {
+        for (int k = 0; k < K; ++k) targets(k, m) = std::sin(0.01 * (m + 1) * k) + 0.1 * m;
+        amplitudes(m) = 0.5 + m;
+        what.push_back("column " + std::to_string(m));
+      }
+      const Eigen::MatrixXd w = reg.FitMany(amplitudes, targets, what);
+      const Eigen::MatrixXd p = reg.PredictMany(amplitudes, w);
+      for (int m = 0; m < M; ++m) {
+        EXPECT_EQ(Eigen::VectorXd(w.col(m)), reg.Fit(amplitudes(m), targets.col(m), what[static_cast<size_t>(m)]))
+            << M << " " << m;
+        EXPECT_EQ(Eigen::VectorXd(p.col(m)), reg.Predict(amplitudes(m), w.col(m))) << M << " " << m;
+      }
+      // A non-finite target is named by its column.
+      Eigen::MatrixXd bad = targets;
+      bad(K / 2, M - 1) = std::numeric_limits<double>::quiet_NaN();
+      try {
+        reg.FitMany(amplitudes, bad, what);
+        ADD_FAILURE() << "no error";
+      } catch (const NumericalError& e) {
+        EXPECT_NE(std::string(e.what()).find("column " + std::to_string(M - 1) + ": learning target not finite at sample " +
+                                             std::to_string(K / 2 + 1)),
+                  std::string::npos)
+            << e.what();
+      }
     }
   }
 }

@@ -7,6 +7,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "revdmp/simd.hpp"
+
 namespace revdmp {
 
 GaussianBasis::GaussianBasis(Eigen::VectorXd centres, Eigen::VectorXd widths)
@@ -51,7 +53,8 @@ GaussianBasis GaussianBasis::FromCentres(const Eigen::VectorXd& centres) {
 // an ulp is 1.1e-16), and is not exponentiated (Phi_i = 0). With neighbouring
 // kernels crossing at 1/2 (e_i = 4 ln 2 k^2 at k spacings) that leaves about
 // 8 kernels around q, whatever N; the exponentials on the window are
-// vectorised (Eigen's packet exp). NaN / inf in q still give NaN, so
+// vectorised (simd::WindowKernels, within 1 ulp; the same bits on every
+// machine). NaN / inf in q still give NaN, so
 // integrators see a non-finite right-hand side as before.
 namespace {
 
@@ -71,19 +74,18 @@ double WindowFromExponents(const double* e, int first, int last, double emin, do
   }
   while (!(e[last] <= cut)) --last;
   const int m = last - first + 1;
-  // Eigen's packet exp; which entries it computes in packets and which as
-  // scalars (bits may differ) depends only on the index parity of psi's
-  // aligned storage and the window, so both scans give the same bits.
-  Eigen::Map<Eigen::ArrayXd> p(psi + first, m);
-  p = (emin - Eigen::Map<const Eigen::ArrayXd>(e + first, m)).exp();  // psi may alias e
   // Kernels inside the window but above the cut-off (only with unordered
-  // centres): exactly 0, as outside. psi_i = exp(emin - e_i) < e^-40 there.
+  // centres) are exactly 0, as outside: psi_i = exp(emin - e_i) < e^-40
+  // there. Each kernel's bits depend on its exponent only (simd.hpp), so
+  // both scans give the same bits.
   constexpr double kFloor = 4.248354255291589e-18;  // e^-40 = exp(-kNegligibleExponent)
-  double sum = 0.0;
-  for (int i = 0; i < m; ++i) {
-    if (p(i) < kFloor) p(i) = 0.0;
-    sum += p(i);
-  }
+  const double sum = simd::WindowKernels(e + first, m, emin, kFloor, psi + first);  // psi may alias e
+  // An end kernel whose exponent is at the cut-off can round below the
+  // floor: the window ends at the last non-zero kernel on either side (the
+  // smallest exponent's kernel is exp(0) = 1), so a window never starts or
+  // ends with a zero.
+  while (psi[first] == 0.0) ++first;
+  while (psi[last] == 0.0) --last;
   *lo = first;
   *hi = last;
   return sum;
@@ -190,9 +192,7 @@ double GaussianBasis::Window(double q, double* psi, int* lo, int* hi, WindowHint
     const int b = b1 - 1;
     if (a <= b) {
       const int m = b - a + 1;
-      Eigen::Map<Eigen::ArrayXd> e(psi + a, m);
-      e = Eigen::Map<const Eigen::ArrayXd>(h + a, m) * (q - Eigen::Map<const Eigen::ArrayXd>(c + a, m)).square();
-      const double emin = e.minCoeff();
+      const double emin = simd::KernelExponents(c + a, h + a, q, m, psi + a);
       if (emin <= kWindowMinCap) return WindowFromExponents(psi, a, b, emin, psi, lo, hi);
     }
   }

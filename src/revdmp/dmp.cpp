@@ -91,16 +91,23 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options) {
   model.info.samples = K;
   model.info.regression = ToString(o.regression.method);
   const SharedPhaseRegression regression(std::move(phi), xs, o.regression, demo.source);
-  Eigen::VectorXd target(K);
+  // All DOFs at once (one pass over the rows for every right-hand side).
+  Eigen::MatrixXd target(K, D);
+  Eigen::VectorXd amplitudes(D);
+  std::vector<std::string> what;
   for (int j = 0; j < D; ++j) {
     const DofAmplitude& a = model.amplitude[static_cast<size_t>(j)];
     for (int k = 0; k < K; ++k)
-      target(k) = tau * tau * ydd(k, j) - o.alpha_y * (o.beta_y * (a.g - demo.y(k, j)) - tau * yd(k, j));
-    model.w.row(j) =
-        regression.Fit(a.amplitude, target, demo.source + " DOF '" + demo.dof_names[static_cast<size_t>(j)] + "'").transpose();
-    const Eigen::VectorXd fit = regression.Predict(a.amplitude, model.w.row(j).transpose());
-    model.info.target_rms.push_back(std::sqrt(target.squaredNorm() / K));
-    model.info.residual_rms.push_back(std::sqrt((fit - target).squaredNorm() / K));
+      target(k, j) = tau * tau * ydd(k, j) - o.alpha_y * (o.beta_y * (a.g - demo.y(k, j)) - tau * yd(k, j));
+    amplitudes(j) = a.amplitude;
+    what.push_back(demo.source + " DOF '" + demo.dof_names[static_cast<size_t>(j)] + "'");
+  }
+  const Eigen::MatrixXd w = regression.FitMany(amplitudes, target, what);
+  model.w = w.transpose();
+  const Eigen::MatrixXd fit = regression.PredictMany(amplitudes, w);
+  for (int j = 0; j < D; ++j) {
+    model.info.target_rms.push_back(std::sqrt(target.col(j).squaredNorm() / K));
+    model.info.residual_rms.push_back(std::sqrt((fit.col(j) - target.col(j)).squaredNorm() / K));
   }
   model.Validate();
   return model;

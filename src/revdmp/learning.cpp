@@ -8,6 +8,7 @@
 #include <cstdio>
 
 #include "revdmp/error.hpp"
+#include "revdmp/simd.hpp"
 
 namespace revdmp {
 
@@ -58,15 +59,18 @@ void BandedRows::AppendBasis(const GaussianBasis& basis, double q, double* scrat
   const double sum = basis.Window(q, scratch, &first, &last, hint);
   if (!(last >= first) || !std::isfinite(sum))
     throw NumericalError(what + ": phase not finite at sample " + std::to_string(sample + 1));
-  Append(first, last - first + 1, scratch + first, 1.0 / sum);
+  const double scale = 1.0 / sum;
+  lo.push_back(first);
+  for (int i = first; i <= last; ++i) values.push_back(scratch[i] * scale);  // as Append(first, n, scratch + first, scale)
+  offset.push_back(values.size());
 }
 
 void BandedRows::Append(int first, int n, const double* v, double scale) {
   lo.push_back(n > 0 ? first : 0);
   const size_t at = values.size();
-  values.resize(at + static_cast<size_t>(n));
+  values.insert(values.end(), v, v + n);  // no zero-filling first, as resize would
   double* out = values.data() + at;
-  for (int i = 0; i < n; ++i) out[i] = v[i] * scale;
+  for (int i = 0; i < n; ++i) out[i] *= scale;
   offset.push_back(values.size());
 }
 
@@ -95,6 +99,94 @@ SharedPhaseRegression::SharedPhaseRegression(const Eigen::MatrixXd& phi, const E
                                              const RegressionOptions& options, const std::string& what)
     : SharedPhaseRegression(BandedRows::FromDense(phi), phase_factor, options, what) {}
 
+namespace {
+
+// The least-squares normal matrix from banded rows in blocks of up to
+// simd::kGramRows consecutive rows whose windows' union is at most
+// kBlockSlack columns wider than their widest window: each block is copied,
+// scaled by its phase factors, into a zero-padded row-major buffer X and
+// G += X' X is added on the union window (simd::AddGramBlock: every entry
+// the block's sum in row order, then added to G; one read-modify-write of G
+// per block and entry instead of one per row, and vectorised along G's
+// column). The sum over a block and then over blocks is another order of the
+// same K products per entry; its error bound is that of the plain sum
+// (gamma_K times the sum of |products|, tested against a long-double
+// reference).
+constexpr int kBlockRows = simd::kGramRows;
+constexpr int kBlockSlack = 4;
+
+/// Lower triangle of Phi' diag(factor^2) Phi from the banded rows.
+void BandedNormalMatrix(const BandedRows& phi, const Eigen::VectorXd& factor, Eigen::MatrixXd* G) {
+  const int K = phi.rows(), N = phi.cols;
+  const int stride = (N + 3) & ~3;
+  std::vector<double> X(static_cast<size_t>(stride) * kBlockRows), scratch(static_cast<size_t>(stride) * N);
+  int rows[kBlockRows];
+  // Rows that contribute nothing (no window, or a zero phase factor, e.g.
+  // where the gating is 0) are skipped, so the blocks, and with them the
+  // bits of G, do not depend on how such rows are stored.
+  const auto empty = [&](int r) { return phi.width(r) == 0 || factor(r) == 0.0; };
+  int k = 0;
+  while (k < K) {
+    if (empty(k)) {
+      ++k;
+      continue;
+    }
+    int a = phi.lo[static_cast<size_t>(k)], b = a + phi.width(k) - 1, widest = phi.width(k);
+    int n = 0;
+    rows[n++] = k;
+    int next = k + 1;
+    for (; n < kBlockRows && next < K; ++next) {
+      if (empty(next)) continue;
+      const int w = phi.width(next);
+      const int lo = phi.lo[static_cast<size_t>(next)];
+      const int na = std::min(a, lo), nb = std::max(b, lo + w - 1), nw = std::max(widest, w);
+      if (nb - na + 1 > nw + kBlockSlack) break;
+      a = na;
+      b = nb;
+      widest = nw;
+      rows[n++] = next;
+    }
+    // X (kBlockRows x W4, row stride W4): zero, then each row's window
+    // scaled by its phase factor.
+    const int W = b - a + 1, W4 = (W + 3) & ~3;
+    std::fill_n(X.data(), static_cast<size_t>(W4) * kBlockRows, 0.0);
+    for (int r = 0; r < n; ++r) {
+      const int kk = rows[r];
+      const double f = factor(kk);
+      const double* v = phi.row(kk);
+      double* x = X.data() + static_cast<size_t>(r) * W4 + (phi.lo[static_cast<size_t>(kk)] - a);
+      for (int i = 0; i < phi.width(kk); ++i) x[i] = f * v[i];
+    }
+    simd::AddGramBlock(X.data(), W4, W, a, G->data(), N, scratch.data());
+    k = next;
+  }
+}
+
+/// G = Phi' diag(factor^2) Phi, both triangles.
+Eigen::MatrixXd NormalMatrixOf(const BandedRows& phi, const Eigen::VectorXd& factor) {
+  const int K = phi.rows(), N = phi.cols;
+  // Banded (blocked) unless the windows are so wide that the dense rank
+  // update (blocked, several times faster per product) wins: banded while its
+  // products are at most a quarter of the dense ones.
+  double banded_work = 0.0;
+  for (int k = 0; k < K; ++k) banded_work += 0.5 * phi.width(k) * (phi.width(k) + 1.0);
+  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(N, N);
+  if (banded_work <= 0.25 * 0.5 * K * N * (N + 1.0)) {
+    BandedNormalMatrix(phi, factor, &G);
+  } else {
+    Eigen::MatrixXd Bt = Eigen::MatrixXd::Zero(N, K);  // (diag(factor) Phi)'
+    for (int k = 0; k < K; ++k)
+      for (int i = 0; i < phi.width(k); ++i) Bt(phi.lo[static_cast<size_t>(k)] + i, k) = factor(k) * phi.row(k)[i];
+    G.selfadjointView<Eigen::Lower>().rankUpdate(Bt);
+  }
+  G = G.selfadjointView<Eigen::Lower>();
+  return G;
+}
+
+using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+}  // namespace
+
 SharedPhaseRegression::SharedPhaseRegression(BandedRows phi, const Eigen::VectorXd& phase_factor,
                                              const RegressionOptions& options, const std::string& what)
     : options_(options), phi_(std::move(phi)), factor_(phase_factor) {
@@ -113,40 +205,7 @@ SharedPhaseRegression::SharedPhaseRegression(BandedRows phi, const Eigen::Vector
     }
     return;
   }
-  // Least squares: G = B' B with B = diag(phase_factor) Phi, from each row's
-  // window (sum_k w_k^2 / 2 products instead of K N^2 / 2), unless the
-  // windows are so wide that the dense rank update (blocked, several times
-  // faster per product) wins: banded while its products are at most a
-  // quarter of the dense ones.
-  int widest = 0;
-  double banded_work = 0.0;
-  for (int k = 0; k < K; ++k) {
-    const int w = phi_.width(k);
-    widest = std::max(widest, w);
-    banded_work += 0.5 * w * (w + 1.0);
-  }
-  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(N, N);
-  if (banded_work <= 0.25 * 0.5 * K * N * (N + 1.0)) {
-    std::vector<double> b(static_cast<size_t>(widest));
-    double* bb = b.data();
-    for (int k = 0; k < K; ++k) {
-      const int a = phi_.lo[static_cast<size_t>(k)], w = phi_.width(k);
-      const double* r = phi_.row(k);
-      const double fk = factor_(k);
-      for (int i = 0; i < w; ++i) bb[i] = fk * r[i];
-      for (int c = 0; c < w; ++c) {
-        const double bc = bb[c];
-        double* Gc = G.col(a + c).data() + a;
-        for (int i = c; i < w; ++i) Gc[i] += bb[i] * bc;  // lower triangle
-      }
-    }
-  } else {
-    Eigen::MatrixXd Bt = Eigen::MatrixXd::Zero(N, K);  // (diag(factor) Phi)'
-    for (int k = 0; k < K; ++k)
-      for (int i = 0; i < phi_.width(k); ++i) Bt(phi_.lo[static_cast<size_t>(k)] + i, k) = factor_(k) * phi_.row(k)[i];
-    G.selfadjointView<Eigen::Lower>().rankUpdate(Bt);
-  }
-  G = G.selfadjointView<Eigen::Lower>();
+  Eigen::MatrixXd G = NormalMatrixOf(phi_, factor_);
   const double mean_diag = G.trace() / static_cast<double>(N);
   if (!(mean_diag > 0.0)) {
     zero_ = true;  // no sample excites the forcing term (e.g. a constant DOF)
@@ -160,53 +219,80 @@ SharedPhaseRegression::SharedPhaseRegression(BandedRows phi, const Eigen::Vector
   }
 }
 
+Eigen::MatrixXd SharedPhaseRegression::NormalMatrix() const { return NormalMatrixOf(phi_, factor_); }
+
 Eigen::VectorXd SharedPhaseRegression::Fit(double amplitude, const Eigen::VectorXd& target, const std::string& what) const {
+  return FitMany(Eigen::VectorXd::Constant(1, amplitude), target, {what}).col(0);
+}
+
+Eigen::MatrixXd SharedPhaseRegression::FitMany(const Eigen::VectorXd& amplitudes, const Eigen::MatrixXd& targets,
+                                               const std::vector<std::string>& what) const {
   const int K = phi_.rows(), N = phi_.cols;
-  if (target.size() != K)
+  const int M = static_cast<int>(targets.cols());
+  if (targets.rows() != K)
     throw std::invalid_argument("SharedPhaseRegression::Fit: expected " + std::to_string(K) + " targets, got " +
-                                std::to_string(target.size()));
-  for (Eigen::Index k = 0; k < K; ++k)
-    if (!std::isfinite(target(k))) throw NumericalError(what + ": learning target not finite at sample " + std::to_string(k + 1));
-  if (!(amplitude != 0.0) || !std::isfinite(amplitude)) throw NumericalError(what + ": amplitude must be finite and non-zero");
-  Eigen::VectorXd w(N);
-  if (options_.method == RegressionMethod::kLwr) {
-    // w_i = sum_k m_k psi_ik f_k / sum_k m_k^2 psi_ik with m = factor * amplitude.
-    Eigen::VectorXd num = Eigen::VectorXd::Zero(N);
-    for (int k = 0; k < K; ++k) {
-      const double ft = factor_(k) * target(k);
-      const double* r = phi_.row(k);
-      double* n = num.data() + phi_.lo[static_cast<size_t>(k)];
-      for (int i = 0; i < phi_.width(k); ++i) n[i] += r[i] * ft;
-    }
-    for (int i = 0; i < N; ++i) w(i) = lwr_den_(i) > 1e-300 ? num(i) / (amplitude * lwr_den_(i)) : 0.0;
-  } else if (zero_) {
-    w.setZero();
-  } else {
-    Eigen::VectorXd rhs = Eigen::VectorXd::Zero(N);
-    for (int k = 0; k < K; ++k) {
-      const double fk = factor_(k), tk = target(k);
-      const double* r = phi_.row(k);
-      double* h = rhs.data() + phi_.lo[static_cast<size_t>(k)];
-      const int w = phi_.width(k);
-      for (int i = 0; i < w; ++i) h[i] += (fk * r[i]) * tk;
-    }
-    w = llt_.solve(rhs) / amplitude;
+                                std::to_string(targets.rows()));
+  if (amplitudes.size() != M || static_cast<int>(what.size()) != M)
+    throw std::invalid_argument("SharedPhaseRegression::FitMany: " + std::to_string(M) + " targets but " +
+                                std::to_string(amplitudes.size()) + " amplitudes and " + std::to_string(what.size()) +
+                                " names");
+  for (int m = 0; m < M; ++m) {
+    for (Eigen::Index k = 0; k < K; ++k)
+      if (!std::isfinite(targets(k, m)))
+        throw NumericalError(what[static_cast<size_t>(m)] + ": learning target not finite at sample " + std::to_string(k + 1));
+    if (!(amplitudes(m) != 0.0) || !std::isfinite(amplitudes(m)))
+      throw NumericalError(what[static_cast<size_t>(m)] + ": amplitude must be finite and non-zero");
   }
-  if (!w.allFinite()) throw NumericalError(what + ": fitted weights are not finite");
+  const bool lwr = options_.method == RegressionMethod::kLwr;
+  Eigen::MatrixXd w(N, M);
+  if (!lwr && zero_) {
+    w.setZero();
+    return w;
+  }
+  // Right-hand sides four columns at a time (simd::BandedRhs4; columns
+  // padded to a multiple of 4 with zero targets).
+  const int M4 = (M + 3) & ~3;
+  RowMajorMatrix T = RowMajorMatrix::Zero(K, M4);
+  T.leftCols(M) = targets;
+  RowMajorMatrix H = RowMajorMatrix::Zero(N, M4);
+  for (int m0 = 0; m0 < M; m0 += 4)
+    simd::BandedRhs4(K, phi_.lo.data(), phi_.offset.data(), phi_.values.data(), factor_.data(), T.data() + m0, M4, lwr,
+                     H.data() + m0, M4);
+  for (int m = 0; m < M; ++m) {
+    const double amplitude = amplitudes(m);
+    if (lwr) {
+      // w_i = sum_k m_k psi_ik f_k / sum_k m_k^2 psi_ik with m = factor * amplitude.
+      for (int i = 0; i < N; ++i) w(i, m) = lwr_den_(i) > 1e-300 ? H(i, m) / (amplitude * lwr_den_(i)) : 0.0;
+    } else {
+      const Eigen::VectorXd rhs = H.col(m);
+      w.col(m) = llt_.solve(rhs) / amplitude;
+    }
+    if (!w.col(m).allFinite()) throw NumericalError(what[static_cast<size_t>(m)] + ": fitted weights are not finite");
+  }
   return w;
 }
 
 Eigen::VectorXd SharedPhaseRegression::Predict(double amplitude, const Eigen::VectorXd& w) const {
-  const int K = phi_.rows();
-  Eigen::VectorXd out(K);
-  for (int k = 0; k < K; ++k) {
-    const double* r = phi_.row(k);
-    const double* wk = w.data() + phi_.lo[static_cast<size_t>(k)];
-    double acc = 0.0;
-    const int width = phi_.width(k);
-    for (int i = 0; i < width; ++i) acc += r[i] * wk[i];
-    out(k) = acc * factor_(k) * amplitude;
-  }
+  return PredictMany(Eigen::VectorXd::Constant(1, amplitude), w).col(0);
+}
+
+Eigen::MatrixXd SharedPhaseRegression::PredictMany(const Eigen::VectorXd& amplitudes, const Eigen::MatrixXd& weights) const {
+  const int K = phi_.rows(), N = phi_.cols;
+  const int M = static_cast<int>(weights.cols());
+  if (weights.rows() != N || amplitudes.size() != M)
+    throw std::invalid_argument("SharedPhaseRegression::Predict: expected " + std::to_string(N) + " x " +
+                                std::to_string(amplitudes.size()) + " weights, got " + std::to_string(weights.rows()) +
+                                " x " + std::to_string(M));
+  const int M4 = (M + 3) & ~3;
+  RowMajorMatrix W = RowMajorMatrix::Zero(N, M4);
+  W.leftCols(M) = weights;
+  Eigen::VectorXd amplitude4 = Eigen::VectorXd::Ones(M4);
+  amplitude4.head(M) = amplitudes;
+  RowMajorMatrix full(K, M4);
+  for (int m0 = 0; m0 < M; m0 += 4)
+    simd::BandedPredict4(K, phi_.lo.data(), phi_.offset.data(), phi_.values.data(), factor_.data(),
+                         amplitude4.data() + m0, W.data() + m0, M4, full.data() + m0, M4);
+  Eigen::MatrixXd out = full.leftCols(M);
   return out;
 }
 

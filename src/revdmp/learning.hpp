@@ -127,8 +127,20 @@ class SharedPhaseRegression {
   /// Weights (size N) for one DOF. Throws NumericalError naming `what` and
   /// the sample if the target is not finite.
   Eigen::VectorXd Fit(double amplitude, const Eigen::VectorXd& target, const std::string& what) const;
+  /// Weights (N x M) for M targets (K x M) at once, column m with
+  /// amplitudes(m): one pass over the rows for all right-hand sides. Column
+  /// m equals Fit(amplitudes(m), targets.col(m), what[m]) bit for bit (each
+  /// right-hand side is summed in the same order).
+  Eigen::MatrixXd FitMany(const Eigen::VectorXd& amplitudes, const Eigen::MatrixXd& targets,
+                          const std::vector<std::string>& what) const;
   /// The fitted forcing at every sample: phase_factor_k * amplitude * Phi_k w.
   Eigen::VectorXd Predict(double amplitude, const Eigen::VectorXd& w) const;
+  /// The same for M weight vectors (N x M) at once (K x M); column m equals
+  /// Predict(amplitudes(m), weights.col(m)) bit for bit.
+  Eigen::MatrixXd PredictMany(const Eigen::VectorXd& amplitudes, const Eigen::MatrixXd& weights) const;
+  /// The least-squares normal matrix Phi' diag(phase_factor^2) Phi (N x N,
+  /// before the ridge); for LWR the same, formed on request (tests).
+  Eigen::MatrixXd NormalMatrix() const;
 
  private:
   RegressionOptions options_;

@@ -187,20 +187,25 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   CheckDesignSize(K, N, demo.source);
   BandedRows phi(N);
   phi.Reserve(K, std::min(N, 24));
-  Eigen::VectorXd gate(K);
-  Eigen::VectorXd psi(N);
+  // Two passes: the phase and gating of every sample first (independent
+  // iterations with long dependency chains, expm1 and pow: the processor
+  // overlaps them), then the windows.
+  Eigen::VectorXd gate(K), zs(K);
   const FastGating gating(o, -model.s_start);
-  GaussianBasis::WindowHint hint;  // consecutive samples: neighbouring windows
   for (int k = 0; k < K; ++k) {
     const double s = model.s_start + o.alpha_z * (demo.t(k) - demo.t(0));
-    double z, w;
-    PhaseOfState(s, &z, &w);
-    gate(k) = gating.Value(s, z, w);
+    double w;
+    PhaseOfState(s, &zs(k), &w);
+    gate(k) = gating.Value(s, zs(k), w);
+  }
+  Eigen::VectorXd psi(N);
+  GaussianBasis::WindowHint hint;  // consecutive samples: neighbouring windows
+  for (int k = 0; k < K; ++k) {
     if (gate(k) == 0.0) {
       phi.Append(0, 0, nullptr, 1.0);
       continue;
     }
-    phi.AppendBasis(model.basis, z, psi.data(), &hint, demo.source, k);
+    phi.AppendBasis(model.basis, zs(k), psi.data(), &hint, demo.source, k);
   }
 
   model.w_fwd.resize(D, N);
@@ -209,29 +214,49 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   model.info.samples = K;
   model.info.regression = ToString(o.regression.method);
   const SharedPhaseRegression regression(std::move(phi), gate, o.regression, demo.source);
-  Eigen::VectorXd target_fwd(K), target_rev(K);
+  // All targets at once (one pass over the rows for every right-hand side):
+  // columns forward 0, reverse 0, forward 1, ... (reverse only with two
+  // forcing terms), as the fits were made one after the other.
+  const bool two = o.forcing_terms == ForcingTerms::kTwo;
+  const int per_dof = two ? 2 : 1;
+  Eigen::MatrixXd targets(K, per_dof * D);
+  Eigen::VectorXd amplitudes(per_dof * D);
+  std::vector<std::string> what;
   for (int j = 0; j < D; ++j) {
     const DofAmplitude& a = model.amplitude[static_cast<size_t>(j)];
     const double kappa = Kappa(o.lde_form, a.amplitude, 1.0);
+    double* target_fwd = targets.col(per_dof * j).data();
+    double* target_rev = two ? targets.col(per_dof * j + 1).data() : nullptr;
     for (int k = 0; k < K; ++k) {
       const double y = demo.y(k, j);
       const double L = o.alpha_y * kappa * (a.g - y) * (y - a.y0);
-      const double F_fwd = Flip(o.stabilisation, 1.0, y, a.y0, a.g, a.amplitude) * L;      // lambda = +1
-      const double F_rev = -Flip(o.stabilisation, -1.0, y, a.y0, a.g, a.amplitude) * L;    // lambda = -1
-      target_fwd(k) = yd(k, j) - F_fwd;
-      // Backward along the demonstration: dy/dt' = -yd = F_rev + c(-1) f_rev.
-      target_rev(k) = o.speed_scales_forcing ? F_rev + yd(k, j) : -yd(k, j) - F_rev;
+      const double F_fwd = Flip(o.stabilisation, 1.0, y, a.y0, a.g, a.amplitude) * L;  // lambda = +1
+      target_fwd[k] = yd(k, j) - F_fwd;
+      if (two) {
+        const double F_rev = -Flip(o.stabilisation, -1.0, y, a.y0, a.g, a.amplitude) * L;  // lambda = -1
+        // Backward along the demonstration: dy/dt' = -yd = F_rev + c(-1) f_rev.
+        target_rev[k] = o.speed_scales_forcing ? F_rev + yd(k, j) : -yd(k, j) - F_rev;
+      }
     }
-    const std::string what = demo.source + " DOF '" + demo.dof_names[static_cast<size_t>(j)] + "'";
-    model.w_fwd.row(j) = regression.Fit(a.amplitude, target_fwd, what + " (forward)").transpose();
-    if (o.forcing_terms == ForcingTerms::kTwo) {
-      model.w_rev.row(j) = regression.Fit(a.amplitude, target_rev, what + " (reverse)").transpose();
-    } else {
-      model.w_rev.row(j) = model.w_fwd.row(j);
-    }
-    const Eigen::VectorXd fit = regression.Predict(a.amplitude, model.w_fwd.row(j).transpose());
-    model.info.target_rms.push_back(std::sqrt(target_fwd.squaredNorm() / K));
-    model.info.residual_rms.push_back(std::sqrt((fit - target_fwd).squaredNorm() / K));
+    const std::string dof = demo.source + " DOF '" + demo.dof_names[static_cast<size_t>(j)] + "'";
+    what.push_back(dof + " (forward)");
+    if (two) what.push_back(dof + " (reverse)");
+    amplitudes.segment(per_dof * j, per_dof).setConstant(a.amplitude);
+  }
+  const Eigen::MatrixXd w = regression.FitMany(amplitudes, targets, what);
+  Eigen::MatrixXd w_fwd(N, D), target_fwd(K, D);
+  Eigen::VectorXd amplitude_fwd(D);
+  for (int j = 0; j < D; ++j) {
+    w_fwd.col(j) = w.col(per_dof * j);
+    target_fwd.col(j) = targets.col(per_dof * j);
+    amplitude_fwd(j) = amplitudes(per_dof * j);
+    model.w_fwd.row(j) = w.col(per_dof * j).transpose();
+    model.w_rev.row(j) = w.col(per_dof * j + per_dof - 1).transpose();
+  }
+  const Eigen::MatrixXd fit = regression.PredictMany(amplitude_fwd, w_fwd);
+  for (int j = 0; j < D; ++j) {
+    model.info.target_rms.push_back(std::sqrt(target_fwd.col(j).squaredNorm() / K));
+    model.info.residual_rms.push_back(std::sqrt((fit.col(j) - target_fwd.col(j)).squaredNorm() / K));
   }
   model.Validate();
   return model;
