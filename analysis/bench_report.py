@@ -410,7 +410,7 @@ def write_paper(paper, out, ctx, reps, rows):
     os.replace(tmp, os.path.join(paper, "bench_targets.tex"))
     meta = (f"{ctx.get('date', '?')[:10]}, {ctx.get('num_cpus', '?')} CPUs at {ctx.get('mhz_per_cpu', '?')} MHz, "
             f"load average {la[0]:.2f} at the start, " if la else f"{ctx.get('date', '?')[:10]}, ") + \
-           f"{reps} repetitions per benchmark"
+           f"{reps} repetitions per benchmark, vector kernels {ctx.get('revdmp_simd', '?')}"
     tmp = os.path.join(paper, "bench_machine.tex.tmp")
     with open(tmp, "w") as f:
         f.write(tex_escape(meta) + "\n")
@@ -445,7 +445,8 @@ def main():
     md.append(f"- host: {ctx.get('host_name', '?')}, {ctx.get('num_cpus', '?')} CPUs at "
               f"{ctx.get('mhz_per_cpu', '?')} MHz (shared machine)")
     md.append(f"- load average at the start: {', '.join(f'{x:.2f}' for x in la) if la else '?'}")
-    md.append(f"- Google Benchmark library build: {ctx.get('library_build_type', '?')}; revdmp: Release (-O3)")
+    md.append(f"- Google Benchmark library build: {ctx.get('library_build_type', '?')}; revdmp: Release (-O3); "
+              f"vector kernels: {ctx.get('revdmp_simd', '?')} (the same results on either, src/revdmp/simd.hpp)")
     reps = max((len(r.cpu) for r in runs), default=0)
     md.append(f"- repetitions per benchmark: {reps}; every time below is the median over them\n")
 

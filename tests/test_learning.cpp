@@ -170,14 +170,9 @@ TEST(BandedRows, LearnRdmpEqualsTheDenseRegressionOnTheBasisMatrix) {
     o.regression.method = method;
     const RdmpModel m = LearnRdmp(demo, o);
     const int K = demo.samples();
-    Eigen::VectorXd gate(K), z(K);
-    const FastGating gating(m.options, -m.s_start);
-    for (int k = 0; k < K; ++k) {
-      const double s = m.s_start + m.options.alpha_z * (demo.t(k) - demo.t(0));
-      double w;
-      PhaseOfState(s, &z(k), &w);
-      gate(k) = gating.Value(s, z(k), w);
-    }
+    Eigen::VectorXd gate(K), z(K), s(K);
+    for (int k = 0; k < K; ++k) s(k) = m.s_start + m.options.alpha_z * (demo.t(k) - demo.t(0));
+    FastGating(m.options, -m.s_start).Values(s.data(), K, z.data(), gate.data());  // as LearnRdmp
     const SharedPhaseRegression ref(DenseBasisMatrix(m.basis, z), gate, m.options.regression, "reference");
     const Eigen::MatrixXd yd = LearningVelocities(demo, m.options.velocities, nullptr, m.options.smoothing);
     for (int j = 0; j < demo.dofs(); ++j) {

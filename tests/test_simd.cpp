@@ -11,6 +11,7 @@
 #include <random>
 #include <vector>
 
+#include "revdmp/rdmp.hpp"
 #include "revdmp/simd.hpp"
 
 namespace revdmp {
@@ -102,6 +103,94 @@ TEST(Simd, ExpBitsDependOnTheArgumentOnlyAndNanStaysNan) {
   EXPECT_GT(y_far, 0.0);
 }
 
+TEST(Simd, Expm1AndPowAreWithinTheirBounds) {
+  std::mt19937_64 rng(21);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  std::vector<double> x;
+  for (int i = 0; i < 300000; ++i) x.push_back(i % 3 == 0 ? -12.0 * u(rng) : (i % 3 == 1 ? -1e-3 * u(rng) : -700.0 * u(rng)));
+  for (double v : {0.0, -0.0, -1e-300, -1e-17, -0.34657359027997264, -0.3465735902799727, -0.6931471805599453, -37.0, -38.0})
+    x.push_back(v);
+  std::vector<double> y(x.size());
+  simd::Expm1NonPositive(x.data(), y.data(), static_cast<int>(x.size()));
+  double worst = 0.0;
+  for (size_t i = 0; i < x.size(); ++i) {
+    const long double exact = std::expm1(static_cast<long double>(x[i]));
+    const double r = static_cast<double>(exact);
+    const double ulp = r == 0.0 ? std::numeric_limits<double>::denorm_min()
+                                : std::fabs(std::nextafter(r, 0.0) - r) * (r == -1.0 ? 0.5 : 1.0);
+    worst = std::max(worst, static_cast<double>(std::fabs(static_cast<long double>(y[i]) - exact) / ulp));
+  }
+  EXPECT_LE(worst, simd::kExpm1UlpBound);
+  // Powers: the bound grows with |p log x| (simd.hpp).
+  std::vector<double> q;
+  for (int i = 0; i < 200000; ++i) q.push_back(i % 2 ? u(rng) : std::pow(10.0, -300.0 * u(rng)));
+  for (double v : {1.0, std::nextafter(1.0, 0.0), 0.5, 4e-320, 2.2250738585072014e-308}) q.push_back(v);
+  std::vector<double> pw(q.size());
+  for (const double p : {1.0 / 6.0, 0.5, 1.0 / 32.0, 1.0 / 5.0}) {
+    simd::PowPositive(q.data(), p, pw.data(), static_cast<int>(q.size()));
+    for (size_t i = 0; i < q.size(); ++i) {
+      const long double exact = std::pow(static_cast<long double>(q[i]), static_cast<long double>(p));
+      const double r = static_cast<double>(exact);
+      const double ulp = std::nextafter(r, 2.0) - r;
+      const double allowed = kExpUlpBound + 1.0 + 2.0 * std::fabs(p * std::log(q[i]));
+      ASSERT_LE(static_cast<double>(std::fabs(static_cast<long double>(pw[i]) - exact) / ulp), allowed)
+          << "x = " << q[i] << ", p = " << p;
+    }
+  }
+}
+
+TEST(Simd, BatchedGatingIsWithinItsBoundOfTheScalarOne) {
+  // FastGating::Values against PhaseOfState + Value. z: both from e - 1
+  // (expm1, each within 2 ulps), then the same division: |dz| <= 6 ulp(z).
+  // v = q^(1/2m): dv/v = (dq/q) / 2m plus the power's error (simd.hpp); q
+  // carries w_z's error, dw_z = 2 |z| |dz| / z_end^2 (phase-end support; w
+  // itself for the asymptotic one).
+  constexpr double u = std::numeric_limits<double>::epsilon() / 2.0;
+  for (const GatingSupport support : {GatingSupport::kPhaseEnd, GatingSupport::kAsymptotic}) {
+    for (const double m : {1.0, 2.0, 3.0, 2.5}) {
+      RdmpOptions o;
+      o.gating_support = support;
+      o.gating_m = m;
+      const double s_end = std::atanh(1.0 - o.epsilon);
+      const FastGating gating(o, s_end);
+      std::vector<double> s;
+      for (int i = 0; i <= 4000; ++i) s.push_back(-s_end + 2.0 * s_end * i / 4000.0);
+      for (double d : {1e-12, 1e-9, 1e-6, 1e-3}) {
+        s.push_back(s_end * (1.0 - d));
+        s.push_back(-s_end * (1.0 - d));
+      }
+      s.push_back(0.0);
+      const int n = static_cast<int>(s.size());
+      std::vector<double> z(s.size()), v(s.size());
+      gating.Values(s.data(), n, z.data(), v.data());
+      const double z_end = std::tanh(s_end);
+      for (int k = 0; k < n; ++k) {
+        double zr, w;
+        PhaseOfState(s[static_cast<size_t>(k)], &zr, &w);
+        const double vr = gating.Value(s[static_cast<size_t>(k)], zr, w);
+        ASSERT_LE(std::fabs(z[static_cast<size_t>(k)] - zr), 6.0 * u * std::fabs(zr) + 1e-300) << s[static_cast<size_t>(k)];
+        if (vr == 0.0) {
+          ASSERT_EQ(v[static_cast<size_t>(k)], 0.0) << s[static_cast<size_t>(k)];
+          continue;
+        }
+        const double wz = support == GatingSupport::kPhaseEnd ? 1.0 - (zr / z_end) * (zr / z_end) : w;
+        // w = 4 (1 + e1) / (2 + e1)^2: 1 + e1 = e^-2|s| cancels, so e1's
+        // error (2 ulps of each computation) is |e1| / (1 + e1) times larger
+        // in w, in both computations alike.
+        const double ee = std::exp(-2.0 * std::fabs(s[static_cast<size_t>(k)]));
+        const double dw = (4.0 * u * (1.0 - ee) / ee + 6.0 * u) * w;
+        const double dwz = support == GatingSupport::kPhaseEnd
+                               ? 2.0 * std::fabs(zr) * 6.0 * u * std::fabs(zr) / (z_end * z_end) + 4.0 * u * wz
+                               : dw;
+        const double dq_rel = std::min(1.0, 2.0 * dwz / wz + 4.0 * u);  // (1 - (1 - w)^m) / w is smooth in w
+        const double q = std::pow(vr, 2.0 * m);
+        const double tol = vr * (dq_rel / (2.0 * m) + (kExpUlpBound + 2.0 + 2.0 * std::fabs(std::log(q)) / (2.0 * m)) * 2.0 * u);
+        ASSERT_LE(std::fabs(v[static_cast<size_t>(k)] - vr), tol) << "s = " << s[static_cast<size_t>(k)] << " m = " << m;
+      }
+    }
+  }
+}
+
 TEST(Simd, WindowKernelsAreTheFlooredExponentialsAndTheirSum) {
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> u(0.0, 45.0);
@@ -165,6 +254,15 @@ TEST(Simd, BothCompilationsGiveTheSameBits) {
   ExpNonPositiveBaseline(x.data(), a.data(), static_cast<int>(x.size()));
   ExpNonPositiveAvx2(x.data(), b.data(), static_cast<int>(x.size()));
   for (size_t i = 0; i < x.size(); ++i) ASSERT_TRUE(SameBits(a[i], b[i])) << x[i];
+  std::vector<double> xm(x.size()), ym(x.size());
+  ExpNonPositiveBaseline(x.data(), a.data(), 0);  // n = 0 is a no-op
+  Expm1NonPositiveBaseline(x.data(), xm.data(), static_cast<int>(x.size()));
+  Expm1NonPositiveAvx2(x.data(), ym.data(), static_cast<int>(x.size()));
+  for (size_t i = 0; i < x.size(); ++i) ASSERT_TRUE(SameBits(xm[i], ym[i])) << x[i];
+  for (size_t i = 0; i < x.size(); ++i) xm[i] = std::exp(x[i] / 7.0);  // in (0, 1]
+  PowPositiveBaseline(xm.data(), 1.0 / 6.0, a.data(), static_cast<int>(x.size()));
+  PowPositiveAvx2(xm.data(), 1.0 / 6.0, b.data(), static_cast<int>(x.size()));
+  for (size_t i = 0; i < x.size(); ++i) ASSERT_TRUE(SameBits(a[i], b[i])) << xm[i];
   // Exponents and their minimum; window kernels and their sum.
   std::mt19937 rng(9);
   std::uniform_real_distribution<double> u(-1.0, 1.0), w(1.0, 500.0);

@@ -4,9 +4,11 @@
 #include <algorithm>
 #include <cmath>
 #include <sstream>
+#include <vector>
 
 #include "revdmp/error.hpp"
 #include "revdmp/rdmp_kernel.hpp"
+#include "revdmp/simd.hpp"
 
 namespace revdmp {
 
@@ -187,17 +189,11 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   CheckDesignSize(K, N, demo.source);
   BandedRows phi(N);
   phi.Reserve(K, std::min(N, 24));
-  // Two passes: the phase and gating of every sample first (independent
-  // iterations with long dependency chains, expm1 and pow: the processor
-  // overlaps them), then the windows.
-  Eigen::VectorXd gate(K), zs(K);
-  const FastGating gating(o, -model.s_start);
-  for (int k = 0; k < K; ++k) {
-    const double s = model.s_start + o.alpha_z * (demo.t(k) - demo.t(0));
-    double w;
-    PhaseOfState(s, &zs(k), &w);
-    gate(k) = gating.Value(s, zs(k), w);
-  }
+  // Two passes: the phase and gating of every sample first (4 at a time,
+  // FastGating::Values), then the windows.
+  Eigen::VectorXd gate(K), zs(K), ss(K);
+  for (int k = 0; k < K; ++k) ss(k) = model.s_start + o.alpha_z * (demo.t(k) - demo.t(0));
+  FastGating(o, -model.s_start).Values(ss.data(), K, zs.data(), gate.data());
   Eigen::VectorXd psi(N);
   GaussianBasis::WindowHint hint;  // consecutive samples: neighbouring windows
   for (int k = 0; k < K; ++k) {
@@ -351,7 +347,7 @@ FastGating::FastGating(const RdmpOptions& o, double s_end)
                      ? static_cast<int>(o.gating_m)
                      : 0) {}
 
-double FastGating::Value(double s, double z, double w) const {
+double FastGating::Base(double s, double z, double w) const {
   double wz;
   if (asymptotic_) {
     wz = w;
@@ -363,16 +359,35 @@ double FastGating::Value(double s, double z, double w) const {
   }
   if (!(wz > 0.0)) return 0.0;
   const double wc = wz > 1.0 ? 1.0 : wz;
-  double q;
   if (integer_m_ > 0) {
     const double u = 1.0 - wc;
     double sum = 1.0;
     for (int k = 1; k < integer_m_; ++k) sum = 1.0 + u * sum;
-    q = wc * sum;
-  } else {
-    q = -std::expm1(m_ * std::log1p(-wc));
+    return wc * sum;
   }
-  return std::pow(q, inv_2m_);
+  return -std::expm1(m_ * std::log1p(-wc));
+}
+
+double FastGating::Value(double s, double z, double w) const {
+  const double q = Base(s, z, w);
+  return q > 0.0 ? std::pow(q, inv_2m_) : 0.0;
+}
+
+void FastGating::Values(const double* s, int n, double* z, double* v) const {
+  std::vector<double> em(static_cast<size_t>(n)), q(static_cast<size_t>(n));
+  for (int k = 0; k < n; ++k) em[static_cast<size_t>(k)] = -2.0 * std::abs(s[k]);
+  simd::Expm1NonPositive(em.data(), em.data(), n);
+  for (int k = 0; k < n; ++k) {
+    // As PhaseOfState: z = tanh s and w = 1 - z^2 from e - 1 = expm1(-2|s|).
+    const double e1 = em[static_cast<size_t>(k)], den = 2.0 + e1;
+    z[k] = s[k] < 0.0 ? e1 / den : -e1 / den;
+    const double w = 4.0 * (1.0 + e1) / (den * den);
+    const double b = Base(s[k], z[k], w);
+    q[static_cast<size_t>(k)] = b > 0.0 ? b : 1.0;  // the power of 1 is 1, replaced by 0 below
+    v[k] = b > 0.0 ? 1.0 : 0.0;
+  }
+  simd::PowPositive(q.data(), inv_2m_, q.data(), n);
+  for (int k = 0; k < n; ++k) v[k] = v[k] > 0.0 ? q[static_cast<size_t>(k)] : 0.0;
 }
 
 namespace {

@@ -175,8 +175,16 @@ class FastGating {
   FastGating(const RdmpOptions& o, double s_end);
   /// v at phase state s, with z and w from PhaseOfState(s).
   double Value(double s, double z, double w) const;
+  /// z = tanh s and v at n phase states at once (learning): the same
+  /// formulas with the exponential and the power 4 at a time
+  /// (simd::Expm1NonPositive, simd::PowPositive), so within a few ulps of
+  /// PhaseOfState and Value (bounds in simd.hpp; tested), not bit for bit.
+  void Values(const double* s, int n, double* z, double* v) const;
 
  private:
+  /// 1 - (1 - w_z)^m (v = that^(1/2m)), or 0 where the gating is 0.
+  double Base(double s, double z, double w) const;
+
   bool asymptotic_ = false;
   double s_end_ = 1.0, z_end_ = 1.0, inv_z_end_sq_ = 1.0, m_ = 1.0, inv_2m_ = 0.5;
   int integer_m_ = 0;  // m if it is an integer in [1, 16], else 0

@@ -51,6 +51,56 @@ REVDMP_INLINE v4d Exp4(v4d x) {
   return x == x ? y : x;                             // NaN in, NaN out
 }
 
+/// exp(x) - 1 for x in [-700, 0] without cancellation: x = k ln2 + r as in
+/// Exp4, e = expm1(r) = r + r^2 u(r); k = 0: e; else (2^k - 1) + 2^k e
+/// (2^k - 1 exact for k >= -53, 2^k e exact).
+REVDMP_INLINE v4d Expm14(v4d x) {
+  const v4d lo = {-700.0, -700.0, -700.0, -700.0};
+  x = x < lo ? lo : x;
+  constexpr double kShift = 0x1.8p52;
+  const v4d t = x * 1.4426950408889634 + kShift;
+  const v4d k = t - kShift;
+  const v4d r = (x - k * 6.93147180369123816490e-01) - k * 1.90821492927058770002e-10;
+  const v4d r2 = r * r, r4 = r2 * r2, r8 = r4 * r4;
+  const v4d q0 = 0.5 + r * (1.0 / 6.0), q1 = 1.0 / 24.0 + r * (1.0 / 120.0);
+  const v4d q2 = 1.0 / 720.0 + r * (1.0 / 5040.0), q3 = 1.0 / 40320.0 + r * (1.0 / 362880.0);
+  const v4d q4 = 1.0 / 3628800.0 + r * (1.0 / 39916800.0), q5 = 1.0 / 479001600.0 + r * (1.0 / 6227020800.0);
+  const v4d u = ((q0 + r2 * q1) + r4 * (q2 + r2 * q3)) + r8 * (q4 + r2 * q5);
+  const v4d e = r + r2 * u;
+  const v4d one = {1.0, 1.0, 1.0, 1.0};
+  const v4d scale = (v4d)((v4i)one + ((v4i)t << 52));  // 2^k
+  const v4d y = k == 0.0 ? e : (scale - 1.0) + scale * e;
+  return x == x ? y : x;
+}
+
+/// log(x) for x > 0 finite (subnormals scaled first): x = 2^k m, m in
+/// [sqrt(1/2), sqrt(2)), f = m - 1 (exact), s = f / (2 + f), log m = f -
+/// f^2/2 + s (f^2/2 + R(s^2)) with fdlibm's minimax R (e_log.c, error <
+/// 2^-58.45), log x = k ln2_hi - ((f^2/2 - (s (f^2/2 + R) + k ln2_lo)) - f).
+REVDMP_INLINE v4d Log4(v4d x) {
+  const v4d tiny = {0x1p-1022, 0x1p-1022, 0x1p-1022, 0x1p-1022};
+  const v4i small = x < tiny;
+  x = small ? x * 0x1p54 : x;
+  const v4i bits = (v4i)x;
+  v4i ki = (bits >> 52) - 1023 - (small & 54);
+  const v4i mant = (bits & 0x000fffffffffffffLL) | 0x3ff0000000000000LL;  // m in [1, 2)
+  v4d m = (v4d)mant;
+  const v4i big = m > 1.4142135623730951;
+  m = big ? m * 0.5 : m;
+  ki = ki - big;  // big is -1 where true
+  constexpr double kMagic = 0x1.8p52;  // k as a double: bits of kMagic + k, minus kMagic
+  const v4d kd = (v4d)((v4i)(v4d{kMagic, kMagic, kMagic, kMagic}) + ki) - kMagic;
+  const v4d f = m - 1.0;
+  const v4d s = f / (2.0 + f);
+  const v4d z = s * s, w = z * z;
+  const v4d t1 = w * (3.999999999940941908e-01 + w * (2.222219843214978396e-01 + w * 1.531383769920937332e-01));
+  const v4d t2 = z * (6.666666666666735130e-01 +
+                      w * (2.857142874366239149e-01 + w * (1.818357216161805012e-01 + w * 1.479819860511658591e-01)));
+  const v4d R = t2 + t1;
+  const v4d hfsq = 0.5 * f * f;
+  return kd * 6.93147180369123816490e-01 - ((hfsq - (s * (hfsq + R) + kd * 1.90821492927058770002e-10)) - f);
+}
+
 // A length that is not a multiple of 4 ends with one vector over the last
 // 4 elements, overlapping the one before (its lanes recompute the same
 // bits; loaded before anything is stored, as y may alias x); shorter than
@@ -83,6 +133,35 @@ REVDMP_INLINE void GramColumn(const double* X, int stride, int j, int c0, double
   }
   for (int t = 0; t < NC; ++t) Store(out + 4 * t, acc[t]);
 }
+
+/// Applies F::Apply (always inlined: a lambda's call operator would not be
+/// compiled for the caller's instruction set) to n elements in vectors of 4
+/// (a last vector overlapping the one before, loaded before anything is
+/// stored: y may alias x).
+template <typename F>
+REVDMP_INLINE void MapBody(const double* x, double* y, int n, double p) {
+  if (n <= 0) return;
+  if (n < 4) {
+    double buf[4] = {x[0], n > 1 ? x[1] : x[0], n > 2 ? x[2] : x[0], x[0]};
+    Store(buf, F::Apply(Load(buf), p));
+    for (int j = 0; j < n; ++j) y[j] = buf[j];
+    return;
+  }
+  const v4d tail = Load(x + n - 4);
+  int i = 0;
+  for (; i + 4 <= n; i += 4) Store(y + i, F::Apply(Load(x + i), p));
+  if (i < n) Store(y + n - 4, F::Apply(tail, p));
+}
+
+struct Expm1Op {
+  static REVDMP_INLINE v4d Apply(v4d v, double) { return Expm14(v); }
+};
+struct PowOp {
+  static REVDMP_INLINE v4d Apply(v4d v, double p) { return Exp4(Log4(v) * p); }
+};
+
+REVDMP_INLINE void Expm1Body(const double* x, double* y, int n) { MapBody<Expm1Op>(x, y, n, 0.0); }
+REVDMP_INLINE void PowBody(const double* x, double p, double* y, int n) { MapBody<PowOp>(x, y, n, p); }
 
 REVDMP_INLINE void GramBody(const double* X, int stride, int W, int a, double* G, int ld, double* Gb) {
   const int W4 = (W + 3) & ~3;
@@ -197,6 +276,8 @@ namespace detail {
   ATTR void AddGramBlock##SUFFIX(const double* X, int stride, int W, int a, double* G, int ld, double* scratch) {  \
     GramBody(X, stride, W, a, G, ld, scratch);                                                                     \
   }                                                                                                                \
+  ATTR void Expm1NonPositive##SUFFIX(const double* x, double* y, int n) { Expm1Body(x, y, n); }                   \
+  ATTR void PowPositive##SUFFIX(const double* x, double p, double* y, int n) { PowBody(x, p, y, n); }             \
   ATTR double KernelExponents##SUFFIX(const double* c, const double* h, double q, int m, double* e) {              \
     return ExponentsBody(c, h, q, m, e);                                                                           \
   }                                                                                                                \
@@ -229,6 +310,8 @@ struct Dispatch {
   bool avx2;
   decltype(&detail::ExpNonPositiveBaseline) exp;
   decltype(&detail::AddGramBlockBaseline) gram;
+  decltype(&detail::Expm1NonPositiveBaseline) expm1;
+  decltype(&detail::PowPositiveBaseline) pow;
   decltype(&detail::KernelExponentsBaseline) exponents;
   decltype(&detail::WindowKernelsBaseline) window;
   decltype(&detail::BandedRhs4Baseline) rhs;
@@ -240,10 +323,11 @@ const Dispatch& Active() {
     const char* force = std::getenv("REVDMP_SIMD");
     const bool avx2 = Avx2Supported() && !(force && std::strcmp(force, "baseline") == 0);
     using namespace detail;
-    return avx2 ? Dispatch{true, ExpNonPositiveAvx2, AddGramBlockAvx2, KernelExponentsAvx2, WindowKernelsAvx2,
-                           BandedRhs4Avx2, BandedPredict4Avx2}
-                : Dispatch{false, ExpNonPositiveBaseline, AddGramBlockBaseline, KernelExponentsBaseline,
-                           WindowKernelsBaseline, BandedRhs4Baseline, BandedPredict4Baseline};
+    return avx2 ? Dispatch{true, ExpNonPositiveAvx2, AddGramBlockAvx2, Expm1NonPositiveAvx2, PowPositiveAvx2,
+                           KernelExponentsAvx2, WindowKernelsAvx2, BandedRhs4Avx2, BandedPredict4Avx2}
+                : Dispatch{false, ExpNonPositiveBaseline, AddGramBlockBaseline, Expm1NonPositiveBaseline,
+                           PowPositiveBaseline, KernelExponentsBaseline, WindowKernelsBaseline, BandedRhs4Baseline,
+                           BandedPredict4Baseline};
   }();
   return d;
 }
@@ -269,6 +353,10 @@ void AddGramBlock(const double* X, int stride, int W, int a, double* G, int ld, 
 double KernelExponents(const double* c, const double* h, double q, int m, double* e) {
   return Active().exponents(c, h, q, m, e);
 }
+
+void Expm1NonPositive(const double* x, double* y, int n) { Active().expm1(x, y, n); }
+
+void PowPositive(const double* x, double p, double* y, int n) { Active().pow(x, p, y, n); }
 
 double WindowKernels(const double* e, int m, double emin, double floor, double* psi) {
   return Active().window(e, m, emin, floor, psi);

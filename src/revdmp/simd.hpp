@@ -67,6 +67,24 @@ void BandedPredict4(int K, const int* lo, const size_t* offset, const double* va
 /// m < 4 element i enters sum i. psi may alias e.
 double WindowKernels(const double* e, int m, double emin, double floor, double* psi);
 
+/// y[i] = exp(x[i]) - 1 for x[i] in [-700, 0], without cancellation near 0
+/// (the reduction and polynomial of ExpNonPositive; within kExpm1UlpBound).
+void Expm1NonPositive(const double* x, double* y, int n);
+/// Bound on Expm1NonPositive's error in ulps of the exact value: k = 0 is
+/// the polynomial alone (about 1 ulp, as the exponential); otherwise
+/// (2^k - 1) + 2^k e rounds once more and, for k = -1, e's error counts up
+/// to 0.71 of a result ulp. Measured 1.29 ulp.
+constexpr double kExpm1UlpBound = 2.0;
+
+/// y[i] = x[i]^p = exp(p log x[i]) for x[i] > 0 finite with |p log x[i]| <=
+/// 700: log by fdlibm's reduction and minimax polynomial, the exponential of
+/// ExpNonPositive. The error relative to the exact power is within
+/// (kExpUlpBound + 1 + 2 |p log x|) ulps: the logarithm's rounding (<= 1 ulp
+/// of |log x|) becomes p |log x| ulps of the result through the
+/// exponential, plus the rounding of p log x. (glibc's pow is correctly
+/// rounded; this is the price of 4 at a time.)
+void PowPositive(const double* x, double p, double* y, int n);
+
 /// e[i] = h[i] (q - c[i])^2 for i < m (m >= 1); returns the smallest (for
 /// inputs without NaN, which any order of comparison finds alike).
 double KernelExponents(const double* c, const double* h, double q, int m, double* e);
@@ -77,6 +95,10 @@ void ExpNonPositiveBaseline(const double* x, double* y, int n);
 void ExpNonPositiveAvx2(const double* x, double* y, int n);
 void AddGramBlockBaseline(const double* X, int stride, int W, int a, double* G, int ld, double* scratch);
 void AddGramBlockAvx2(const double* X, int stride, int W, int a, double* G, int ld, double* scratch);
+void Expm1NonPositiveBaseline(const double* x, double* y, int n);
+void Expm1NonPositiveAvx2(const double* x, double* y, int n);
+void PowPositiveBaseline(const double* x, double p, double* y, int n);
+void PowPositiveAvx2(const double* x, double p, double* y, int n);
 double KernelExponentsBaseline(const double* c, const double* h, double q, int m, double* e);
 double KernelExponentsAvx2(const double* c, const double* h, double q, int m, double* e);
 double WindowKernelsBaseline(const double* e, int m, double emin, double floor, double* psi);
