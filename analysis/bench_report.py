@@ -466,8 +466,17 @@ def main():
             return
         ok = value <= limit if better == "<=" else value >= limit
         met_all.append(ok)
-        md.append(f"| {desc} | `{run.run_name}` | {show(value)} | {better} {show(limit)} | {'yes' if ok else 'NO'} |")
-        tex_rows.append((desc, show(value), f"{better} {show(limit)}", "yes" if ok else "no"))
+        # The spread over the repetitions: a target whose limit lies inside it
+        # is met by the median only ("borderline"), not by every repetition.
+        shown, verdict = show(value), "yes" if ok else "NO"
+        reps_cpu = [x for x in (run.cpu or []) if math.isfinite(x)]
+        if value == run.cpu_median and len(reps_cpu) > 1:
+            lo_, hi_ = min(reps_cpu), max(reps_cpu)
+            shown = f"{show(value)} (CV {run.cpu_cv * 100:.0f} %, {show(lo_)} to {show(hi_)})"
+            if ok and not (hi_ <= limit if better == "<=" else lo_ >= limit):
+                verdict = "borderline"
+        md.append(f"| {desc} | `{run.run_name}` | {shown} | {better} {show(limit)} | {verdict} |")
+        tex_rows.append((desc, shown, f"{better} {show(limit)}", verdict if verdict != "NO" else "no"))
 
     for run, lim, desc in ((find(runs, "BM_RdmpStepRk4", D=2, N=50), 0.5e-6, "RK4 step, rdmp, 2 DOF, N = 50 (CPU)"),
                            (find(runs, "BM_RdmpStepRk4Angle"), 0.5e-6, "RK4 step, rdmp, Angle (2 DOF), N = 50 (CPU)"),
