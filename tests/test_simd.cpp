@@ -255,7 +255,6 @@ TEST(Simd, BothCompilationsGiveTheSameBits) {
   ExpNonPositiveAvx2(x.data(), b.data(), static_cast<int>(x.size()));
   for (size_t i = 0; i < x.size(); ++i) ASSERT_TRUE(SameBits(a[i], b[i])) << x[i];
   std::vector<double> xm(x.size()), ym(x.size());
-  ExpNonPositiveBaseline(x.data(), a.data(), 0);  // n = 0 is a no-op
   Expm1NonPositiveBaseline(x.data(), xm.data(), static_cast<int>(x.size()));
   Expm1NonPositiveAvx2(x.data(), ym.data(), static_cast<int>(x.size()));
   for (size_t i = 0; i < x.size(); ++i) ASSERT_TRUE(SameBits(xm[i], ym[i])) << x[i];

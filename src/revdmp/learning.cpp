@@ -59,10 +59,7 @@ void BandedRows::AppendBasis(const GaussianBasis& basis, double q, double* scrat
   const double sum = basis.Window(q, scratch, &first, &last, hint);
   if (!(last >= first) || !std::isfinite(sum))
     throw NumericalError(what + ": phase not finite at sample " + std::to_string(sample + 1));
-  const double scale = 1.0 / sum;
-  lo.push_back(first);
-  for (int i = first; i <= last; ++i) values.push_back(scratch[i] * scale);  // as Append(first, n, scratch + first, scale)
-  offset.push_back(values.size());
+  Append(first, last - first + 1, scratch + first, 1.0 / sum);
 }
 
 void BandedRows::Append(int first, int n, const double* v, double scale) {

@@ -25,48 +25,45 @@ REVDMP_INLINE v4d Load(const double* p) {
 }
 REVDMP_INLINE void Store(double* p, v4d v) { std::memcpy(p, &v, sizeof v); }
 
-/// exp(x) for x in [-700, 0]; see ExpNonPositive.
-REVDMP_INLINE v4d Exp4(v4d x) {
+/// The reduction shared by Exp4 and Expm14, for x in [-700, 0] (clamped;
+/// NaN stays NaN): x = k ln2 + r, |r| <= ln2 / 2 (Cody-Waite); returns
+/// expm1(r) = r + r^2 u(r), u = 1/2 + r/6 + ... + r^11/13! by Estrin's scheme
+/// (pairs, then r^2, r^4, r^8: a dependency chain of 5 multiply-adds instead
+/// of Horner's 12); *t holds k in its low bits, *k is k.
+REVDMP_INLINE v4d ReducedExpm1(v4d* x, v4d* t, v4d* k) {
   const v4d lo = {-700.0, -700.0, -700.0, -700.0};
-  x = x < lo ? lo : x;                               // NaN compares false: stays NaN
+  *x = *x < lo ? lo : *x;                            // NaN compares false: stays NaN
   constexpr double kShift = 0x1.8p52;                // adding it rounds to an integer
   constexpr double kLog2e = 1.4426950408889634;
   constexpr double kLn2Hi = 6.93147180369123816490e-01;  // 32 trailing zero bits: k kLn2Hi exact
   constexpr double kLn2Lo = 1.90821492927058770002e-10;
-  const v4d t = x * kLog2e + kShift;                 // low bits: k = round(x / ln2)
-  const v4d k = t - kShift;
-  const v4d r = (x - k * kLn2Hi) - k * kLn2Lo;       // |r| <= ln2 / 2 (+ rounding)
-  // exp(r) = 1 + r + r^2 u(r), u = 1/2 + r/6 + ... + r^11/13!, by Estrin's
-  // scheme (pairs, then r^2, r^4, r^8: a dependency chain of 5 multiply-adds
-  // instead of Horner's 12); the leading 1 added last (the rest is < 0.42 in
-  // magnitude: its rounding errors count less than one half-ulp of p).
+  *t = *x * kLog2e + kShift;                         // low bits: k = round(x / ln2)
+  *k = *t - kShift;
+  const v4d r = (*x - *k * kLn2Hi) - *k * kLn2Lo;    // |r| <= ln2 / 2 (+ rounding)
   const v4d r2 = r * r, r4 = r2 * r2, r8 = r4 * r4;
   const v4d q0 = 0.5 + r * (1.0 / 6.0), q1 = 1.0 / 24.0 + r * (1.0 / 120.0);
   const v4d q2 = 1.0 / 720.0 + r * (1.0 / 5040.0), q3 = 1.0 / 40320.0 + r * (1.0 / 362880.0);
   const v4d q4 = 1.0 / 3628800.0 + r * (1.0 / 39916800.0), q5 = 1.0 / 479001600.0 + r * (1.0 / 6227020800.0);
   const v4d u = ((q0 + r2 * q1) + r4 * (q2 + r2 * q3)) + r8 * (q4 + r2 * q5);
-  const v4d p = 1.0 + (r + r2 * u);                  // in [0.70, 1.42]
-  // 2^k p: k added to the exponent field (k >= -1010: no subnormal).
+  return r + r2 * u;
+}
+
+/// exp(x) for x in [-700, 0]; see ExpNonPositive. 1 + expm1(r), the 1 added
+/// last (the rest is < 0.42 in magnitude: its rounding errors count less
+/// than one half-ulp of p), then 2^k p through the exponent field (k >=
+/// -1010: no subnormal).
+REVDMP_INLINE v4d Exp4(v4d x) {
+  v4d t, k;
+  const v4d p = 1.0 + ReducedExpm1(&x, &t, &k);      // in [0.70, 1.42]
   const v4d y = (v4d)((v4i)p + ((v4i)t << 52));
   return x == x ? y : x;                             // NaN in, NaN out
 }
 
-/// exp(x) - 1 for x in [-700, 0] without cancellation: x = k ln2 + r as in
-/// Exp4, e = expm1(r) = r + r^2 u(r); k = 0: e; else (2^k - 1) + 2^k e
-/// (2^k - 1 exact for k >= -53, 2^k e exact).
+/// exp(x) - 1 for x in [-700, 0] without cancellation: e = expm1(r); k = 0:
+/// e; else (2^k - 1) + 2^k e (2^k - 1 exact for k >= -53, 2^k e exact).
 REVDMP_INLINE v4d Expm14(v4d x) {
-  const v4d lo = {-700.0, -700.0, -700.0, -700.0};
-  x = x < lo ? lo : x;
-  constexpr double kShift = 0x1.8p52;
-  const v4d t = x * 1.4426950408889634 + kShift;
-  const v4d k = t - kShift;
-  const v4d r = (x - k * 6.93147180369123816490e-01) - k * 1.90821492927058770002e-10;
-  const v4d r2 = r * r, r4 = r2 * r2, r8 = r4 * r4;
-  const v4d q0 = 0.5 + r * (1.0 / 6.0), q1 = 1.0 / 24.0 + r * (1.0 / 120.0);
-  const v4d q2 = 1.0 / 720.0 + r * (1.0 / 5040.0), q3 = 1.0 / 40320.0 + r * (1.0 / 362880.0);
-  const v4d q4 = 1.0 / 3628800.0 + r * (1.0 / 39916800.0), q5 = 1.0 / 479001600.0 + r * (1.0 / 6227020800.0);
-  const v4d u = ((q0 + r2 * q1) + r4 * (q2 + r2 * q3)) + r8 * (q4 + r2 * q5);
-  const v4d e = r + r2 * u;
+  v4d t, k;
+  const v4d e = ReducedExpm1(&x, &t, &k);
   const v4d one = {1.0, 1.0, 1.0, 1.0};
   const v4d scale = (v4d)((v4i)one + ((v4i)t << 52));  // 2^k
   const v4d y = k == 0.0 ? e : (scale - 1.0) + scale * e;
@@ -99,24 +96,6 @@ REVDMP_INLINE v4d Log4(v4d x) {
   const v4d R = t2 + t1;
   const v4d hfsq = 0.5 * f * f;
   return kd * 6.93147180369123816490e-01 - ((hfsq - (s * (hfsq + R) + kd * 1.90821492927058770002e-10)) - f);
-}
-
-// A length that is not a multiple of 4 ends with one vector over the last
-// 4 elements, overlapping the one before (its lanes recompute the same
-// bits; loaded before anything is stored, as y may alias x); shorter than
-// 4: one padded vector.
-REVDMP_INLINE void ExpBody(const double* x, double* y, int n) {
-  if (n < 4) {
-    double buf[4] = {0.0, 0.0, 0.0, 0.0};
-    for (int j = 0; j < n; ++j) buf[j] = x[j];
-    Store(buf, Exp4(Load(buf)));
-    for (int j = 0; j < n; ++j) y[j] = buf[j];
-    return;
-  }
-  const v4d tail = Load(x + n - 4);
-  int i = 0;
-  for (; i + 4 <= n; i += 4) Store(y + i, Exp4(Load(x + i)));
-  if (i < n) Store(y + n - 4, Exp4(tail));
 }
 
 /// Column j of a Gram block from chunk c0 on, NC chunks of 4 entries: each
@@ -153,6 +132,9 @@ REVDMP_INLINE void MapBody(const double* x, double* y, int n, double p) {
   if (i < n) Store(y + n - 4, F::Apply(tail, p));
 }
 
+struct ExpOp {
+  static REVDMP_INLINE v4d Apply(v4d v, double) { return Exp4(v); }
+};
 struct Expm1Op {
   static REVDMP_INLINE v4d Apply(v4d v, double) { return Expm14(v); }
 };
@@ -160,6 +142,7 @@ struct PowOp {
   static REVDMP_INLINE v4d Apply(v4d v, double p) { return Exp4(Log4(v) * p); }
 };
 
+REVDMP_INLINE void ExpBody(const double* x, double* y, int n) { MapBody<ExpOp>(x, y, n, 0.0); }
 REVDMP_INLINE void Expm1Body(const double* x, double* y, int n) { MapBody<Expm1Op>(x, y, n, 0.0); }
 REVDMP_INLINE void PowBody(const double* x, double p, double* y, int n) { MapBody<PowOp>(x, y, n, p); }
 
