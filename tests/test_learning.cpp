@@ -5,7 +5,8 @@
 // within the summation error bound of a long-double reference; several
 // targets at once equal to one at a time, bit for bit; and LearnRdmp (which
 // builds banded rows directly from the basis' window) learns exactly the
-// weights of the dense regression on the normalised basis matrix.
+// weights of the dense regression on the normalised basis matrix; the
+// banded Cholesky factor and solve within Cholesky's backward error bounds.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -158,6 +159,114 @@ TEST(BandedRows, SeveralTargetsAtOnceEqualOneAtATime) {
       }
     }
   }
+}
+
+/// The normal matrix (lower triangle) of sliding rows of `width` columns
+/// with a ridge: positive definite, bandwidth width - 1.
+Eigen::MatrixXd BandedSpd(int N, int width, unsigned seed) {
+  const Eigen::MatrixXd rows = SlidingRows(4 * N + 8, N, width, seed);
+  Eigen::MatrixXd g = rows.transpose() * rows;
+  g.diagonal().array() += 1e-3 * g.diagonal().mean();
+  return g;
+}
+
+TEST(BandedCholesky, FactorIsWithinCholeskysBackwardErrorBound) {
+  // Higham, Accuracy and Stability (2nd ed.), Thm 10.3: the computed factor
+  // satisfies L L' = G + dG with |dG| <= gamma_(n+1) |L| |L'|, n the length
+  // of the inner products: at most p + 1 for bandwidth p. The product L L'
+  // is formed in long double (its own error 2^11 times smaller).
+  constexpr double u = std::numeric_limits<double>::epsilon() / 2.0;
+  for (const int N : {1, 5, 50, 120}) {
+    for (const int width : {1, 2, 4, 12, N}) {
+      if (width > N) continue;
+      const int p = width - 1;
+      const Eigen::MatrixXd g = BandedSpd(N, width, 3u + N + width);
+      BandedCholesky chol;
+      ASSERT_TRUE(chol.Factorize(g, p)) << N << " " << width;
+      const Eigen::MatrixXd L = chol.L();
+      const double gamma = (p + 2) * u / (1.0 - (p + 2) * u);
+      for (int i = 0; i < N; ++i) {
+        for (int j = 0; j < N; ++j) {
+          if (j > i || i - j > p) {
+            ASSERT_EQ(L(i, j), 0.0) << "outside the band: " << i << ", " << j;
+            continue;
+          }
+          long double llt = 0.0L, magnitude = 0.0L;
+          for (int k = 0; k <= j; ++k) {
+            llt += static_cast<long double>(L(i, k)) * L(j, k);
+            magnitude += std::fabs(static_cast<long double>(L(i, k)) * L(j, k));
+          }
+          ASSERT_LE(std::fabs(llt - g(i, j)), gamma * magnitude) << N << " " << width << " (" << i << ", " << j << ")";
+        }
+      }
+    }
+  }
+}
+
+TEST(BandedCholesky, SolutionIsWithinTheBackwardErrorBoundColumnByColumn) {
+  // Thm 10.4: the computed solution solves (G + dG) x = b with |dG| <=
+  // gamma_(3n+1) |L| |L'|, n = p + 1 for bandwidth p: the residual b - G x
+  // (long double) is at most gamma_(3p+4) (|L| |L'| |x|) element-wise. Each
+  // column of a many-column solve is the one-column solve, bit for bit.
+  constexpr double u = std::numeric_limits<double>::epsilon() / 2.0;
+  std::mt19937 rng(11);
+  std::normal_distribution<double> n01;
+  for (const int N : {3, 50, 120}) {
+    for (const int width : {2, 9, 14}) {
+      if (width > N) continue;
+      const int p = width - 1;
+      const Eigen::MatrixXd g = BandedSpd(N, width, 17u + N + width);
+      BandedCholesky chol;
+      ASSERT_TRUE(chol.Factorize(g, p));
+      const Eigen::MatrixXd absL = chol.L().cwiseAbs();
+      const Eigen::MatrixXd bound_matrix = absL * absL.transpose();
+      const double gamma = (3 * p + 4) * u / (1.0 - (3 * p + 4) * u);
+      const int M = 5;
+      Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> b(N, M);
+      for (int i = 0; i < N; ++i)
+        for (int c = 0; c < M; ++c) b(i, c) = n01(rng) * (1.0 + i % 3);
+      auto x = b;
+      chol.Solve(x.data(), M, M);
+      for (int c = 0; c < M; ++c) {
+        Eigen::VectorXd one = b.col(c);
+        chol.Solve(one.data(), 1, 1);
+        ASSERT_EQ(one, Eigen::VectorXd(x.col(c))) << "column " << c;
+        const Eigen::VectorXd bound = gamma * (bound_matrix * x.col(c).cwiseAbs());
+        for (int i = 0; i < N; ++i) {
+          long double r = b(i, c);
+          for (int k = 0; k < N; ++k) r -= static_cast<long double>(g(std::max(i, k), std::min(i, k))) * x(k, c);
+          ASSERT_LE(std::fabs(r), bound(i)) << N << " " << width << " row " << i << " column " << c;
+        }
+      }
+    }
+  }
+}
+
+TEST(BandedCholesky, RefusesMatricesThatAreNotPositiveDefinite) {
+  BandedCholesky chol;
+  // A column no row covers: a zero pivot.
+  Eigen::MatrixXd g = BandedSpd(20, 4, 5);
+  g.row(7).setZero();
+  g.col(7).setZero();
+  EXPECT_FALSE(chol.Factorize(g, 3));
+  // Rank one (x x'): the second pivot is zero up to rounding, far below
+  // PivotTolerance(p) g_jj.
+  Eigen::VectorXd x(4);
+  x << 1.0, 0.3, -2.0, 0.7;
+  EXPECT_FALSE(chol.Factorize(x * x.transpose(), 3));
+  // Indefinite, and NaN.
+  Eigen::Matrix2d indefinite;
+  indefinite << 1.0, 2.0, 2.0, 1.0;
+  EXPECT_FALSE(chol.Factorize(indefinite, 1));
+  Eigen::MatrixXd nan = BandedSpd(6, 2, 9);
+  nan(3, 3) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(chol.Factorize(nan, 1));
+  // The smallest positive-definite perturbation of the rank-one matrix the
+  // tolerance accepts: a pivot of 1e-6 of its diagonal.
+  Eigen::MatrixXd nearly = x * x.transpose();
+  nearly.diagonal().array() += 1e-6 * nearly.diagonal().array();
+  EXPECT_TRUE(chol.Factorize(nearly, 3));
+  EXPECT_THROW(chol.Factorize(Eigen::MatrixXd::Identity(3, 4), 1), std::invalid_argument);
 }
 
 TEST(BandedRows, LearnRdmpEqualsTheDenseRegressionOnTheBasisMatrix) {

@@ -79,7 +79,7 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options) {
   // matrix; the same regression, learning.hpp).
   CheckDesignSize(K, N, demo.source);
   BandedRows phi(N);
-  phi.Reserve(K, std::min(N, 24));
+  phi.Reserve(K, std::min(N, BandedRows::kTypicalWindow));
   Eigen::VectorXd xs(K), psi(N);
   GaussianBasis::WindowHint hint;
   for (int k = 0; k < K; ++k) {

@@ -1,7 +1,6 @@
 // Regression of forcing-term weights. See learning.hpp.
 #include "revdmp/learning.hpp"
 
-#include <Eigen/Cholesky>
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
@@ -65,9 +64,9 @@ void BandedRows::AppendBasis(const GaussianBasis& basis, double q, double* scrat
 void BandedRows::Append(int first, int n, const double* v, double scale) {
   lo.push_back(n > 0 ? first : 0);
   const size_t at = values.size();
-  values.insert(values.end(), v, v + n);  // no zero-filling first, as resize would
+  values.resize(at + static_cast<size_t>(n));  // not zero-filled (DefaultInitAllocator)
   double* out = values.data() + at;
-  for (int i = 0; i < n; ++i) out[i] *= scale;
+  for (int i = 0; i < n; ++i) out[i] = v[i] * scale;
   offset.push_back(values.size());
 }
 
@@ -159,14 +158,21 @@ void BandedNormalMatrix(const BandedRows& phi, const Eigen::VectorXd& factor, Ei
   }
 }
 
-/// G = Phi' diag(factor^2) Phi, both triangles.
-Eigen::MatrixXd NormalMatrixOf(const BandedRows& phi, const Eigen::VectorXd& factor) {
+/// The lower triangle of G = Phi' diag(factor^2) Phi (the upper one is
+/// zero); *bandwidth receives the largest row width - 1 (G vanishes farther
+/// off the diagonal: no row covers two columns farther apart).
+Eigen::MatrixXd LowerNormalMatrix(const BandedRows& phi, const Eigen::VectorXd& factor, int* bandwidth) {
   const int K = phi.rows(), N = phi.cols;
   // Banded (blocked) unless the windows are so wide that the dense rank
   // update (blocked, several times faster per product) wins: banded while its
   // products are at most a quarter of the dense ones.
   double banded_work = 0.0;
-  for (int k = 0; k < K; ++k) banded_work += 0.5 * phi.width(k) * (phi.width(k) + 1.0);
+  int widest = 1;
+  for (int k = 0; k < K; ++k) {
+    banded_work += 0.5 * phi.width(k) * (phi.width(k) + 1.0);
+    widest = std::max(widest, phi.width(k));
+  }
+  *bandwidth = std::min(widest, std::max(N, 1)) - 1;
   Eigen::MatrixXd G = Eigen::MatrixXd::Zero(N, N);
   if (banded_work <= 0.25 * 0.5 * K * N * (N + 1.0)) {
     BandedNormalMatrix(phi, factor, &G);
@@ -175,8 +181,8 @@ Eigen::MatrixXd NormalMatrixOf(const BandedRows& phi, const Eigen::VectorXd& fac
     for (int k = 0; k < K; ++k)
       for (int i = 0; i < phi.width(k); ++i) Bt(phi.lo[static_cast<size_t>(k)] + i, k) = factor(k) * phi.row(k)[i];
     G.selfadjointView<Eigen::Lower>().rankUpdate(Bt);
+    G.triangularView<Eigen::StrictlyUpper>().setZero();
   }
-  G = G.selfadjointView<Eigen::Lower>();
   return G;
 }
 
@@ -202,21 +208,81 @@ SharedPhaseRegression::SharedPhaseRegression(BandedRows phi, const Eigen::Vector
     }
     return;
   }
-  Eigen::MatrixXd G = NormalMatrixOf(phi_, factor_);
+  int bandwidth = 0;
+  Eigen::MatrixXd G = LowerNormalMatrix(phi_, factor_, &bandwidth);
   const double mean_diag = G.trace() / static_cast<double>(N);
   if (!(mean_diag > 0.0)) {
     zero_ = true;  // no sample excites the forcing term (e.g. a constant DOF)
     return;
   }
   G.diagonal().array() += std::max(options.ridge, 0.0) * mean_diag + 1e-300;
-  llt_.compute(G);
-  if (llt_.info() != Eigen::Success) {
+  if (!chol_.Factorize(G, bandwidth)) {
     throw NumericalError(what + ": least-squares normal matrix is singular; increase the "
                                 "regularisation (ridge) or reduce the basis count");
   }
 }
 
-Eigen::MatrixXd SharedPhaseRegression::NormalMatrix() const { return NormalMatrixOf(phi_, factor_); }
+Eigen::MatrixXd SharedPhaseRegression::NormalMatrix() const {
+  int bandwidth = 0;
+  Eigen::MatrixXd G = LowerNormalMatrix(phi_, factor_, &bandwidth);
+  G = G.selfadjointView<Eigen::Lower>();
+  return G;
+}
+
+double BandedCholesky::PivotTolerance(int bandwidth) {
+  const double n = bandwidth + 1.0, u = std::ldexp(1.0, -53);
+  return n * u / (1.0 - n * u);
+}
+
+bool BandedCholesky::Factorize(const Eigen::MatrixXd& g, int bandwidth) {
+  const int N = static_cast<int>(g.rows());
+  if (g.cols() != N) throw std::invalid_argument("BandedCholesky: the matrix is not square");
+  p_ = std::max(0, std::min(bandwidth, N - 1));
+  u_.setZero(N, N);
+  const double tolerance = PivotTolerance(p_);
+  // Row j of L (column j of U) from left to right: L_jk = (g_jk - sum_{i<k}
+  // L_ji L_ki) / L_kk, then L_jj = sqrt(g_jj - sum_{i<j} L_ji^2); every sum
+  // over the band only, i ascending.
+  for (int j = 0; j < N; ++j) {
+    const int k0 = std::max(0, j - p_);
+    double* lj = u_.data() + static_cast<size_t>(j) * N;  // lj[i] = L_ji
+    for (int k = k0; k < j; ++k) {
+      const double* lk = u_.data() + static_cast<size_t>(k) * N;
+      double s = g(j, k);
+      for (int i = std::max(k0, k - p_); i < k; ++i) s -= lj[i] * lk[i];
+      lj[k] = s / lk[k];
+    }
+    double d = g(j, j);
+    for (int i = k0; i < j; ++i) d -= lj[i] * lj[i];
+    if (!(d > tolerance * g(j, j))) return false;
+    lj[j] = std::sqrt(d);
+  }
+  return true;
+}
+
+void BandedCholesky::Solve(double* b, int ldb, int m) const {
+  const int N = size();
+  const double* u = u_.data();
+  const auto L = [&](int row, int col) { return u[static_cast<size_t>(row) * N + col]; };  // L_(row, col), col <= row
+  for (int i = 0; i < N; ++i) {  // L y = b
+    double* bi = b + static_cast<size_t>(i) * ldb;
+    for (int c = 0; c < m; ++c) {
+      double s = bi[c];
+      for (int k = std::max(0, i - p_); k < i; ++k) s -= L(i, k) * b[static_cast<size_t>(k) * ldb + c];
+      bi[c] = s / L(i, i);
+    }
+  }
+  for (int i = N - 1; i >= 0; --i) {  // L' x = y
+    double* bi = b + static_cast<size_t>(i) * ldb;
+    for (int c = 0; c < m; ++c) {
+      double s = bi[c];
+      for (int k = i + 1; k <= std::min(N - 1, i + p_); ++k) s -= L(k, i) * b[static_cast<size_t>(k) * ldb + c];
+      bi[c] = s / L(i, i);
+    }
+  }
+}
+
+Eigen::MatrixXd BandedCholesky::L() const { return u_.transpose().triangularView<Eigen::Lower>(); }
 
 Eigen::VectorXd SharedPhaseRegression::Fit(double amplitude, const Eigen::VectorXd& target, const std::string& what) const {
   return FitMany(Eigen::VectorXd::Constant(1, amplitude), target, {what}).col(0);
@@ -255,14 +321,14 @@ Eigen::MatrixXd SharedPhaseRegression::FitMany(const Eigen::VectorXd& amplitudes
   for (int m0 = 0; m0 < M; m0 += 4)
     simd::BandedRhs4(K, phi_.lo.data(), phi_.offset.data(), phi_.values.data(), factor_.data(), T.data() + m0, M4, lwr,
                      H.data() + m0, M4);
+  if (!lwr) chol_.Solve(H.data(), M4, M);
   for (int m = 0; m < M; ++m) {
     const double amplitude = amplitudes(m);
     if (lwr) {
       // w_i = sum_k m_k psi_ik f_k / sum_k m_k^2 psi_ik with m = factor * amplitude.
       for (int i = 0; i < N; ++i) w(i, m) = lwr_den_(i) > 1e-300 ? H(i, m) / (amplitude * lwr_den_(i)) : 0.0;
     } else {
-      const Eigen::VectorXd rhs = H.col(m);
-      w.col(m) = llt_.solve(rhs) / amplitude;
+      w.col(m) = H.col(m) / amplitude;
     }
     if (!w.col(m).allFinite()) throw NumericalError(what[static_cast<size_t>(m)] + ": fitted weights are not finite");
   }
@@ -344,20 +410,26 @@ Eigen::MatrixXd LearningVelocities(const Demonstration& demo, VelocitySource sou
   }
   Eigen::MatrixXd fd = SmoothedDerivative(demo.t, demo.y, smoothing);
   if (source == VelocitySource::kFiniteDifference || !supplied) return fd;
-  // Largest drift of the integrated supplied velocities from the positions.
+  // Largest drift of the integrated supplied velocities from the positions,
+  // relative to each DOF's range (the largest absolute deviation of a DOF,
+  // divided once by its range).
   double drift = 0.0;
   std::string worst;
+  const double* t = demo.t.data();
   for (int j = 0; j < demo.dofs(); ++j) {
     const double range = demo.y.col(j).maxCoeff() - demo.y.col(j).minCoeff();
     if (!(range > 0.0)) continue;
-    double acc = demo.y(0, j);
+    const double* y = demo.y.col(j).data();
+    const double* v = demo.yd.col(j).data();
+    double acc = y[0], deviation = 0.0;
     for (int k = 1; k < demo.samples(); ++k) {
-      acc += 0.5 * (demo.t(k) - demo.t(k - 1)) * (demo.yd(k, j) + demo.yd(k - 1, j));
-      const double d = std::abs(acc - demo.y(k, j)) / range;
-      if (d > drift) {
-        drift = d;
-        worst = demo.dof_names[static_cast<size_t>(j)];
-      }
+      acc += 0.5 * (t[k] - t[k - 1]) * (v[k] + v[k - 1]);
+      deviation = std::max(deviation, std::abs(acc - y[k]));
+    }
+    const double d = deviation / range;
+    if (d > drift) {
+      drift = d;
+      worst = demo.dof_names[static_cast<size_t>(j)];
     }
   }
   if (drift > kVelocityConsistency) {

@@ -5,9 +5,11 @@
 // (gating times amplitude, or x times amplitude) and a target f_k.
 #pragma once
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
+#include <memory>
 #include <string>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "revdmp/basis.hpp"
@@ -83,16 +85,42 @@ void CheckDesignSize(long long samples, long long basis, const std::string& what
 /// non-zero only on a window of consecutive columns (a Gaussian basis'
 /// kernel window: about 8-20 of N columns). Row k holds values[offset[k] ..
 /// offset[k+1]) for columns lo[k], lo[k] + 1, ...; an empty row is all zero.
+/// std::allocator whose value-initialisation is default-initialisation:
+/// resize() leaves new doubles unwritten (for buffers written right after).
+template <typename T>
+struct DefaultInitAllocator : std::allocator<T> {
+  template <typename U>
+  struct rebind {
+    using other = DefaultInitAllocator<U>;
+  };
+  using std::allocator<T>::allocator;
+  template <typename U>
+  void construct(U* p) noexcept(std::is_nothrow_default_constructible<U>::value) {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <typename U, typename... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+};
+
 struct BandedRows {
   int cols = 0;
   std::vector<int> lo;
   std::vector<size_t> offset{0};
-  std::vector<double> values;
+  std::vector<double, DefaultInitAllocator<double>> values;
 
   explicit BandedRows(int columns = 0) : cols(columns) {}
   int rows() const { return static_cast<int>(lo.size()); }
   int width(int k) const { return static_cast<int>(offset[static_cast<size_t>(k) + 1] - offset[static_cast<size_t>(k)]); }
   const double* row(int k) const { return values.data() + offset[static_cast<size_t>(k)]; }
+  /// Values per row to reserve for a Gaussian basis window: kernels that
+  /// cross at 1/2 have exponents 4 ln2 d^2 at d spacings, under the cut-off
+  /// kNegligibleExponent = 40 for |d| < 3.8: 8 or 9 kernels (measured on
+  /// LASA at N = 50: 8.5 on average, 12 at most, where the spacing in the
+  /// phase varies). Reserving for that, not for the widest case, keeps the
+  /// buffer small (a row beyond it only makes the vector grow).
+  static constexpr int kTypicalWindow = 12;
   /// Room for `rows` rows of about `width` values.
   void Reserve(int rows, int width);
   /// Appends v[0..n) * scale at columns first..first+n-1 (n = 0: an empty row).
@@ -105,6 +133,40 @@ struct BandedRows {
   /// The rows of a dense matrix, each from its first to its last non-zero.
   static BandedRows FromDense(const Eigen::MatrixXd& m);
   Eigen::MatrixXd Dense() const;
+};
+
+/// Cholesky factorisation G = L L' of a symmetric positive definite matrix
+/// whose entries vanish more than `bandwidth` places off the diagonal (the
+/// normal matrix of rows with windows of at most bandwidth + 1 columns):
+/// O(N p^2) work for bandwidth p instead of O(N^3). Unblocked, in the order
+/// of the textbook algorithm (each entry's inner product over k ascending),
+/// so that its backward error is Cholesky's with the inner-product length p +
+/// 1 in place of N (Higham, Accuracy and Stability, Thm 10.3/10.4).
+class BandedCholesky {
+ public:
+  /// Factorises the lower triangle of `g` (N x N; the upper triangle is not
+  /// read). Returns false if a pivot is not positive beyond its rounding
+  /// error: the computed pivot g_jj - sum_k L_jk^2 carries an error up to
+  /// gamma_(p+1) g_jj (the subtracted sum is at most g_jj for a positive
+  /// definite matrix), so a pivot at or below kPivotTolerance(p) g_jj is
+  /// indistinguishable from zero (numerically singular). NaN is refused.
+  bool Factorize(const Eigen::MatrixXd& g, int bandwidth);
+  /// Solves G X = B in place for M right-hand sides: B is N x M, row-major
+  /// with row stride ldb (forward substitution with L, then backward with
+  /// L'). Each column's result is that of solving it alone.
+  void Solve(double* b, int ldb, int m) const;
+  int size() const { return static_cast<int>(u_.cols()); }
+  int bandwidth() const { return p_; }
+  /// The factor L (N x N, lower triangular).
+  Eigen::MatrixXd L() const;
+  /// gamma_(p+1) = (p+1) u / (1 - (p+1) u), u = 2^-53: the relative rounding
+  /// bound of an inner product of p + 1 terms.
+  static double PivotTolerance(int bandwidth);
+
+ private:
+  Eigen::MatrixXd u_;  // U = L' in the upper triangle (column j holds row j of L: contiguous inner products)
+  Eigen::VectorXd inv_diag_;
+  int p_ = 0;
 };
 
 /// Regression of the forcing weights of several DOFs that share one phase.
@@ -147,7 +209,7 @@ class SharedPhaseRegression {
   BandedRows phi_;             // Phi (K x N, banded)
   Eigen::VectorXd factor_;     // phase factors
   Eigen::VectorXd lwr_den_;    // LWR: Phi' factor^2
-  Eigen::LLT<Eigen::MatrixXd> llt_;
+  BandedCholesky chol_;        // least squares: the regularised normal matrix' factor
   bool zero_ = false;          // nothing excites the forcing term
 };
 

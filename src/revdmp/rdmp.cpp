@@ -188,7 +188,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   // do not enter the regression), as in RdmpSystem::Derivatives.
   CheckDesignSize(K, N, demo.source);
   BandedRows phi(N);
-  phi.Reserve(K, std::min(N, 24));
+  phi.Reserve(K, std::min(N, BandedRows::kTypicalWindow));
   // Two passes: the phase and gating of every sample first (4 at a time,
   // FastGating::Values), then the windows.
   Eigen::VectorXd gate(K), zs(K), ss(K);
