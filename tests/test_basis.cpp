@@ -4,6 +4,8 @@
 //   the same window, the same kernels and the same sum, bit for bit, for
 //   increasing, decreasing and unordered centres, equal and unequal widths,
 //   phases inside, at and far beyond the centres, and non-finite phases.
+// - NormalisedWindows (all phases at once, the exponentials in one pass)
+//   equals Window() and the division at every phase, bit for bit.
 // - Evaluate equals the template NormalisedGaussianWeights (the formula used
 //   for automatic differentiation) to round-off.
 #include <gtest/gtest.h>
@@ -113,6 +115,73 @@ TEST(GaussianBasis, WindowEqualsTheFullScanBitForBit) {
   ExpectWindowEqualsFullScan(GaussianBasis(c1, h1), "one kernel");
 }
 
+/// NormalisedWindows at the phases q (every 5th skipped) appended after
+/// three values already in the buffer, against Window() and the division
+/// at each phase, bit for bit.
+void ExpectNormalisedWindowsEqualWindow(const GaussianBasis& b, const std::vector<double>& q, const std::string& name) {
+  const int n = static_cast<int>(q.size()), N = b.size();
+  std::vector<unsigned char> skip(q.size());
+  for (size_t k = 0; k < q.size(); ++k) skip[k] = k % 5 == 2;
+  DoubleBuffer values = {1.5, -2.0, 3.25};
+  std::vector<int> first;
+  std::vector<size_t> end = {3};
+  ASSERT_EQ(b.NormalisedWindows(q.data(), n, skip.data(), &values, &first, &end), -1) << name;
+  ASSERT_EQ(first.size(), q.size()) << name;
+  ASSERT_EQ(end.size(), q.size() + 1) << name;
+  EXPECT_EQ(values[0], 1.5);
+  EXPECT_EQ(values[2], 3.25);
+  EXPECT_EQ(end.back(), values.size()) << name;
+  std::vector<double> psi(static_cast<size_t>(N));
+  for (int k = 0; k < n; ++k) {
+    const size_t at = end[static_cast<size_t>(k)], len = end[static_cast<size_t>(k) + 1] - at;
+    if (skip[static_cast<size_t>(k)]) {
+      ASSERT_EQ(len, 0u) << name << " k = " << k;
+      ASSERT_EQ(first[static_cast<size_t>(k)], 0);
+      continue;
+    }
+    int lo, hi;
+    const double sum = b.Window(q[static_cast<size_t>(k)], psi.data(), &lo, &hi);
+    ASSERT_EQ(first[static_cast<size_t>(k)], lo) << name << " q = " << q[static_cast<size_t>(k)];
+    ASSERT_EQ(static_cast<int>(len), hi - lo + 1) << name << " q = " << q[static_cast<size_t>(k)];
+    const double inv = 1.0 / sum;
+    for (int i = lo; i <= hi; ++i)
+      ASSERT_EQ(values[at + static_cast<size_t>(i - lo)], psi[static_cast<size_t>(i)] * inv)
+          << name << " q = " << q[static_cast<size_t>(k)] << " i = " << i;
+  }
+}
+
+TEST(GaussianBasis, NormalisedWindowsEqualWindowAtEveryPhaseBitForBit) {
+  const auto finite_sum = [](const GaussianBasis& b) {  // Phases() without those whose exponents overflow
+    std::vector<double> q, psi(static_cast<size_t>(b.size()));
+    for (const double x : Phases(b)) {
+      int lo, hi;
+      if (std::isfinite(b.Window(x, psi.data(), &lo, &hi))) q.push_back(x);
+    }
+    return q;
+  };
+  for (const int n : {2, 3, 10, 50, 500}) {
+    const GaussianBasis tanh_basis = TanhBasis(n, 1e-3), exp_basis = ExpBasis(n);
+    ExpectNormalisedWindowsEqualWindow(tanh_basis, finite_sum(tanh_basis), "tanh N=" + std::to_string(n));
+    ExpectNormalisedWindowsEqualWindow(exp_basis, finite_sum(exp_basis), "exp (decreasing) N=" + std::to_string(n));
+  }
+  for (unsigned seed = 1; seed <= 10; ++seed) {  // gaps (full-scan fall-backs) and unordered centres
+    const GaussianBasis ordered = RandomBasis(40, seed, true), unordered = RandomBasis(40, seed, false);
+    ExpectNormalisedWindowsEqualWindow(ordered, finite_sum(ordered), "random ordered seed " + std::to_string(seed));
+    ExpectNormalisedWindowsEqualWindow(unordered, finite_sum(unordered), "random unordered seed " + std::to_string(seed));
+  }
+}
+
+TEST(GaussianBasis, NormalisedWindowsStopAtTheFirstNonFinitePhase) {
+  const GaussianBasis b = TanhBasis(50, 1e-3);
+  const std::vector<double> q = {-0.5, 0.1, std::numeric_limits<double>::quiet_NaN(), 0.2};
+  DoubleBuffer values;
+  std::vector<int> first;
+  std::vector<size_t> end = {0};
+  EXPECT_EQ(b.NormalisedWindows(q.data(), 4, nullptr, &values, &first, &end), 2);
+  EXPECT_EQ(first.size(), 2u);  // the rows before it, nothing for it or after it
+  EXPECT_EQ(end.back(), values.size());
+}
+
 TEST(GaussianBasis, WindowOfANonFinitePhaseHasANaNSum) {
   const GaussianBasis b = TanhBasis(50, 1e-3);
   std::vector<double> psi(50);
@@ -120,7 +189,9 @@ TEST(GaussianBasis, WindowOfANonFinitePhaseHasANaNSum) {
                          -std::numeric_limits<double>::infinity()}) {
     int lo, hi;
     const double sum = b.Window(q, psi.data(), &lo, &hi);
-    if (std::isnan(q)) EXPECT_GT(lo, hi);  // empty; for +-inf every exponent is inf (and inf - inf = NaN)
+    if (std::isnan(q)) {
+      EXPECT_GT(lo, hi);  // empty; for +-inf every exponent is inf (and inf - inf = NaN)
+    }
     EXPECT_TRUE(std::isnan(sum)) << q;
   }
 }

@@ -278,7 +278,9 @@ TEST(RdmpGoal, NewGoalsOfEitherSignAreReachedIncludingDegenerateDof) {
       const double r = m.amplitude[static_cast<size_t>(j)].range;
       EXPECT_NEAR(tr.y(tr.y.rows() - 1, j), g(j), 2e-3 * r) << "DOF " << j << " shift " << shift;
       // The degenerate DOF still moves (does not freeze).
-      if (j == 1) EXPECT_GT(tr.y.col(1).maxCoeff() - tr.y.col(1).minCoeff(), 0.5 * r);
+      if (j == 1) {
+        EXPECT_GT(tr.y.col(1).maxCoeff() - tr.y.col(1).minCoeff(), 0.5 * r);
+      }
     }
   }
   // A goal exactly at the start of a scaled DOF: no NaN, goal reached.

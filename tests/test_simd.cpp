@@ -211,6 +211,12 @@ TEST(Simd, WindowKernelsAreTheFlooredExponentialsAndTheirSum) {
       s[m < 4 ? i : (i < full ? i % 4 : i - (m - 4))] += expected;
     }
     EXPECT_TRUE(SameBits(sum, (s[0] + s[1]) + (s[2] + s[3]))) << m;
+    // The same kernels from ExpFloored, the same sum from WindowSum (which
+    // LearnRdmp's batched windows use).
+    std::vector<double> pf(static_cast<size_t>(m));
+    simd::ExpFloored(x.data(), floor, pf.data(), m);
+    for (int i = 0; i < m; ++i) EXPECT_TRUE(SameBits(pf[static_cast<size_t>(i)], psi[static_cast<size_t>(i)])) << m << " " << i;
+    EXPECT_TRUE(SameBits(simd::WindowSum(pf.data(), m), sum)) << m;
   }
 }
 
@@ -257,6 +263,9 @@ TEST(Simd, BothCompilationsGiveTheSameBits) {
   std::vector<double> xm(x.size()), ym(x.size());
   Expm1NonPositiveBaseline(x.data(), xm.data(), static_cast<int>(x.size()));
   Expm1NonPositiveAvx2(x.data(), ym.data(), static_cast<int>(x.size()));
+  for (size_t i = 0; i < x.size(); ++i) ASSERT_TRUE(SameBits(xm[i], ym[i])) << x[i];
+  ExpFlooredBaseline(x.data(), 1e-30, xm.data(), static_cast<int>(x.size()));
+  ExpFlooredAvx2(x.data(), 1e-30, ym.data(), static_cast<int>(x.size()));
   for (size_t i = 0; i < x.size(); ++i) ASSERT_TRUE(SameBits(xm[i], ym[i])) << x[i];
   for (size_t i = 0; i < x.size(); ++i) xm[i] = std::exp(x[i] / 7.0);  // in (0, 1]
   PowPositiveBaseline(xm.data(), 1.0 / 6.0, a.data(), static_cast<int>(x.size()));

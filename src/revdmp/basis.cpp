@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -61,24 +62,34 @@ namespace {
 /// The window's exponentials and sum on [first, last] of exponents e
 /// (already computed there) with the smallest exponent emin; see
 /// GaussianKernelWindow. Returns the sum; sets the window.
-double WindowFromExponents(const double* e, int first, int last, double emin, double* psi, int* lo, int* hi) {
+/// Narrows [*first, *last] to the first and last exponent under the
+/// cut-off emin + kNegligibleExponent (for ordered centres every kernel
+/// between them is; the floor below keeps any order exact). A NaN
+/// (non-finite q) is never under it. False if none is.
+bool CutWindow(const double* e, double emin, int* first, int* last) {
   const double cut = emin + kNegligibleExponent;
-  // From the first to the last kernel under the cut-off (for ordered centres
-  // every kernel between them is; the fix-up below keeps any order exact).
-  // A NaN (non-finite q) is never under it.
-  while (first <= last && !(e[first] <= cut)) ++first;
-  if (first > last) {
+  int a = *first, b = *last;
+  while (a <= b && !(e[a] <= cut)) ++a;
+  if (a > b) return false;
+  while (!(e[b] <= cut)) --b;
+  *first = a;
+  *last = b;
+  return true;
+}
+
+// Kernels inside the window but above the cut-off (only with unordered
+// centres) are exactly 0, as outside: psi_i = exp(emin - e_i) < e^-40
+// there. Each kernel's bits depend on its exponent only (simd.hpp), so
+// every scan gives the same bits.
+constexpr double kFloor = 4.248354255291589e-18;  // e^-40 = exp(-kNegligibleExponent)
+
+double WindowFromExponents(const double* e, int first, int last, double emin, double* psi, int* lo, int* hi) {
+  if (!CutWindow(e, emin, &first, &last)) {
     *lo = 1;
     *hi = 0;
     return std::numeric_limits<double>::quiet_NaN();
   }
-  while (!(e[last] <= cut)) --last;
   const int m = last - first + 1;
-  // Kernels inside the window but above the cut-off (only with unordered
-  // centres) are exactly 0, as outside: psi_i = exp(emin - e_i) < e^-40
-  // there. Each kernel's bits depend on its exponent only (simd.hpp), so
-  // both scans give the same bits.
-  constexpr double kFloor = 4.248354255291589e-18;  // e^-40 = exp(-kNegligibleExponent)
   const double sum = simd::WindowKernels(e + first, m, emin, kFloor, psi + first);  // psi may alias e
   // An end kernel whose exponent is at the cut-off can round below the
   // floor: the window ends at the last non-zero kernel on either side (the
@@ -169,34 +180,133 @@ int FirstTrue(int n, int g, Pred p) {
 
 }  // namespace
 
-double GaussianBasis::Window(double q, double* psi, int* lo, int* hi, WindowHint* hint) const {
+bool GaussianBasis::Candidates(double q, double* e, int* a, int* b, double* emin, WindowHint* hint) const {
+  if (order_ == 0 || !std::isfinite(q)) return false;
   const int n = size();
-  const double* c = centres_.data();
-  const double* h = widths_.data();
-  if (order_ != 0 && std::isfinite(q)) {
-    const double* L = reach_lo_.data();
-    const double* H = reach_hi_.data();
-    const int ga = hint ? hint->a : -1, gb = hint ? hint->b : -1;
-    int a, b1;
-    if (order_ > 0) {
-      a = FirstTrue(n, ga, [&](int i) { return L[i] > q; });      // first with c_i + r_i > q
-      b1 = FirstTrue(n, gb, [&](int i) { return H[i] >= q; });    // one past the last with c_i - r_i < q
-    } else {
-      a = FirstTrue(n, ga, [&](int i) { return L[i] < q; });      // first with c_i - r_i < q
-      b1 = FirstTrue(n, gb, [&](int i) { return H[i] <= q; });    // one past the last with c_i + r_i > q
-    }
-    if (hint) {
-      hint->a = a;
-      hint->b = b1;
-    }
-    const int b = b1 - 1;
-    if (a <= b) {
-      const int m = b - a + 1;
-      const double emin = simd::KernelExponents(c + a, h + a, q, m, psi + a);
-      if (emin <= kWindowMinCap) return WindowFromExponents(psi, a, b, emin, psi, lo, hi);
-    }
+  const double* L = reach_lo_.data();
+  const double* H = reach_hi_.data();
+  const int ga = hint ? hint->a : -1, gb = hint ? hint->b : -1;
+  int b1;
+  if (order_ > 0) {
+    *a = FirstTrue(n, ga, [&](int i) { return L[i] > q; });    // first with c_i + r_i > q
+    b1 = FirstTrue(n, gb, [&](int i) { return H[i] >= q; });   // one past the last with c_i - r_i < q
+  } else {
+    *a = FirstTrue(n, ga, [&](int i) { return L[i] < q; });    // first with c_i - r_i < q
+    b1 = FirstTrue(n, gb, [&](int i) { return H[i] <= q; });   // one past the last with c_i + r_i > q
   }
-  return GaussianKernelWindow(c, h, n, q, psi, psi, lo, hi);
+  if (hint) {
+    hint->a = *a;
+    hint->b = b1;
+  }
+  *b = b1 - 1;
+  if (*a > *b) return false;
+  *emin = simd::KernelExponents(centres_.data() + *a, widths_.data() + *a, q, *b - *a + 1, e + *a);
+  return *emin <= kWindowMinCap;
+}
+
+double GaussianBasis::Window(double q, double* psi, int* lo, int* hi, WindowHint* hint) const {
+  int a, b;
+  double emin;
+  if (Candidates(q, psi, &a, &b, &emin, hint)) return WindowFromExponents(psi, a, b, emin, psi, lo, hi);
+  return GaussianKernelWindow(centres_.data(), widths_.data(), size(), q, psi, psi, lo, hi);
+}
+
+int GaussianBasis::NormalisedWindows(const double* q, int n, const unsigned char* skip, DoubleBuffer* values,
+                                     std::vector<int>* first, std::vector<size_t>* end) const {
+  const int N = size();
+  std::vector<double> e(static_cast<size_t>(N));
+  // Pass 1: each phase's window; on the fast path its arguments emin - e_i
+  // of the exponential, else (rare: q far outside the centres, unordered
+  // centres) Window()'s normalised kernels, final. Runs of fast-path rows
+  // are recorded as segments of `values` still to be exponentiated.
+  struct Row {
+    size_t at;
+    int lo, m;  // m = 0: an empty row
+    bool done;  // final values (not on the fast path)
+  };
+  std::vector<Row> rows(static_cast<size_t>(n));
+  std::vector<std::pair<size_t, size_t>> pending;  // [begin, end) of values to exponentiate
+  const size_t base = values->size();
+  // values grows geometrically, its size beyond `used` unwritten (no call
+  // per row); cut to what was used at the end.
+  size_t used = base;
+  const auto room = [&](int m) {
+    const size_t need = used + static_cast<size_t>(m);
+    if (need > values->size()) values->resize(std::max(need, base + 2 * (values->size() - base) + 64));
+    return values->data() + used;
+  };
+  WindowHint hint;
+  int bad = -1;
+  for (int k = 0; k < n && bad < 0; ++k) {
+    Row& r = rows[static_cast<size_t>(k)];
+    r.at = used;
+    r.lo = 0;
+    r.m = 0;
+    r.done = true;
+    if (skip && skip[k]) continue;
+    int a, b;
+    double emin;
+    if (Candidates(q[k], e.data(), &a, &b, &emin, &hint) && CutWindow(e.data(), emin, &a, &b)) {
+      r.lo = a;
+      r.m = b - a + 1;
+      r.done = false;
+      double* v = room(r.m);
+      for (int i = 0; i < r.m; ++i) v[i] = emin - e[static_cast<size_t>(a + i)];
+      if (!pending.empty() && pending.back().second == r.at) {
+        pending.back().second += static_cast<size_t>(r.m);
+      } else {
+        pending.emplace_back(r.at, r.at + static_cast<size_t>(r.m));
+      }
+      used += static_cast<size_t>(r.m);
+      continue;
+    }
+    int lo, hi;
+    const double sum = Window(q[k], e.data(), &lo, &hi, &hint);
+    if (!(hi >= lo) || !std::isfinite(sum)) {
+      bad = k;
+      break;
+    }
+    r.lo = lo;
+    r.m = hi - lo + 1;
+    double* v = room(r.m);
+    const double inv = 1.0 / sum;
+    for (int i = 0; i < r.m; ++i) v[i] = e[static_cast<size_t>(lo + i)] * inv;
+    used += static_cast<size_t>(r.m);
+  }
+  const int rows_done = bad < 0 ? n : bad;
+  // Pass 2: the floored exponentials (WindowKernels' kernels), one
+  // vectorised run per segment.
+  for (const auto& seg : pending)
+    simd::ExpFloored(values->data() + seg.first, kFloor, values->data() + seg.first, static_cast<int>(seg.second - seg.first));
+  // Pass 3: as WindowFromExponents: the sum (WindowSum: WindowKernels'
+  // order), the window trimmed of zero ends, each kernel times 1 / sum,
+  // written down over what trimming freed (out <= the row's start).
+  double* v = values->data();
+  size_t out = base;
+  first->reserve(first->size() + static_cast<size_t>(rows_done));
+  end->reserve(end->size() + static_cast<size_t>(rows_done));
+  for (int k = 0; k < rows_done; ++k) {
+    const Row& r = rows[static_cast<size_t>(k)];
+    const double* w = v + r.at;
+    int lo = r.lo, m = r.m;
+    if (!r.done) {
+      const double inv = 1.0 / simd::WindowSum(w, m);
+      int a = 0, b = m - 1;
+      while (w[a] == 0.0) ++a;  // the smallest exponent's kernel is exp(0) = 1
+      while (w[b] == 0.0) --b;
+      double* o = v + out;
+      for (int i = a; i <= b; ++i) o[i - a] = w[i] * inv;
+      lo += a;
+      m = b - a + 1;
+    } else if (out != r.at) {
+      std::memmove(v + out, w, sizeof(double) * static_cast<size_t>(m));
+    }
+    first->push_back(m > 0 ? lo : 0);
+    out += static_cast<size_t>(m);
+    end->push_back(out);
+  }
+  values->resize(out);
+  return bad;
 }
 
 namespace {

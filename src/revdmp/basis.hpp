@@ -11,6 +11,10 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <memory>
+#include <type_traits>
+#include <utility>
+#include <vector>
 
 namespace revdmp {
 
@@ -52,6 +56,26 @@ constexpr double kNegligibleExponent = 40.0;
 /// The template above for T = double, through the fast path (the kernels
 /// outside the window set to 0). Overload resolution picks it for double.
 void NormalisedGaussianWeights(const double* c, const double* h, int N, const double& q, double* phi);
+
+/// std::allocator whose value-initialisation is default-initialisation:
+/// resize() leaves new doubles unwritten (for buffers written right after).
+template <typename T>
+struct DefaultInitAllocator : std::allocator<T> {
+  template <typename U>
+  struct rebind {
+    using other = DefaultInitAllocator<U>;
+  };
+  using std::allocator<T>::allocator;
+  template <typename U>
+  void construct(U* p) noexcept(std::is_nothrow_default_constructible<U>::value) {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <typename U, typename... Args>
+  void construct(U* p, Args&&... args) {
+    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
+  }
+};
+using DoubleBuffer = std::vector<double, DefaultInitAllocator<double>>;
 
 class GaussianBasis {
  public:
@@ -100,11 +124,29 @@ class GaussianBasis {
   };
   double Window(double q, double* psi, int* lo, int* hi, WindowHint* hint = nullptr) const;
 
+  /// The normalised basis at n phases q[0..n) as banded rows: for each
+  /// phase, the kernels of Window()'s window [lo, hi], each times 1 / sum,
+  /// are appended to `values`, lo to `first` and values' new size to `end`.
+  /// A phase with skip[k] set (skip may be null) gets an empty row (first 0,
+  /// nothing appended). The same bits as Window() and the division at every
+  /// phase (tested), faster: the exponentials of all windows are computed
+  /// in one vectorised pass (no lanes wasted on a window's ends, no call per
+  /// window). Returns the first phase whose window is empty or whose sum is
+  /// not finite (nothing is appended for it or after it), or -1.
+  int NormalisedWindows(const double* q, int n, const unsigned char* skip, DoubleBuffer* values,
+                        std::vector<int>* first, std::vector<size_t>* end) const;
+
   /// Exponent margin of the candidate range (see Window).
   static constexpr double kWindowMinCap = 8.0;
 
  private:
   void BuildIndex();
+  /// Window()'s fast path up to the exponents: the candidate range [*a, *b]
+  /// (by bisection or the hint), e[i] = h_i (q - c_i)^2 on it and its
+  /// smallest, *emin. False if the fast path does not apply (centres not
+  /// monotone, q not finite, an empty range or a minimum above
+  /// kWindowMinCap): then the full scan decides.
+  bool Candidates(double q, double* e, int* a, int* b, double* emin, WindowHint* hint) const;
   Eigen::VectorXd centres_;
   Eigen::VectorXd widths_;
   // Window() index: 0 none (centres not monotone: always the full scan),

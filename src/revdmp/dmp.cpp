@@ -80,12 +80,9 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options) {
   CheckDesignSize(K, N, demo.source);
   BandedRows phi(N);
   phi.Reserve(K, std::min(N, BandedRows::kTypicalWindow));
-  Eigen::VectorXd xs(K), psi(N);
-  GaussianBasis::WindowHint hint;
-  for (int k = 0; k < K; ++k) {
-    xs(k) = std::exp(-model.alpha_x * (demo.t(k) - demo.t(0)) / tau);
-    phi.AppendBasis(model.basis, xs(k), psi.data(), &hint, demo.source, k);
-  }
+  Eigen::VectorXd xs(K);
+  for (int k = 0; k < K; ++k) xs(k) = std::exp(-model.alpha_x * (demo.t(k) - demo.t(0)) / tau);
+  phi.AppendBasis(model.basis, xs.data(), K, nullptr, demo.source);
   model.w.resize(D, N);
   model.info.source = demo.source;
   model.info.samples = K;

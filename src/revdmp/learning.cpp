@@ -52,13 +52,10 @@ void BandedRows::Reserve(int rows, int width) {
   values.reserve(static_cast<size_t>(rows) * static_cast<size_t>(width));
 }
 
-void BandedRows::AppendBasis(const GaussianBasis& basis, double q, double* scratch, GaussianBasis::WindowHint* hint,
-                             const std::string& what, int sample) {
-  int first, last;
-  const double sum = basis.Window(q, scratch, &first, &last, hint);
-  if (!(last >= first) || !std::isfinite(sum))
-    throw NumericalError(what + ": phase not finite at sample " + std::to_string(sample + 1));
-  Append(first, last - first + 1, scratch + first, 1.0 / sum);
+void BandedRows::AppendBasis(const GaussianBasis& basis, const double* q, int n, const unsigned char* skip,
+                                 const std::string& what, int first_sample) {
+  const int bad = basis.NormalisedWindows(q, n, skip, &values, &lo, &offset);
+  if (bad >= 0) throw NumericalError(what + ": phase not finite at sample " + std::to_string(first_sample + bad + 1));
 }
 
 void BandedRows::Append(int first, int n, const double* v, double scale) {

@@ -6,10 +6,7 @@
 #pragma once
 
 #include <Eigen/Core>
-#include <memory>
 #include <string>
-#include <type_traits>
-#include <utility>
 #include <vector>
 
 #include "revdmp/basis.hpp"
@@ -85,30 +82,11 @@ void CheckDesignSize(long long samples, long long basis, const std::string& what
 /// non-zero only on a window of consecutive columns (a Gaussian basis'
 /// kernel window: about 8-20 of N columns). Row k holds values[offset[k] ..
 /// offset[k+1]) for columns lo[k], lo[k] + 1, ...; an empty row is all zero.
-/// std::allocator whose value-initialisation is default-initialisation:
-/// resize() leaves new doubles unwritten (for buffers written right after).
-template <typename T>
-struct DefaultInitAllocator : std::allocator<T> {
-  template <typename U>
-  struct rebind {
-    using other = DefaultInitAllocator<U>;
-  };
-  using std::allocator<T>::allocator;
-  template <typename U>
-  void construct(U* p) noexcept(std::is_nothrow_default_constructible<U>::value) {
-    ::new (static_cast<void*>(p)) U;
-  }
-  template <typename U, typename... Args>
-  void construct(U* p, Args&&... args) {
-    ::new (static_cast<void*>(p)) U(std::forward<Args>(args)...);
-  }
-};
-
 struct BandedRows {
   int cols = 0;
   std::vector<int> lo;
   std::vector<size_t> offset{0};
-  std::vector<double, DefaultInitAllocator<double>> values;
+  DoubleBuffer values;
 
   explicit BandedRows(int columns = 0) : cols(columns) {}
   int rows() const { return static_cast<int>(lo.size()); }
@@ -125,11 +103,13 @@ struct BandedRows {
   void Reserve(int rows, int width);
   /// Appends v[0..n) * scale at columns first..first+n-1 (n = 0: an empty row).
   void Append(int first, int n, const double* v, double scale);
-  /// Appends the normalised basis at phase q, its window only
-  /// (GaussianBasis::Window; `scratch` has the basis' size). Throws
-  /// NumericalError naming `what` and the sample if q is not finite.
-  void AppendBasis(const GaussianBasis& basis, double q, double* scratch, GaussianBasis::WindowHint* hint,
-                   const std::string& what, int sample);
+  /// Appends the normalised basis at the n phases q, each row its window
+  /// only (GaussianBasis::NormalisedWindows: Window() at each phase, the
+  /// kernels times 1 / sum); a phase with skip[k] set (skip may be null)
+  /// gets an empty row. Throws NumericalError naming `what` and the sample
+  /// (numbered from first_sample + 1) if a phase is not finite.
+  void AppendBasis(const GaussianBasis& basis, const double* q, int n, const unsigned char* skip,
+                       const std::string& what, int first_sample = 0);
   /// The rows of a dense matrix, each from its first to its last non-zero.
   static BandedRows FromDense(const Eigen::MatrixXd& m);
   Eigen::MatrixXd Dense() const;

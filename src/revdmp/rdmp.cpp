@@ -194,15 +194,9 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
   Eigen::VectorXd gate(K), zs(K), ss(K);
   for (int k = 0; k < K; ++k) ss(k) = model.s_start + o.alpha_z * (demo.t(k) - demo.t(0));
   FastGating(o, -model.s_start).Values(ss.data(), K, zs.data(), gate.data());
-  Eigen::VectorXd psi(N);
-  GaussianBasis::WindowHint hint;  // consecutive samples: neighbouring windows
-  for (int k = 0; k < K; ++k) {
-    if (gate(k) == 0.0) {
-      phi.Append(0, 0, nullptr, 1.0);
-      continue;
-    }
-    phi.AppendBasis(model.basis, zs(k), psi.data(), &hint, demo.source, k);
-  }
+  std::vector<unsigned char> gated_out(static_cast<size_t>(K));
+  for (int k = 0; k < K; ++k) gated_out[static_cast<size_t>(k)] = gate(k) == 0.0;
+  phi.AppendBasis(model.basis, zs.data(), K, gated_out.data(), demo.source);
 
   model.w_fwd.resize(D, N);
   model.w_rev.resize(D, N);

@@ -138,6 +138,12 @@ struct ExpOp {
 struct Expm1Op {
   static REVDMP_INLINE v4d Apply(v4d v, double) { return Expm14(v); }
 };
+struct ExpFlooredOp {
+  static REVDMP_INLINE v4d Apply(v4d v, double floor) {
+    const v4d p = Exp4(v);
+    return p < floor ? v4d{0.0, 0.0, 0.0, 0.0} : p;  // as WindowBody
+  }
+};
 struct PowOp {
   static REVDMP_INLINE v4d Apply(v4d v, double p) { return Exp4(Log4(v) * p); }
 };
@@ -261,6 +267,9 @@ namespace detail {
   }                                                                                                                \
   ATTR void Expm1NonPositive##SUFFIX(const double* x, double* y, int n) { Expm1Body(x, y, n); }                   \
   ATTR void PowPositive##SUFFIX(const double* x, double p, double* y, int n) { PowBody(x, p, y, n); }             \
+  ATTR void ExpFloored##SUFFIX(const double* x, double floor, double* y, int n) {                                  \
+    MapBody<ExpFlooredOp>(x, y, n, floor);                                                                         \
+  }                                                                                                                \
   ATTR double KernelExponents##SUFFIX(const double* c, const double* h, double q, int m, double* e) {              \
     return ExponentsBody(c, h, q, m, e);                                                                           \
   }                                                                                                                \
@@ -299,6 +308,7 @@ struct Dispatch {
   decltype(&detail::WindowKernelsBaseline) window;
   decltype(&detail::BandedRhs4Baseline) rhs;
   decltype(&detail::BandedPredict4Baseline) predict;
+  decltype(&detail::ExpFlooredBaseline) exp_floored;
 };
 
 const Dispatch& Active() {
@@ -307,10 +317,10 @@ const Dispatch& Active() {
     const bool avx2 = Avx2Supported() && !(force && std::strcmp(force, "baseline") == 0);
     using namespace detail;
     return avx2 ? Dispatch{true, ExpNonPositiveAvx2, AddGramBlockAvx2, Expm1NonPositiveAvx2, PowPositiveAvx2,
-                           KernelExponentsAvx2, WindowKernelsAvx2, BandedRhs4Avx2, BandedPredict4Avx2}
+                           KernelExponentsAvx2, WindowKernelsAvx2, BandedRhs4Avx2, BandedPredict4Avx2, ExpFlooredAvx2}
                 : Dispatch{false, ExpNonPositiveBaseline, AddGramBlockBaseline, Expm1NonPositiveBaseline,
                            PowPositiveBaseline, KernelExponentsBaseline, WindowKernelsBaseline, BandedRhs4Baseline,
-                           BandedPredict4Baseline};
+                           BandedPredict4Baseline, ExpFlooredBaseline};
   }();
   return d;
 }
@@ -336,6 +346,8 @@ void AddGramBlock(const double* X, int stride, int W, int a, double* G, int ld, 
 double KernelExponents(const double* c, const double* h, double q, int m, double* e) {
   return Active().exponents(c, h, q, m, e);
 }
+
+void ExpFloored(const double* x, double floor, double* y, int n) { Active().exp_floored(x, floor, y, n); }
 
 void Expm1NonPositive(const double* x, double* y, int n) { Active().expm1(x, y, n); }
 

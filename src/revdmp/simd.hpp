@@ -67,6 +67,34 @@ void BandedPredict4(int K, const int* lo, const size_t* offset, const double* va
 /// m < 4 element i enters sum i. psi may alias e.
 double WindowKernels(const double* e, int m, double emin, double floor, double* psi);
 
+/// y[i] = ExpNonPositive(x[i]), 0 where that is below `floor` (the kernels
+/// of WindowKernels, with its bits, for many windows at once).
+void ExpFloored(const double* x, double floor, double* y, int n);
+
+/// The sum WindowKernels returns, of kernels psi[0..m) it has already
+/// floored: the same partial sums in the same order (scalar code; for
+/// kernels computed by ExpFloored over many windows).
+inline double WindowSum(const double* psi, int m) {
+  // WindowKernels' lanes: element i in sum i mod 4; when m > 4 is not a
+  // multiple of 4 the last vector overlaps the one before and only its new
+  // lanes (elements from the last full vector's end on) enter, element i
+  // in sum i - (m - 4); for m < 4 element i is sum i.
+  double s[4] = {0.0, 0.0, 0.0, 0.0};
+  if (m < 4) {
+    for (int j = 0; j < m; ++j) s[j] = psi[j];
+  } else {
+    int i = 0;
+    for (; i + 4 <= m; i += 4) {
+      s[0] += psi[i];
+      s[1] += psi[i + 1];
+      s[2] += psi[i + 2];
+      s[3] += psi[i + 3];
+    }
+    for (int j = i; j < m; ++j) s[j - (m - 4)] += psi[j];
+  }
+  return (s[0] + s[1]) + (s[2] + s[3]);
+}
+
 /// y[i] = exp(x[i]) - 1 for x[i] in [-700, 0], without cancellation near 0
 /// (the reduction and polynomial of ExpNonPositive; within kExpm1UlpBound).
 void Expm1NonPositive(const double* x, double* y, int n);
@@ -99,6 +127,8 @@ void Expm1NonPositiveBaseline(const double* x, double* y, int n);
 void Expm1NonPositiveAvx2(const double* x, double* y, int n);
 void PowPositiveBaseline(const double* x, double p, double* y, int n);
 void PowPositiveAvx2(const double* x, double p, double* y, int n);
+void ExpFlooredBaseline(const double* x, double floor, double* y, int n);
+void ExpFlooredAvx2(const double* x, double floor, double* y, int n);
 double KernelExponentsBaseline(const double* c, const double* h, double q, int m, double* e);
 double KernelExponentsAvx2(const double* c, const double* h, double q, int m, double* e);
 double WindowKernelsBaseline(const double* e, int m, double emin, double floor, double* psi);
