@@ -372,10 +372,8 @@ void FastGating::Values(const double* s, int n, double* z, double* v) const {
   for (int k = 0; k < n; ++k) em[static_cast<size_t>(k)] = -2.0 * std::abs(s[k]);
   simd::Expm1NonPositive(em.data(), em.data(), n);
   for (int k = 0; k < n; ++k) {
-    // As PhaseOfState: z = tanh s and w = 1 - z^2 from e - 1 = expm1(-2|s|).
-    const double e1 = em[static_cast<size_t>(k)], den = 2.0 + e1;
-    z[k] = s[k] < 0.0 ? e1 / den : -e1 / den;
-    const double w = 4.0 * (1.0 + e1) / (den * den);
+    double w;  // as PhaseOfState, from the batched e - 1 = expm1(-2|s|)
+    PhaseFromExpm1(s[k], em[static_cast<size_t>(k)], &z[k], &w);
     const double b = Base(s[k], z[k], w);
     q[static_cast<size_t>(k)] = b > 0.0 ? b : 1.0;  // the power of 1 is 1, replaced by 0 below
     v[k] = b > 0.0 ? 1.0 : 0.0;

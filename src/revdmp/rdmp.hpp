@@ -155,13 +155,14 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options);
 
 /// The phase of state s: z = tanh s and w = 1 - z^2 = 1 / cosh^2 s, from one
 /// expm1 (e = exp(-2|s|): z = (1 - e) / (1 + e), w = 4 e / (1 + e)^2, no
-/// cancellation anywhere).
-inline void PhaseOfState(double s, double* z, double* w) {
-  const double em = std::expm1(-2.0 * std::abs(s));  // e - 1
-  const double den = 2.0 + em;                        // 1 + e
+/// cancellation anywhere). PhaseFromExpm1 takes em = e - 1 computed
+/// elsewhere (learning's batched expm1).
+inline void PhaseFromExpm1(double s, double em, double* z, double* w) {
+  const double den = 2.0 + em;  // 1 + e
   *z = s < 0.0 ? em / den : -em / den;
   *w = 4.0 * (1.0 + em) / (den * den);
 }
+inline void PhaseOfState(double s, double* z, double* w) { PhaseFromExpm1(s, std::expm1(-2.0 * std::abs(s)), z, w); }
 
 /// The gating (20) for the options' support, for double (execution and
 /// learning; rdmp_kernel::PhaseGatingValue is the template it equals to
