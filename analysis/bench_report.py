@@ -6,7 +6,9 @@ usage: /usr/bin/python3 analysis/bench_report.py results/bench/bench.json --out 
 
 Reads the Google Benchmark JSON (all repetitions and their aggregates) and,
 if present beside it (or given), work_precision.csv (bench/work_precision.cpp)
-and stream_memory.csv (bench/stream_memory.cpp). Writes into --out:
+and stream_memory.csv (bench/stream_memory.cpp), and calibration_start.json /
+calibration_end.json (the machine's speed before and after the suite, from
+scripts/bench.sh; printed with the machine). Writes into --out:
 
   bench_table.md        the machine and load, the targets of the issue (met or
                         not), every benchmark (medians of the repetitions:
@@ -393,7 +395,47 @@ def tex_escape(t):
     return t
 
 
-def write_paper(paper, out, ctx, reps, rows):
+def calibration_line(here, runs):
+    """The machine's speed at the start of the run, during it and at its end
+    (bench/bench_calibration.cpp: a chain of dependent multiply-adds, time
+    per operation, and page faults, time per page; calibration_start.json /
+    calibration_end.json written by scripts/bench.sh around the suite), or
+    None without any reading."""
+    def per_unit(rs, family, unit):
+        r = find(rs, family)
+        if r is None or r.error or not r.cpu:
+            return None
+        n = r.counter(unit)
+        # The page-fault one is mostly kernel time: judged on wall time.
+        t = r.real_median if family == "BM_CalibrationPageFaults" else r.cpu_median
+        return t / n if math.isfinite(n) and n > 0 else None
+    readings = []  # (when, [per op, per page])
+    sources = [("before", os.path.join(here, "calibration_start.json")), ("during", None),
+               ("after", os.path.join(here, "calibration_end.json"))]
+    for when, path in sources:
+        if path is not None and not os.path.exists(path):
+            continue
+        rs = runs if path is None else load_runs(path)[1]
+        vals = [per_unit(rs, "BM_CalibrationChain", "ops"), per_unit(rs, "BM_CalibrationPageFaults", "pages")]
+        if any(v is not None for v in vals):
+            readings.append((when, vals))
+    if not readings:
+        return None
+    parts = []
+    for idx, (name, unit, scale, suffix) in enumerate((("dependent multiply-add", "ns", 1e9, "per operation"),
+                                                        ("page fault", "us", 1e6, "per page"))):
+        vals = [(when, v[idx]) for when, v in readings if v[idx] is not None]
+        if not vals:
+            continue
+        text = f"{name} {', '.join(f'{v * scale:.2f} {unit} {when}' for when, v in vals)}"
+        if len(vals) > 1:
+            xs = [v for _, v in vals]
+            text += f" (spread {100.0 * (max(xs) / min(xs) - 1.0):.0f} %)"
+        parts.append(text)
+    return "machine speed before, during and after the suite (fixed workloads, lower is faster): " + "; ".join(parts)
+
+
+def write_paper(paper, out, ctx, reps, rows, calibration=None):
     """bench_targets.tex (booktabs rows with the machine in a caption line)
     and copies of the plots as fig_bench_<name>.pdf/.png in `paper`."""
     import shutil
@@ -411,6 +453,8 @@ def write_paper(paper, out, ctx, reps, rows):
     meta = (f"{ctx.get('date', '?')[:10]}, {ctx.get('num_cpus', '?')} CPUs at {ctx.get('mhz_per_cpu', '?')} MHz, "
             f"load average {la[0]:.2f} at the start, " if la else f"{ctx.get('date', '?')[:10]}, ") + \
            f"{reps} repetitions per benchmark, vector kernels {ctx.get('revdmp_simd', '?')}"
+    if calibration:
+        meta += "; " + calibration
     tmp = os.path.join(paper, "bench_machine.tex.tmp")
     with open(tmp, "w") as f:
         f.write(tex_escape(meta) + "\n")
@@ -448,6 +492,9 @@ def main():
     md.append(f"- Google Benchmark library build: {ctx.get('library_build_type', '?')}; revdmp: Release (-O3); "
               f"vector kernels: {ctx.get('revdmp_simd', '?')} (the same results on either, src/revdmp/simd.hpp)")
     reps = max((len(r.cpu) for r in runs), default=0)
+    calibration = calibration_line(here, runs)
+    if calibration:
+        md.append(f"- {calibration}")
     md.append(f"- repetitions per benchmark: {reps}; every time below is the median over them\n")
 
     # Targets of the issue.
@@ -536,7 +583,7 @@ def main():
     with open(os.path.join(a.out, "bench_table.md"), "w") as f:
         f.write("\n".join(md) + "\n")
     if a.paper:
-        write_paper(a.paper, a.out, ctx, reps, tex_rows)
+        write_paper(a.paper, a.out, ctx, reps, tex_rows, calibration)
     print(f"wrote {os.path.join(a.out, 'bench_table.md')} and the plots; targets met: "
           f"{sum(met_all)} of {len(met_all)}")
     return 0

@@ -10,7 +10,8 @@ target_link_libraries(revdmp_bench_common PUBLIC revdmp_app benchmark::benchmark
 add_executable(revdmp_bench
   ${CMAKE_CURRENT_SOURCE_DIR}/bench_model.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/bench_learn.cpp
-  ${CMAKE_CURRENT_SOURCE_DIR}/bench_rollout.cpp)
+  ${CMAKE_CURRENT_SOURCE_DIR}/bench_rollout.cpp
+  ${CMAKE_CURRENT_SOURCE_DIR}/bench_calibration.cpp)
 target_link_libraries(revdmp_bench PRIVATE revdmp_bench_common benchmark::benchmark_main Threads::Threads)
 
 # Work-precision data (CSV): error against RHS evaluations and time for

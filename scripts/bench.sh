@@ -53,10 +53,20 @@ cmake --build "$BUILD" -j"$(nproc)" --target revdmp_bench revdmp_bench_fit revdm
 mkdir -p "$OUT"
 
 echo "bench.sh: load average before the run: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
+# The machine's speed before and after the suite (bench/bench_calibration.cpp:
+# a chain of dependent multiply-adds, page faults); the report prints both.
+calibrate() {
+  "$BUILD/bin/revdmp_bench" --benchmark_filter='^BM_Calibration' \
+    --benchmark_out="$OUT/$1" --benchmark_out_format=json \
+    --benchmark_repetitions="$REPS" --benchmark_min_time="$MIN_TIME" \
+    --benchmark_display_aggregates_only=true >/dev/null
+}
+calibrate calibration_start.json
 "$BUILD/bin/revdmp_bench" \
   --benchmark_out="$OUT/bench.json" --benchmark_out_format=json \
   --benchmark_repetitions="$REPS" --benchmark_min_time="$MIN_TIME" \
   --benchmark_display_aggregates_only=true "$@"
+calibrate calibration_end.json
 
 if [ "${REVDMP_BENCH_SKIP_EXTRA:-0}" != 1 ]; then
   if [ -n "${REVDMP_DATA_DIR:-}" ] && [ -f "$REVDMP_DATA_DIR/lasa/Angle.mat" ]; then
