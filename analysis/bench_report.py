@@ -8,7 +8,9 @@ Reads the Google Benchmark JSON (all repetitions and their aggregates) and,
 if present beside it (or given), work_precision.csv (bench/work_precision.cpp)
 and stream_memory.csv (bench/stream_memory.cpp), and calibration_start.json /
 calibration_end.json (the machine's speed before and after the suite, from
-scripts/bench.sh; printed with the machine). Writes into --out:
+scripts/bench.sh; printed with the machine) and targets_<i>.json (the step
+and learning targets again, each in a fresh process: a target counts as met
+only if every process's median meets it). Writes into --out:
 
   bench_table.md        the machine and load, the targets of the issue (met or
                         not), every benchmark (medians of the repetitions:
@@ -28,6 +30,7 @@ Needs numpy and matplotlib (Debian: python3-numpy, python3-matplotlib).
 
 import argparse
 import csv
+import glob
 import json
 import math
 import os
@@ -452,7 +455,8 @@ def write_paper(paper, out, ctx, reps, rows, calibration=None):
     os.replace(tmp, os.path.join(paper, "bench_targets.tex"))
     meta = (f"{ctx.get('date', '?')[:10]}, {ctx.get('num_cpus', '?')} CPUs at {ctx.get('mhz_per_cpu', '?')} MHz, "
             f"load average {la[0]:.2f} at the start, " if la else f"{ctx.get('date', '?')[:10]}, ") + \
-           f"{reps} repetitions per benchmark, vector kernels {ctx.get('revdmp_simd', '?')}"
+           f"{reps} repetitions per benchmark, vector kernels {ctx.get('revdmp_simd', '?')}, "
+           f"allocator: {ctx.get('revdmp_malloc', '?')}"
     if calibration:
         meta += "; " + calibration
     tmp = os.path.join(paper, "bench_machine.tex.tmp")
@@ -490,7 +494,8 @@ def main():
               f"{ctx.get('mhz_per_cpu', '?')} MHz (shared machine)")
     md.append(f"- load average at the start: {', '.join(f'{x:.2f}' for x in la) if la else '?'}")
     md.append(f"- Google Benchmark library build: {ctx.get('library_build_type', '?')}; revdmp: Release (-O3); "
-              f"vector kernels: {ctx.get('revdmp_simd', '?')} (the same results on either, src/revdmp/simd.hpp)")
+              f"vector kernels: {ctx.get('revdmp_simd', '?')} (the same results on either, src/revdmp/simd.hpp); "
+              f"allocator: {ctx.get('revdmp_malloc', '?')} (src/app/memory_policy.hpp)")
     reps = max((len(r.cpu) for r in runs), default=0)
     calibration = calibration_line(here, runs)
     if calibration:
@@ -504,6 +509,14 @@ def main():
     met_all = []
 
     tex_rows = []  # (target, measured, limit, met) for the paper
+
+    # The same targets repeated in fresh processes (targets_<i>.json from
+    # scripts/bench.sh): each process's median, for the verdict.
+    process_medians = {}
+    for path in sorted(glob.glob(os.path.join(here, "targets_*.json"))):
+        for r in load_runs(path)[1]:
+            if not r.error and r.cpu:
+                process_medians.setdefault(r.run_name, []).append(r.cpu_median)
 
     def target(desc, run, value, limit, better="<=", show=fmt_time):
         if run is None or run.error or not math.isfinite(value):
@@ -522,6 +535,12 @@ def main():
             shown = f"{show(value)} (CV {run.cpu_cv * 100:.0f} %, {show(lo_)} to {show(hi_)})"
             if ok and not (hi_ <= limit if better == "<=" else lo_ >= limit):
                 verdict = "borderline"
+            others = process_medians.get(run.run_name, [])
+            if others:
+                meds = [value] + others
+                shown += f"; medians of {len(meds)} processes {show(min(meds))} to {show(max(meds))}"
+                if ok and not all(m <= limit if better == "<=" else m >= limit for m in meds):
+                    verdict = "borderline"
         md.append(f"| {desc} | `{run.run_name}` | {shown} | {better} {show(limit)} | {verdict} |")
         tex_rows.append((desc, shown, f"{better} {show(limit)}", verdict if verdict != "NO" else "no"))
 

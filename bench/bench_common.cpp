@@ -5,6 +5,7 @@
 
 #include <fstream>
 
+#include "app/memory_policy.hpp"
 #include "app/prepare.hpp"
 #include "revdmp/simd.hpp"
 
@@ -13,6 +14,12 @@ namespace revdmp::bench {
 // Which compilation of the vector kernels ran (simd.hpp), in every JSON
 // report's context: results are the same bits either way, speeds are not.
 [[maybe_unused]] static const bool kSimdContext = (benchmark::AddCustomContext("revdmp_simd", simd::ActiveIsa()), true);
+
+// The CLI's allocator policy (app/memory_policy.hpp), so that the benchmarks
+// time what a sweep gets; recorded in the context (REVDMP_MALLOC_DEFAULT=1
+// measures glibc's default instead).
+[[maybe_unused]] static const bool kMemoryContext =
+    (benchmark::AddCustomContext("revdmp_malloc", RetainFreedMemory() ? "retain freed memory" : "glibc default"), true);
 
 const std::vector<std::string>& LasaShapes() {
   static const std::vector<std::string> shapes = {

@@ -19,6 +19,8 @@
 #   REVDMP_BENCH_REPS       repetitions per benchmark (default 5; medians are reported)
 #   REVDMP_BENCH_MIN_TIME   minimum seconds per repetition (default 0.2)
 #   REVDMP_BENCH_SKIP_EXTRA set to 1 to skip work-precision and memory runs
+#   REVDMP_BENCH_PROCESSES  fresh processes that repeat the step and learning
+#                           targets (default 3; 0: none)
 #
 # Installs with apt-get (Debian 12, as root) what is missing: Google
 # Benchmark (libbenchmark-dev), and numpy + matplotlib for Debian's own
@@ -51,6 +53,7 @@ fi
 cmake -S "$ROOT" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release -DREVDMP_BUILD_BENCH=ON >/dev/null
 cmake --build "$BUILD" -j"$(nproc)" --target revdmp_bench revdmp_bench_fit revdmp_work_precision revdmp_stream_memory
 mkdir -p "$OUT"
+rm -f "$OUT"/targets_*.json "$OUT"/calibration_*.json
 
 echo "bench.sh: load average before the run: $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 # The machine's speed before and after the suite (bench/bench_calibration.cpp:
@@ -66,6 +69,18 @@ calibrate calibration_start.json
   --benchmark_out="$OUT/bench.json" --benchmark_out_format=json \
   --benchmark_repetitions="$REPS" --benchmark_min_time="$MIN_TIME" \
   --benchmark_display_aggregates_only=true "$@"
+# The per-step and learning targets again in fresh processes: a process's
+# speed on this virtual machine depends on where its memory landed (the same
+# binary, back to back: learning 103-107 us in some processes, 136-147 us in
+# others, the clock unchanged), so one process is not enough to call a
+# target met. The report judges on the slowest process.
+for i in $(seq "${REVDMP_BENCH_PROCESSES:-3}"); do
+  "$BUILD/bin/revdmp_bench" \
+    --benchmark_filter='^BM_RdmpStepRk4/D:(2|7)/N:50$|^BM_RdmpStepRk4Angle$|^BM_LearnRdmpAngle/ls0_lwr1:0/N:50$' \
+    --benchmark_out="$OUT/targets_$i.json" --benchmark_out_format=json \
+    --benchmark_repetitions="$REPS" --benchmark_min_time="$MIN_TIME" \
+    --benchmark_display_aggregates_only=true >/dev/null
+done
 calibrate calibration_end.json
 
 if [ "${REVDMP_BENCH_SKIP_EXTRA:-0}" != 1 ]; then

@@ -1,0 +1,24 @@
+// Allocator policy of revdmp's programs. See memory_policy.hpp.
+#include "app/memory_policy.hpp"
+
+#include <cstdlib>
+#include <cstring>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
+namespace revdmp {
+
+bool RetainFreedMemory() {
+  const char* env = std::getenv("REVDMP_MALLOC_DEFAULT");
+  if (env && std::strcmp(env, "1") == 0) return false;
+#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__)
+  // Both or neither: mallopt returns 1 on success.
+  return mallopt(M_MMAP_THRESHOLD, static_cast<int>(kMmapThresholdBytes)) == 1 &&
+         mallopt(M_TRIM_THRESHOLD, static_cast<int>(kRetainBytes)) == 1;
+#else
+  return false;
+#endif
+}
+
+}  // namespace revdmp
