@@ -455,8 +455,8 @@ def write_paper(paper, out, ctx, reps, rows, calibration=None):
     os.replace(tmp, os.path.join(paper, "bench_targets.tex"))
     meta = (f"{ctx.get('date', '?')[:10]}, {ctx.get('num_cpus', '?')} CPUs at {ctx.get('mhz_per_cpu', '?')} MHz, "
             f"load average {la[0]:.2f} at the start, " if la else f"{ctx.get('date', '?')[:10]}, ") + \
-           f"{reps} repetitions per benchmark, vector kernels {ctx.get('revdmp_simd', '?')}, "
-           f"allocator: {ctx.get('revdmp_malloc', '?')}"
+           (f"{reps} repetitions per benchmark, vector kernels {ctx.get('revdmp_simd', '?')}, "
+            f"allocator: {ctx.get('revdmp_malloc', '?')}")
     if calibration:
         meta += "; " + calibration
     tmp = os.path.join(paper, "bench_machine.tex.tmp")
@@ -568,6 +568,25 @@ def main():
     if cv and cv.cpu:
         tex_rows.append(("Angle rollout, CVODE BDF, rtol 1e-8 (CPU)",
                          f"{fmt_time(cv.cpu_median)}, {fmt_num(cv.counter('rhs'))} RHS", "measured", "-"))
+    # Scaling without a cliff: the cost per unit (per sample, per basis
+    # function, per DOF) grows by at most kCliff between consecutive points
+    # of a curve (linear growth keeps it at 1; a per-unit cost that doubles
+    # from one point to the next is a cliff, whatever its cause).
+    k_cliff = 2.0
+    for fam, xkey, fixed, desc in (("BM_LearnRdmpSamples", "K", {"ls0_lwr1": 0}, "learning rdmp (ls) vs samples"),
+                                   ("BM_LearnDmpSamples", "K", {"ls0_lwr1": 0}, "learning dmp (ls) vs samples"),
+                                   ("BM_RdmpStepRk4", "N", {"D": 2}, "RK4 step vs basis functions"),
+                                   ("BM_RdmpStepRk4", "D", {"N": 50}, "RK4 step vs DOF")):
+        x, y = series(runs, fam, xkey, **fixed)
+        if len(x) < 2:
+            continue
+        j = worst_jump(x, y)
+        ok = j <= k_cliff
+        met_all.append(ok)
+        span = f"{fmt_num(x[0])} to {fmt_num(x[-1])}"
+        md.append(f"| no cliff: {desc} ({xkey} {span}), worst growth of the per-unit cost between points | "
+                  f"`{fam}` | {j:.2f}x | <= {k_cliff:.0f}x | {'yes' if ok else 'NO'} |")
+        tex_rows.append((f"no cliff: {desc} ({xkey} {span})", f"{j:.2f}x", f"<= {k_cliff:.0f}x", "yes" if ok else "no"))
     md.append("")
     if s1 and s2 and s1.real and s2.real:
         md.append(f"Sweep: 1 worker {fmt_time(s1.real_median)}, 2 workers {fmt_time(s2.real_median)} wall "
