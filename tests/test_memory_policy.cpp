@@ -26,10 +26,10 @@ long MinorFaults() {
 TEST(MemoryPolicy, LearningAgainFaultsNoPagesIn) {
   const bool applied = RetainFreedMemory();
   const char* env = std::getenv("REVDMP_MALLOC_DEFAULT");
-#if defined(__SANITIZE_ADDRESS__)
-  EXPECT_FALSE(applied) << "the sanitizer's allocator ignores mallopt: nothing to apply";
-  return;
-#endif
+  if (SanitizerAllocator()) {
+    EXPECT_FALSE(applied) << "the sanitizer's allocator ignores mallopt: nothing to apply";
+    return;
+  }
   if (env && std::strcmp(env, "1") == 0) {
     EXPECT_FALSE(applied);
     return;

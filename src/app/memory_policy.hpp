@@ -27,4 +27,9 @@ constexpr size_t kMmapThresholdBytes = size_t{32} << 20;
 /// sanitizer's allocator, where mallopt does nothing).
 bool RetainFreedMemory();
 
+/// Whether this build allocates through a sanitizer's allocator (GCC's
+/// __SANITIZE_ADDRESS__ / __SANITIZE_THREAD__, clang's __has_feature): the
+/// policy does not apply there.
+bool SanitizerAllocator();
+
 }  // namespace revdmp
