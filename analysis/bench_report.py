@@ -425,8 +425,7 @@ def calibration_line(here, runs):
     if not readings:
         return None
     parts = []
-    for idx, (name, unit, scale, suffix) in enumerate((("dependent multiply-add", "ns", 1e9, "per operation"),
-                                                        ("page fault", "us", 1e6, "per page"))):
+    for idx, (name, unit, scale) in enumerate((("dependent multiply-add", "ns", 1e9), ("page fault", "us", 1e6))):
         vals = [(when, v[idx]) for when, v in readings if v[idx] is not None]
         if not vals:
             continue
@@ -569,7 +568,7 @@ def main():
         tex_rows.append(("Angle rollout, CVODE BDF, rtol 1e-8 (CPU)",
                          f"{fmt_time(cv.cpu_median)}, {fmt_num(cv.counter('rhs'))} RHS", "measured", "-"))
     # Scaling without a cliff: the cost per unit (per sample, per basis
-    # function, per DOF) grows by at most kCliff between consecutive points
+    # function, per DOF) grows by at most k_cliff between consecutive points
     # of a curve (linear growth keeps it at 1; a per-unit cost that doubles
     # from one point to the next is a cliff, whatever its cause).
     k_cliff = 2.0

@@ -1,5 +1,6 @@
 # Google Benchmark suite (built by the top-level CMakeLists.txt when Google
-# Benchmark is found). Run it with scripts/bench.sh; see bench/RESULTS.md.
+# Benchmark is found). Run it with scripts/bench.sh (report in
+# results/bench/bench_table.md; README, section Speed).
 find_package(Threads REQUIRED)
 
 add_library(revdmp_bench_common STATIC ${CMAKE_CURRENT_SOURCE_DIR}/bench_common.cpp)

@@ -53,9 +53,9 @@ void BandedRows::Reserve(int rows, int width) {
 }
 
 void BandedRows::AppendBasis(const GaussianBasis& basis, const double* q, int n, const unsigned char* skip,
-                             const std::string& what, int first_sample) {
+                             const std::string& what) {
   const int bad = basis.NormalisedWindows(q, n, skip, &values, &lo, &offset);
-  if (bad >= 0) throw NumericalError(what + ": phase not finite at sample " + std::to_string(first_sample + bad + 1));
+  if (bad >= 0) throw NumericalError(what + ": phase not finite at sample " + std::to_string(bad + 1));
 }
 
 void BandedRows::Append(int first, int n, const double* v, double scale) {

@@ -107,9 +107,9 @@ struct BandedRows {
   /// only (GaussianBasis::NormalisedWindows: Window() at each phase, the
   /// kernels times 1 / sum); a phase with skip[k] set (skip may be null)
   /// gets an empty row. Throws NumericalError naming `what` and the sample
-  /// (numbered from first_sample + 1) if a phase is not finite.
+  /// (1-based) if a phase is not finite.
   void AppendBasis(const GaussianBasis& basis, const double* q, int n, const unsigned char* skip,
-                       const std::string& what, int first_sample = 0);
+                   const std::string& what);
   /// The rows of a dense matrix, each from its first to its last non-zero.
   static BandedRows FromDense(const Eigen::MatrixXd& m);
   Eigen::MatrixXd Dense() const;
@@ -128,7 +128,7 @@ class BandedCholesky {
   /// read). Returns false if a pivot is not positive beyond its rounding
   /// error: the computed pivot g_jj - sum_k L_jk^2 carries an error up to
   /// gamma_(p+1) g_jj (the subtracted sum is at most g_jj for a positive
-  /// definite matrix), so a pivot at or below kPivotTolerance(p) g_jj is
+  /// definite matrix), so a pivot at or below PivotTolerance(p) g_jj is
   /// indistinguishable from zero (numerically singular). NaN is refused.
   bool Factorize(const Eigen::MatrixXd& g, int bandwidth);
   /// Solves G X = B in place for M right-hand sides: B is N x M, row-major
@@ -145,7 +145,6 @@ class BandedCholesky {
 
  private:
   Eigen::MatrixXd u_;  // U = L' in the upper triangle (column j holds row j of L: contiguous inner products)
-  Eigen::VectorXd inv_diag_;
   int p_ = 0;
 };
 
