@@ -586,6 +586,22 @@ def main():
         md.append(f"| no cliff: {desc} ({xkey} {span}), worst growth of the per-unit cost between points | "
                   f"`{fam}` | {j:.2f}x | <= {k_cliff:.0f}x | {'yes' if ok else 'NO'} |")
         tex_rows.append((f"no cliff: {desc} ({xkey} {span})", f"{j:.2f}x", f"<= {k_cliff:.0f}x", "yes" if ok else "no"))
+    # A streamed rollout's memory independent of its length: the peak RSS of
+    # the streamed runs (1e3 to 1e7 steps) within k_flat_mib of each other
+    # (page and allocator granularity; a stored trajectory of the longest
+    # length would need (D + 1) doubles per step, hundreds of MiB).
+    k_flat_mib = 1.0
+    if os.path.exists(mem):
+        stream = sorted((int(r["steps"]), int(r["peak_rss_kb"])) for r in load_csv(mem) if r["mode"] == "stream")
+        if len(stream) > 1:
+            growth = (max(r for _, r in stream) - min(r for _, r in stream)) / 1024.0
+            ok = growth <= k_flat_mib
+            met_all.append(ok)
+            span = f"{fmt_num(stream[0][0])} to {fmt_num(stream[-1][0])} steps"
+            md.append(f"| streamed rollout memory independent of length ({span}): peak RSS spread | "
+                      f"`revdmp_stream_memory` | {growth:.2f} MiB | <= {k_flat_mib:.0f} MiB | {'yes' if ok else 'NO'} |")
+            tex_rows.append((f"streamed rollout memory, {span} (peak RSS spread)", f"{growth:.2f} MiB",
+                             f"<= {k_flat_mib:.0f} MiB", "yes" if ok else "no"))
     md.append("")
     if s1 and s2 and s1.real and s2.real:
         md.append(f"Sweep: 1 worker {fmt_time(s1.real_median)}, 2 workers {fmt_time(s2.real_median)} wall "
