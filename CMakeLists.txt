@@ -1,4 +1,4 @@
-cmake_minimum_required(VERSION 3.20)
+cmake_minimum_required(VERSION 3.21)
 project(revdmp VERSION 0.1.0 LANGUAGES CXX)
 
 set(CMAKE_CXX_STANDARD 17)
@@ -8,10 +8,12 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
-set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+if(PROJECT_IS_TOP_LEVEL)
+  set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+endif()
 
-option(REVDMP_BUILD_TESTS "Build the unit tests" ON)
-option(REVDMP_BUILD_BENCH "Build the Google Benchmark suite" ON)
+option(REVDMP_BUILD_TESTS "Build the unit tests" ${PROJECT_IS_TOP_LEVEL})
+option(REVDMP_BUILD_BENCH "Build the Google Benchmark suite" ${PROJECT_IS_TOP_LEVEL})
 option(REVDMP_SANITIZE "Build with AddressSanitizer + UBSan" OFF)
 
 if(REVDMP_SANITIZE)
@@ -35,73 +37,110 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
 find_package(ZLIB REQUIRED)  # src/io/mat_check.cpp inflates compressed MAT variables
 
+set(REVDMP_SRC ${CMAKE_CURRENT_SOURCE_DIR}/src/revdmp)
+set(REVDMP_SOLVERS ${CMAKE_CURRENT_SOURCE_DIR}/solvers/revdmp/solvers)
+set(REVDMP_EXPERIMENTS ${CMAKE_CURRENT_SOURCE_DIR}/experiments/revdmp/experiments)
+set(REVDMP_LIBRARIES)
+
+# revdmp_add_library(NAME INCLUDE_ROOT SOURCES... LINK deps...): one part of
+# the library; headers are included as <revdmp/...> from INCLUDE_ROOT in the
+# build tree and from include/ once installed.
+function(revdmp_add_library name root)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LINK" ${ARGN})
+  add_library(${name} STATIC ${ARG_SOURCES})
+  add_library(revdmp::${name} ALIAS ${name})
+  string(REGEX REPLACE "^revdmp_" "" export_name ${name})
+  set_target_properties(${name} PROPERTIES EXPORT_NAME ${export_name} POSITION_INDEPENDENT_CODE ON)
+  target_include_directories(${name} PUBLIC $<BUILD_INTERFACE:${root}> $<INSTALL_INTERFACE:include>)
+  target_link_libraries(${name} PUBLIC ${ARG_LINK})
+  set(REVDMP_LIBRARIES ${REVDMP_LIBRARIES} ${name} PARENT_SCOPE)
+endfunction()
+
 # --- core: models, learning, fixed-step integration (no solver libraries) ---
-file(GLOB REVDMP_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/revdmp/*.cpp)
-add_library(revdmp_core STATIC ${REVDMP_CORE_SOURCES})
+file(GLOB REVDMP_CORE_SOURCES CONFIGURE_DEPENDS ${REVDMP_SRC}/*.cpp)
+revdmp_add_library(revdmp_core ${CMAKE_CURRENT_SOURCE_DIR}/src SOURCES ${REVDMP_CORE_SOURCES}
+                   LINK Eigen3::Eigen nlohmann_json::nlohmann_json)
 # The vector kernels must round as the baseline compilation does in their
 # AVX2 compilation too (simd.hpp): no contraction into fused multiply-adds.
-set_source_files_properties(${CMAKE_SOURCE_DIR}/src/revdmp/simd.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
-target_include_directories(revdmp_core PUBLIC ${CMAKE_SOURCE_DIR}/src)
-target_link_libraries(revdmp_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json)
+set_source_files_properties(${REVDMP_SRC}/simd.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 
 # --- I/O: CSV, MAT (matio), model JSON ---
-file(GLOB REVDMP_IO_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/io/*.cpp)
-add_library(revdmp_io STATIC ${REVDMP_IO_SOURCES})
-target_include_directories(revdmp_io PUBLIC ${CMAKE_SOURCE_DIR}/src)
-target_link_libraries(revdmp_io PUBLIC revdmp_core PkgConfig::MATIO ZLIB::ZLIB)
+file(GLOB REVDMP_IO_SOURCES CONFIGURE_DEPENDS ${REVDMP_SRC}/io/*.cpp)
+revdmp_add_library(revdmp_io ${CMAKE_CURRENT_SOURCE_DIR}/src SOURCES ${REVDMP_IO_SOURCES}
+                   LINK revdmp_core PkgConfig::MATIO ZLIB::ZLIB)
 
-# --- solver adapters ---
-file(GLOB REVDMP_CVODE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/solvers/cvode/*.cpp)
-add_library(revdmp_cvode STATIC ${REVDMP_CVODE_SOURCES})
-target_include_directories(revdmp_cvode PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/solvers)
-target_link_libraries(revdmp_cvode PUBLIC revdmp_core SUNDIALS::cvode)
+# --- solver adapters (solvers/revdmp/solvers) ---
+find_package(Ceres REQUIRED)
+pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+find_package(NLopt REQUIRED)
+set(REVDMP_SOLVERS_ROOT ${CMAKE_CURRENT_SOURCE_DIR}/solvers)
+revdmp_add_library(revdmp_cvode ${REVDMP_SOLVERS_ROOT} SOURCES ${REVDMP_SOLVERS}/cvode_integrator.cpp
+                   LINK revdmp_core SUNDIALS::cvode)
+revdmp_add_library(revdmp_ceres ${REVDMP_SOLVERS_ROOT}
+                   SOURCES ${REVDMP_SOLVERS}/ceres_fit.cpp ${REVDMP_SOLVERS}/ceres_fit_costs.cpp
+                   LINK revdmp_core revdmp_cvode Ceres::ceres)
+# The gain-tuning program (solved by the Ipopt and the NLopt adapter).
+revdmp_add_library(revdmp_gain_problem ${REVDMP_SOLVERS_ROOT} SOURCES ${REVDMP_SOLVERS}/gain_problem.cpp
+                   LINK revdmp_core revdmp_cvode Ceres::ceres)
+revdmp_add_library(revdmp_ipopt ${REVDMP_SOLVERS_ROOT} SOURCES ${REVDMP_SOLVERS}/ipopt_gain_solver.cpp
+                   LINK revdmp_gain_problem PkgConfig::IPOPT)
+revdmp_add_library(revdmp_nlopt ${REVDMP_SOLVERS_ROOT} SOURCES ${REVDMP_SOLVERS}/nlopt_gain_solver.cpp
+                   LINK revdmp_gain_problem NLopt::nlopt)
 
-# Optional solver adapters: each directory becomes a library when it has
-# sources (solvers/ceres: Ceres Solver; solvers/ipopt: Ipopt; solvers/nlopt: NLopt).
-set(REVDMP_SOLVER_LIBS)
-file(GLOB REVDMP_CERES_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/solvers/ceres/*.cpp)
-if(REVDMP_CERES_SOURCES)
-  find_package(Ceres REQUIRED)
-  add_library(revdmp_ceres STATIC ${REVDMP_CERES_SOURCES})
-  target_include_directories(revdmp_ceres PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/solvers)
-  target_link_libraries(revdmp_ceres PUBLIC revdmp_core revdmp_cvode Ceres::ceres)
-  list(APPEND REVDMP_SOLVER_LIBS revdmp_ceres)
-endif()
-file(GLOB REVDMP_IPOPT_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/solvers/ipopt/*.cpp)
-if(REVDMP_IPOPT_SOURCES)
-  pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
-  add_library(revdmp_ipopt STATIC ${REVDMP_IPOPT_SOURCES})
-  target_include_directories(revdmp_ipopt PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/solvers)
-  target_link_libraries(revdmp_ipopt PUBLIC revdmp_core revdmp_cvode PkgConfig::IPOPT)
-  list(APPEND REVDMP_SOLVER_LIBS revdmp_ipopt)
-endif()
-file(GLOB REVDMP_NLOPT_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/solvers/nlopt/*.cpp)
-if(REVDMP_NLOPT_SOURCES)
-  find_package(NLopt REQUIRED)
-  add_library(revdmp_nlopt STATIC ${REVDMP_NLOPT_SOURCES})
-  target_include_directories(revdmp_nlopt PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/solvers)
-  target_link_libraries(revdmp_nlopt PUBLIC revdmp_core revdmp_cvode NLopt::nlopt)
-  list(APPEND REVDMP_SOLVER_LIBS revdmp_nlopt)
-endif()
+# --- workflows: demonstration preparation, rollouts, metrics, tuning ---
+file(GLOB REVDMP_WORKFLOW_SOURCES CONFIGURE_DEPENDS ${REVDMP_SRC}/workflow/*.cpp)
+revdmp_add_library(revdmp_workflow ${CMAKE_CURRENT_SOURCE_DIR}/src SOURCES ${REVDMP_WORKFLOW_SOURCES}
+                   LINK revdmp_core revdmp_io revdmp_cvode revdmp_ceres revdmp_ipopt revdmp_nlopt)
 
-# --- application layer: rollout driver, CLI commands ---
-file(GLOB REVDMP_APP_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/app/*.cpp)
-add_library(revdmp_app STATIC ${REVDMP_APP_SOURCES})
-target_include_directories(revdmp_app PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR}/solvers)
-target_link_libraries(revdmp_app PUBLIC revdmp_core revdmp_io revdmp_cvode ${REVDMP_SOLVER_LIBS})
+# --- experiments: drivers, sweeps, simulations (experiments/revdmp/experiments) ---
+file(GLOB REVDMP_EXPERIMENT_SOURCES CONFIGURE_DEPENDS ${REVDMP_EXPERIMENTS}/*.cpp)
+revdmp_add_library(revdmp_experiments ${CMAKE_CURRENT_SOURCE_DIR}/experiments
+                   SOURCES ${REVDMP_EXPERIMENT_SOURCES} LINK revdmp_workflow)
 
-add_executable(revdmp ${CMAKE_SOURCE_DIR}/src/cli/main.cpp)
-target_link_libraries(revdmp PRIVATE revdmp_app)
+# revdmp::revdmp: the whole library.
+add_library(revdmp_all INTERFACE)
+add_library(revdmp::revdmp ALIAS revdmp_all)
+set_target_properties(revdmp_all PROPERTIES EXPORT_NAME revdmp)
+target_link_libraries(revdmp_all INTERFACE revdmp_experiments)
+list(APPEND REVDMP_LIBRARIES revdmp_all)
+
+# --- the command line (cli/): flags and messages only ---
+file(GLOB REVDMP_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cli/*.cpp)
+list(REMOVE_ITEM REVDMP_CLI_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/cli/main.cpp)
+add_library(revdmp_cli STATIC ${REVDMP_CLI_SOURCES})
+target_include_directories(revdmp_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cli)
+target_link_libraries(revdmp_cli PUBLIC revdmp_all)
+add_executable(revdmp ${CMAKE_CURRENT_SOURCE_DIR}/cli/main.cpp)
+target_link_libraries(revdmp PRIVATE revdmp_cli)
+
+# --- installation: headers, libraries, the CLI, revdmpConfig.cmake ---
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/src/revdmp ${CMAKE_CURRENT_SOURCE_DIR}/solvers/revdmp
+                  ${CMAKE_CURRENT_SOURCE_DIR}/experiments/revdmp
+        DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.hpp")
+install(TARGETS ${REVDMP_LIBRARIES} EXPORT revdmpTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(TARGETS revdmp RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+set(REVDMP_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/revdmp)
+install(EXPORT revdmpTargets NAMESPACE revdmp:: DESTINATION ${REVDMP_CMAKE_DIR})
+configure_package_config_file(${CMAKE_CURRENT_SOURCE_DIR}/cmake/revdmpConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/revdmpConfig.cmake INSTALL_DESTINATION ${REVDMP_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/revdmpConfigVersion.cmake
+  COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/revdmpConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/revdmpConfigVersion.cmake
+        DESTINATION ${REVDMP_CMAKE_DIR})
 
 if(REVDMP_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
-  file(GLOB REVDMP_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/*.cpp)
+  file(GLOB REVDMP_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/*.cpp)
   add_executable(revdmp_tests ${REVDMP_TEST_SOURCES})
-  target_link_libraries(revdmp_tests PRIVATE revdmp_app GTest::gtest GTest::gtest_main)
+  target_link_libraries(revdmp_tests PRIVATE revdmp_cli GTest::gtest GTest::gtest_main)
   target_compile_definitions(revdmp_tests PRIVATE
     REVDMP_CLI_PATH="$<TARGET_FILE:revdmp>"
-    REVDMP_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+    REVDMP_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
   add_dependencies(revdmp_tests revdmp)
   include(GoogleTest)
   if(REVDMP_SANITIZE)
@@ -112,7 +151,7 @@ if(REVDMP_BUILD_TESTS)
   gtest_discover_tests(revdmp_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT ${REVDMP_TEST_TIMEOUT})
 endif()
 
-if(REVDMP_BUILD_BENCH AND EXISTS ${CMAKE_SOURCE_DIR}/bench/CMakeLists.txt)
+if(REVDMP_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
   find_package(benchmark QUIET)
   if(benchmark_FOUND)
     add_subdirectory(bench)

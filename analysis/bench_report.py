@@ -494,7 +494,7 @@ def main():
     md.append(f"- load average at the start: {', '.join(f'{x:.2f}' for x in la) if la else '?'}")
     md.append(f"- Google Benchmark library build: {ctx.get('library_build_type', '?')}; revdmp: Release (-O3); "
               f"vector kernels: {ctx.get('revdmp_simd', '?')} (the same results on either, src/revdmp/simd.hpp); "
-              f"allocator: {ctx.get('revdmp_malloc', '?')} (src/app/memory_policy.hpp)")
+              f"allocator: {ctx.get('revdmp_malloc', '?')} (src/revdmp/workflow/memory_policy.hpp)")
     reps = max((len(r.cpu) for r in runs), default=0)
     calibration = calibration_line(here, runs)
     if calibration:

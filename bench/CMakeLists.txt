@@ -5,7 +5,7 @@ find_package(Threads REQUIRED)
 
 add_library(revdmp_bench_common STATIC ${CMAKE_CURRENT_SOURCE_DIR}/bench_common.cpp)
 target_include_directories(revdmp_bench_common PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(revdmp_bench_common PUBLIC revdmp_app benchmark::benchmark)
+target_link_libraries(revdmp_bench_common PUBLIC revdmp_cli benchmark::benchmark)
 
 # The suite: every stage, the rollouts, learning, the sweep throughput.
 add_executable(revdmp_bench

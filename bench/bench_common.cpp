@@ -5,8 +5,8 @@
 
 #include <fstream>
 
-#include "app/memory_policy.hpp"
-#include "app/prepare.hpp"
+#include "revdmp/workflow/memory_policy.hpp"
+#include "revdmp/workflow/prepare.hpp"
 #include "revdmp/simd.hpp"
 
 namespace revdmp::bench {

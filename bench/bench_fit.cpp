@@ -1,4 +1,4 @@
-// Fitting time of ceres-trajectory (solvers/ceres/ceres_fit.hpp), the figure
+// Fitting time of ceres-trajectory (solvers/revdmp/solvers/ceres_fit.hpp), the figure
 // in analysis/fit_report.md: a 3-DOF, 1000-sample demonstration with N = 50,
 // default CeresFitOptions (all parameters free, at most 100 Levenberg-
 // Marquardt iterations per stage, the stall test), 1 and 2 threads; and ls
@@ -7,7 +7,7 @@
 // REVDMP_DATA_DIR, the robot3d file 3D_viapoint_1.mat (first demonstration,
 // 3 DOF, glitches repaired; its own samples).
 //
-// Gain tuning (src/app/tune_cli.hpp, solvers/ipopt, solvers/nlopt): the
+// Gain tuning (cli/tune_cli.hpp, solvers/ipopt, solvers/nlopt): the
 // synthetic 2-DOF sums of sines (K = 200), velocity limit 90 % of the
 // default-gain peak speed, free alpha_z, m, alpha_y, lambda, with Ipopt and
 // NLopt's SLSQP (the two fastest of analysis/tune_report.md); the whole
@@ -19,10 +19,10 @@
 // error of the rollout (% of range).
 #include <benchmark/benchmark.h>
 
-#include "app/prepare.hpp"
+#include "revdmp/workflow/prepare.hpp"
 #include "bench_common.hpp"
-#include "app/tune_cli.hpp"
-#include "ceres/ceres_fit.hpp"
+#include "tune_cli.hpp"
+#include "revdmp/solvers/ceres_fit.hpp"
 
 namespace revdmp::bench {
 namespace {

@@ -11,7 +11,7 @@
 #include <cmath>
 #include <vector>
 
-#include "app/rollout.hpp"
+#include "revdmp/workflow/rollout.hpp"
 #include "bench_common.hpp"
 #include "revdmp/fixed_step.hpp"
 

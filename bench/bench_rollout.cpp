@@ -8,9 +8,9 @@
 #include <atomic>
 #include <thread>
 
-#include "app/metrics.hpp"
-#include "app/prepare.hpp"
-#include "app/rollout.hpp"
+#include "revdmp/workflow/metrics.hpp"
+#include "revdmp/workflow/prepare.hpp"
+#include "revdmp/workflow/rollout.hpp"
 #include "bench_common.hpp"
 
 namespace revdmp::bench {

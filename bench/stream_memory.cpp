@@ -24,7 +24,7 @@
 #include <string>
 #include <vector>
 
-#include "app/rollout.hpp"
+#include "revdmp/workflow/rollout.hpp"
 #include "bench_common.hpp"
 #include "revdmp/fixed_step.hpp"
 

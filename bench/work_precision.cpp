@@ -27,7 +27,7 @@
 #include <string>
 #include <vector>
 
-#include "app/rollout.hpp"
+#include "revdmp/workflow/rollout.hpp"
 #include "bench_common.hpp"
 
 using namespace revdmp;

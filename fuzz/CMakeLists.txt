@@ -43,11 +43,12 @@ set(REVDMP_SAN_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=all -fno
 # config parser (toml++, header-only).
 file(GLOB REVDMP_FUZZ_SOURCES CONFIGURE_DEPENDS
      ${REVDMP_ROOT}/src/revdmp/*.cpp
-     ${REVDMP_ROOT}/src/io/*.cpp
-     ${REVDMP_ROOT}/solvers/cvode/*.cpp)
-list(APPEND REVDMP_FUZZ_SOURCES ${REVDMP_ROOT}/src/app/rollout.cpp ${REVDMP_ROOT}/src/app/experiment_config.cpp)
+     ${REVDMP_ROOT}/src/revdmp/io/*.cpp)
+list(APPEND REVDMP_FUZZ_SOURCES ${REVDMP_ROOT}/solvers/revdmp/solvers/cvode_integrator.cpp
+     ${REVDMP_ROOT}/src/revdmp/workflow/rollout.cpp
+     ${REVDMP_ROOT}/experiments/revdmp/experiments/experiment_config.cpp)
 add_library(revdmp_fuzz_lib STATIC ${REVDMP_FUZZ_SOURCES})
-target_include_directories(revdmp_fuzz_lib PUBLIC ${REVDMP_ROOT}/src ${REVDMP_ROOT}/solvers)
+target_include_directories(revdmp_fuzz_lib PUBLIC ${REVDMP_ROOT}/src ${REVDMP_ROOT}/solvers ${REVDMP_ROOT}/experiments)
 target_compile_options(revdmp_fuzz_lib PUBLIC ${REVDMP_SAN_FLAGS} PRIVATE -fsanitize=fuzzer-no-link)
 target_compile_definitions(revdmp_fuzz_lib PUBLIC _GLIBCXX_ASSERTIONS)
 target_link_options(revdmp_fuzz_lib PUBLIC -fsanitize=address,undefined)

@@ -32,10 +32,10 @@
 #include <utility>
 #include <vector>
 
-#include "app/experiment_config.hpp"
-#include "app/rollout.hpp"
-#include "io/demo_io.hpp"
-#include "io/model_json.hpp"
+#include "revdmp/experiments/experiment_config.hpp"
+#include "revdmp/workflow/rollout.hpp"
+#include "revdmp/io/demo_io.hpp"
+#include "revdmp/io/model_json.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/primitive.hpp"
 

@@ -8,8 +8,8 @@
 #include <exception>
 #include <string>
 
-#include "io/demo_io.hpp"
-#include "io/model_json.hpp"
+#include "revdmp/io/demo_io.hpp"
+#include "revdmp/io/model_json.hpp"
 #include "revdmp/primitive.hpp"
 
 using namespace revdmp;

@@ -5,7 +5,7 @@
 #include <string>
 #include <vector>
 
-#include "app/rollout.hpp"
+#include "revdmp/workflow/rollout.hpp"
 #include "revdmp/demonstration.hpp"
 
 namespace revdmp::testing {

@@ -1,4 +1,4 @@
-// Ceres fitting (solvers/ceres/ceres_fit.hpp): derivatives of both residual
+// Ceres fitting (solvers/revdmp/solvers/ceres_fit.hpp): derivatives of both residual
 // types against finite differences, the trajectory fit never worse than the
 // least squares it starts from (real LASA and robot3d data, evaluated with
 // CVODE), several demonstrations, non-finite values, options and the CLI.
@@ -14,11 +14,11 @@
 #include <sstream>
 #include <string>
 
-#include "app/metrics.hpp"
-#include "app/prepare.hpp"
-#include "ceres/ceres_fit.hpp"
-#include "ceres/ceres_fit_costs.hpp"
-#include "io/model_json.hpp"
+#include "revdmp/workflow/metrics.hpp"
+#include "revdmp/workflow/prepare.hpp"
+#include "revdmp/solvers/ceres_fit.hpp"
+#include "revdmp/solvers/ceres_fit_costs.hpp"
+#include "revdmp/io/model_json.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/learning.hpp"
 #include "revdmp/rdmp_kernel.hpp"

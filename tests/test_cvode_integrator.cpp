@@ -1,4 +1,4 @@
-// Tests of the CVODE adapter (solvers/cvode/cvode_integrator.hpp).
+// Tests of the CVODE adapter (solvers/revdmp/solvers/cvode_integrator.hpp).
 //
 // Tolerances. CVODE controls the *local* error of each step to
 // rtol*|x_i| + atol_i (weighted RMS norm). The *global* error at an output is
@@ -27,7 +27,7 @@
 #include <utility>
 #include <vector>
 
-#include "cvode/cvode_integrator.hpp"
+#include "revdmp/solvers/cvode_integrator.hpp"
 
 namespace revdmp {
 namespace {

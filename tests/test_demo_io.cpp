@@ -1,4 +1,4 @@
-// Tests of src/io/demo_io.cpp: strict CSV reading (every class of bad input,
+// Tests of src/revdmp/io/demo_io.cpp: strict CSV reading (every class of bad input,
 // limits, random bytes), MAT reading (synthetic files written with matio, and
 // every real LASA and robot3d file), and atomic writing.
 #include <fcntl.h>
@@ -23,7 +23,7 @@
 #include <string>
 #include <vector>
 
-#include "io/demo_io.hpp"
+#include "revdmp/io/demo_io.hpp"
 #include "revdmp/error.hpp"
 #include "test_util.hpp"
 

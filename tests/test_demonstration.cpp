@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "io/demo_io.hpp"
+#include "revdmp/io/demo_io.hpp"
 #include "revdmp/demonstration.hpp"
 #include "revdmp/error.hpp"
 #include "test_util.hpp"

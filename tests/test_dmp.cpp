@@ -4,7 +4,7 @@
 
 #include <cmath>
 
-#include "app/metrics.hpp"
+#include "revdmp/workflow/metrics.hpp"
 #include "model_fixtures.hpp"
 #include "revdmp/dmp.hpp"
 #include "revdmp/error.hpp"

@@ -1,4 +1,4 @@
-// Experiment configs and drivers (src/app/experiment*.hpp, contact_sim.hpp):
+// Experiment configs and drivers (experiments/revdmp/experiments/experiment*.hpp, contact_sim.hpp):
 // bad configs are rejected naming the key; every driver runs on a small
 // config and its headline properties hold; a re-run gives the same bytes;
 // the results directory holds the resolved config and the provenance.
@@ -13,9 +13,9 @@
 #include <map>
 #include <sstream>
 
-#include "app/contact_sim.hpp"
-#include "app/experiment.hpp"
-#include "app/experiment_config.hpp"
+#include "revdmp/experiments/contact_sim.hpp"
+#include "revdmp/experiments/experiment.hpp"
+#include "revdmp/experiments/experiment_config.hpp"
 #include "revdmp/error.hpp"
 #include "test_util.hpp"
 

@@ -98,7 +98,7 @@ TEST(FuzzRegressions, MatStructWithoutFieldTableIsAnInputError) {
     LoadMat(path);
     ADD_FAILURE() << "accepted";
   } catch (const InputError& e) {
-    // Since the structural check (src/io/mat_check.hpp) the file is refused
+    // Since the structural check (src/revdmp/io/mat_check.hpp) the file is refused
     // before matio reads it; StructReadable stays as a second line.
     EXPECT_NE(std::string(e.what()).find("not a valid MAT-file: variable 2: data element of 1584 bytes, but only 116 remain"),
               std::string::npos)

@@ -10,7 +10,7 @@
 #include <cstdlib>
 #include <cstring>
 
-#include "app/memory_policy.hpp"
+#include "revdmp/workflow/memory_policy.hpp"
 #include "model_fixtures.hpp"
 #include "revdmp/rdmp.hpp"
 

@@ -3,7 +3,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "io/model_json.hpp"
+#include "revdmp/io/model_json.hpp"
 #include "model_fixtures.hpp"
 #include "revdmp/error.hpp"
 

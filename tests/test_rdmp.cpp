@@ -7,7 +7,7 @@
 #include <cmath>
 #include <random>
 
-#include "app/rollout.hpp"
+#include "revdmp/workflow/rollout.hpp"
 #include "model_fixtures.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/rdmp.hpp"

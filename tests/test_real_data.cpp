@@ -5,8 +5,8 @@
 
 #include <cstdio>
 
-#include "app/metrics.hpp"
-#include "app/prepare.hpp"
+#include "revdmp/workflow/metrics.hpp"
+#include "revdmp/workflow/prepare.hpp"
 #include "revdmp/dmp.hpp"
 #include "revdmp/rdmp.hpp"
 #include "test_util.hpp"

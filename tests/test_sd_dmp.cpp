@@ -6,8 +6,8 @@
 
 #include <cmath>
 
-#include "app/metrics.hpp"
-#include "app/rollout.hpp"
+#include "revdmp/workflow/metrics.hpp"
+#include "revdmp/workflow/rollout.hpp"
 #include "model_fixtures.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/sd_dmp.hpp"

@@ -1,4 +1,4 @@
-// Sweeps (src/app/sweep.hpp): a sweep killed part-way with SIGKILL and
+// Sweeps (experiments/revdmp/experiments/sweep.hpp): a sweep killed part-way with SIGKILL and
 // resumed yields exactly the full set of points; shards merged equal the
 // unsharded run byte for byte; resuming refuses another config; merging
 // refuses an incomplete set; --shard is checked.
@@ -19,7 +19,7 @@
 #include <sstream>
 #include <thread>
 
-#include "app/sweep.hpp"
+#include "revdmp/experiments/sweep.hpp"
 #include "revdmp/error.hpp"
 #include "test_util.hpp"
 

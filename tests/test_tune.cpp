@@ -1,4 +1,4 @@
-// Gain tuning under velocity limits (`revdmp tune`, solvers/ipopt/gain_problem.hpp):
+// Gain tuning under velocity limits (`revdmp tune`, solvers/revdmp/solvers/gain_problem.hpp):
 // the program's derivatives against Ipopt's derivative checker and central
 // differences; a feasible case checked on a dense rollout of the stored model
 // forwards and backwards; an infeasible case reported with a time scale and no
@@ -16,12 +16,12 @@
 #include <string>
 #include <nlohmann/json.hpp>
 
-#include "app/prepare.hpp"
-#include "app/tune_cli.hpp"
-#include "io/model_json.hpp"
-#include "ipopt/gain_problem.hpp"
-#include "ipopt/ipopt_gain_solver.hpp"
-#include "nlopt/nlopt_gain_solver.hpp"
+#include "revdmp/workflow/prepare.hpp"
+#include "tune_cli.hpp"
+#include "revdmp/io/model_json.hpp"
+#include "revdmp/solvers/gain_problem.hpp"
+#include "revdmp/solvers/ipopt_gain_solver.hpp"
+#include "revdmp/solvers/nlopt_gain_solver.hpp"
 #include "revdmp/error.hpp"
 #include "test_util.hpp"
 

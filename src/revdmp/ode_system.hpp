@@ -3,7 +3,7 @@
 // OdeSystem: the one interface between models and integrators (Drake's
 // system/integrator split). A system computes time derivatives of its state,
 // optionally an analytic Jacobian and root (event) functions; it never steps.
-// Integrators (src/revdmp/integrators.hpp, solvers/cvode/) own the stepping.
+// Integrators (src/revdmp/integrators.hpp, solvers/revdmp/solvers/) own the stepping.
 //
 // A system is a *per-rollout* object: it references an immutable, learned
 // model and owns the execution inputs (speed lambda, start, goal) and all

@@ -102,7 +102,7 @@ struct FitStageInfo {
 };
 
 /// How the parameters were fitted (the model file's optional "fit" object,
-/// written by solvers/ceres/ceres_fit.hpp). An empty `method` means not
+/// written by solvers/revdmp/solvers/ceres_fit.hpp). An empty `method` means not
 /// recorded (a file written before the object existed, or LearnRdmp/LearnDmp
 /// called directly: then the method is LearnInfo::regression).
 struct FitInfo {

@@ -1,0 +1,447 @@
+// The `revdmp` command line. Each subcommand only wires library calls:
+// loading, learning, rolling out and writing are in src/ and solvers/.
+#include "cli.hpp"
+
+#include <sys/statvfs.h>
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+
+#include "experiment_cli.hpp"
+#include "fit_flags.hpp"
+#include "fit_report.hpp"
+#include "revdmp/workflow/metrics.hpp"
+#include "revdmp/workflow/prepare.hpp"
+#include "revdmp/workflow/rollout.hpp"
+#include "revdmp/experiments/showcase.hpp"
+#include "revdmp/workflow/synth.hpp"
+#include "tune_cli.hpp"
+#include "revdmp/io/demo_io.hpp"
+#include "revdmp/io/model_json.hpp"
+#include "revdmp/error.hpp"
+
+namespace revdmp {
+
+namespace {
+
+template <typename E>
+E ParseEnum(const std::string& flag, const std::string& value, std::initializer_list<E> all) {
+  E e{};
+  if (FromString(value, &e)) return e;
+  std::string valid;
+  for (E v : all) valid += (valid.empty() ? "" : ", ") + ToString(v);
+  throw InputError(flag + ": unknown value '" + value + "' (valid: " + valid + ")");
+}
+
+Eigen::VectorXd ParseVector(const std::string& flag, const std::string& text) {
+  std::vector<double> v;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    char* end = nullptr;
+    const double d = std::strtod(item.c_str(), &end);
+    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(d))
+      throw InputError(flag + ": '" + item + "' is not a finite number");
+    v.push_back(d);
+  }
+  if (v.empty()) throw InputError(flag + ": no values given");
+  return Eigen::Map<Eigen::VectorXd>(v.data(), static_cast<Eigen::Index>(v.size()));
+}
+
+/// Free space an output directory must have before work starts.
+constexpr double kMinFreeBytes = 1 << 20;
+
+/// Refuses an output path whose directory does not exist or is not writable,
+/// before any work is done.
+void CheckOutputPath(const std::string& path) {
+  const auto slash = path.find_last_of('/');
+  const std::string dir = slash == std::string::npos ? "." : (slash == 0 ? "/" : path.substr(0, slash));
+  if (access(dir.c_str(), F_OK) != 0) throw InputError("output directory '" + dir + "' does not exist");
+  if (access(dir.c_str(), W_OK) != 0) throw InputError("output directory '" + dir + "' is not writable");
+  struct statvfs fs {};
+  if (statvfs(dir.c_str(), &fs) == 0) {
+    if (fs.f_flag & ST_RDONLY) throw InputError("output directory '" + dir + "' is on a read-only file system");
+    const double free_bytes = static_cast<double>(fs.f_bavail) * static_cast<double>(fs.f_frsize);
+    if (free_bytes < kMinFreeBytes)
+      throw InputError("output directory '" + dir + "' is full (" + std::to_string(static_cast<long>(free_bytes)) +
+                       " bytes free; at least 1 MiB needed)");
+  }
+}
+
+// ---- shared option groups ----
+
+struct DemoFlags {
+  int index = 0;
+  double rate = 0.0;
+  std::string glitches = "error";
+  double glitch_ratio = 20.0;
+  void Add(CLI::App* app) {
+    app->add_option("--index", index, "Demonstration index inside a MAT-file (0-based)")->check(CLI::NonNegativeNumber);
+    app->add_option("--rate", rate, "Sampling rate [Hz] for files without time stamps")->check(CLI::PositiveNumber);
+    app->add_option("--glitches", glitches,
+                    "Single-sample glitches: error (refuse, listing them), repair (interpolate), exclude "
+                    "(drop samples), ignore")->capture_default_str();
+    app->add_option("--glitch-ratio", glitch_ratio, "A glitch departs from its neighbours by more than this many "
+                    "typical steps")->capture_default_str()->check(CLI::PositiveNumber);
+  }
+  PrepareOptions Options() const {
+    PrepareOptions p;
+    p.load.index = index;
+    p.load.rate_hz = rate;
+    p.glitches = ParseEnum("--glitches", glitches, {GlitchPolicy::kError, GlitchPolicy::kRepair, GlitchPolicy::kExclude, GlitchPolicy::kIgnore});
+    p.glitch_detection.ratio_threshold = glitch_ratio;
+    return p;
+  }
+};
+
+struct IntegratorFlags {
+  std::string integrator = "cvode";
+  std::string method = "bdf";
+  double rtol = 1e-8, atol = 1e-10, max_step = 0.0, step = 0.0;
+  long max_steps = 100000;
+  void Add(CLI::App* app) {
+    app->add_option("--integrator", integrator, "cvode, rk4 or euler")->capture_default_str();
+    app->add_option("--method", method, "CVODE method: bdf (analytic Jacobian) or adams")->capture_default_str();
+    app->add_option("--rtol", rtol, "CVODE relative tolerance")->capture_default_str();
+    app->add_option("--atol", atol, "CVODE absolute tolerance (times each state's scale)")->capture_default_str();
+    app->add_option("--max-step", max_step, "CVODE largest step [s] (0 = unlimited)")->capture_default_str();
+    app->add_option("--max-steps", max_steps, "CVODE step budget between two outputs")->capture_default_str();
+    app->add_option("--step", step, "rk4/euler step [s] (default: --dt)");
+  }
+  void Apply(RolloutOptions* o) const {
+    o->integrator = ParseEnum("--integrator", integrator, {IntegratorKind::kCvode, IntegratorKind::kRk4, IntegratorKind::kEuler});
+    CvodeOptions::Method m;
+    if (!CvodeOptions::FromString(method, &m)) throw InputError("--method: unknown value '" + method + "' (valid: bdf, adams)");
+    o->cvode.method = m;
+    o->cvode.rtol = rtol;
+    o->cvode.atol = atol;
+    o->cvode.max_step = max_step;
+    o->cvode.max_num_steps = max_steps;
+    std::string err;
+    if (!o->cvode.IsValid(&err)) throw InputError("integrator options: " + err);
+    if (step < 0.0 || !std::isfinite(step)) throw InputError("--step must be > 0");
+    o->step = step;
+  }
+};
+
+struct ModelFlags {
+  std::string model = "rdmp";
+  int basis = 0;
+  double ridge = 1e-9;
+  double alpha_y = 0.0, alpha_y_T = 4.0, alpha_z = 0.0, epsilon = 1e-2, gating_m = 3.0;
+  double beta_y = 0.0, x_end = 0.01;
+  std::string gating_support = "phase-end";
+  std::string velocities = "auto";
+  int smoothing = 0;
+  std::string forcing_terms = "two", stabilisation = "stabilised", lde_form = "normalised", amplitude = "range";
+  double degenerate_threshold = 0.1, min_scale = 0.1;
+  bool no_speed_scaling = false;
+  bool dmp_forcing_after_T = false;
+  void Add(CLI::App* app) {
+    app->add_option("--model", model, "rdmp (reversible DMP) or dmp (classic DMP)")->capture_default_str();
+    app->add_option("--basis", basis, "Number of basis functions (default: 15 per second of demonstration, 10..100)")
+        ->check(CLI::NonNegativeNumber);
+    app->add_option("--ridge", ridge, "Least-squares regularisation, relative to the normal matrix")->capture_default_str();
+    app->add_option("--alpha-y", alpha_y, "LDE gain [1/s] (rdmp; default alpha_y_T / T) or spring gain (dmp; default 25)");
+    app->add_option("--alpha-y-T", alpha_y_T, "rdmp: alpha_y * T when --alpha-y is not given")->capture_default_str();
+    app->add_option("--alpha-z", alpha_z, "rdmp: phase rate [1/s] (default 2 atanh(1 - epsilon) / T)");
+    app->add_option("--epsilon", epsilon, "rdmp: phase start offset, z(0) = -1 + epsilon")->capture_default_str();
+    app->add_option("--gating-m", gating_m, "rdmp: gating exponent m of (20)")->capture_default_str();
+    app->add_option("--gating-support", gating_support,
+                    "rdmp: phase-end (gating 0 at t = 0 and T) or asymptotic (0 at z = +-1, as printed)")->capture_default_str();
+    app->add_option("--forcing-terms", forcing_terms, "rdmp: single or two (eq. 21)")->capture_default_str();
+    app->add_option("--stabilisation", stabilisation, "rdmp: stabilised (SLDE 13-15) or raw (LDE 10)")->capture_default_str();
+    app->add_option("--lde-form", lde_form, "rdmp: normalised (option A) or printed")->capture_default_str();
+    app->add_flag("--no-speed-scaling", no_speed_scaling, "rdmp: p = f(z) instead of lambda f(z) (option B)");
+    app->add_option("--amplitude", amplitude, "Forcing amplitude: range (robust default) or displacement (g - y0)")->capture_default_str();
+    app->add_option("--degenerate-threshold", degenerate_threshold,
+                    "A DOF with |g - y0| below this fraction of its range is translated, not scaled")->capture_default_str();
+    app->add_option("--min-scale", min_scale, "Smallest spatial scale |S| for a new goal")->capture_default_str();
+    app->add_option("--velocities", velocities,
+                    "auto (supplied if consistent with the positions, else finite differences), supplied or fd")
+        ->capture_default_str();
+    app->add_option("--smooth", smoothing,
+                    "Differentiate by local quadratic fits over 2*H+1 samples (noisy recordings); 0 = finite differences")
+        ->check(CLI::Range(0, 1000));
+    app->add_option("--beta-y", beta_y, "dmp: damping gain (default alpha_y / 4)");
+    app->add_option("--x-end", x_end, "dmp: phase value at t = T")->capture_default_str();
+    app->add_flag("--forcing-after-T", dmp_forcing_after_T,
+                  "dmp: keep the forcing (3) active after T (default: off once the phase passes x_end)");
+  }
+  /// Learns from `demos` (one, or several with --demos: reversible DMP only)
+  /// with the method and options of `fit`; `summary` receives Ceres' summary.
+  Primitive Learn(const std::vector<Demonstration>& demos, const FitFlags& fit, CeresFitSummary* summary) const {
+    const ModelKind kind = ParseEnum("--model", model, {ModelKind::kRdmp, ModelKind::kDmp});
+    const FitMethod method = fit.Method();
+    const CeresFitOptions fit_options = fit.Options();
+    const Demonstration& demo = demos.front();
+    AmplitudeOptions amp;
+    amp.mode = ParseEnum("--amplitude", amplitude, {AmplitudeMode::kRange, AmplitudeMode::kDisplacement});
+    amp.degenerate_threshold = degenerate_threshold;
+    amp.min_scale = min_scale;
+    RegressionOptions reg;
+    reg.method = fit.StartRegression();
+    reg.ridge = ridge;
+    const VelocitySource vel = ParseEnum("--velocities", velocities,
+                                         {VelocitySource::kAuto, VelocitySource::kSupplied, VelocitySource::kFiniteDifference});
+    Primitive p;
+    if (kind == ModelKind::kRdmp) {
+      RdmpOptions o;
+      o.velocities = vel;
+      o.smoothing = smoothing;
+      o.basis_count = basis;
+      o.alpha_y = alpha_y;
+      o.alpha_y_times_duration = alpha_y_T;
+      o.alpha_z = alpha_z;
+      o.epsilon = epsilon;
+      o.gating_m = gating_m;
+      o.speed_scales_forcing = !no_speed_scaling;
+      o.gating_support = ParseEnum("--gating-support", gating_support, {GatingSupport::kPhaseEnd, GatingSupport::kAsymptotic});
+      o.forcing_terms = ParseEnum("--forcing-terms", forcing_terms, {ForcingTerms::kSingle, ForcingTerms::kTwo});
+      o.stabilisation = ParseEnum("--stabilisation", stabilisation, {Stabilisation::kStabilised, Stabilisation::kRaw});
+      o.lde_form = ParseEnum("--lde-form", lde_form, {LdeForm::kNormalised, LdeForm::kPrinted});
+      o.amplitude = amp;
+      o.regression = reg;
+      if (demos.size() > 1) p.model = FitRdmpToDemonstrations(demos, o, method, fit_options, summary);
+      else p.model = FitRdmp(demo, o, method, fit_options, summary);
+    } else {
+      DmpOptions o;
+      o.velocities = vel;
+      o.smoothing = smoothing;
+      o.basis_count = basis;
+      if (alpha_y > 0.0) o.alpha_y = alpha_y;
+      o.beta_y = beta_y;
+      o.x_end = x_end;
+      o.forcing_ends_at_T = !dmp_forcing_after_T;
+      o.amplitude = amp;
+      o.regression = reg;
+      if (demos.size() > 1)
+        throw InputError("--demos: several demonstrations are fitted by the reversible DMP only (--model rdmp)");
+      p.model = FitDmp(demo, o, method, fit_options, summary);
+    }
+    return p;
+  }
+};
+
+/// --demos: "all" or 0-based indices "i,j,..." (distinct, each < count).
+std::vector<int> ParseDemoIndices(const std::string& text, int count) {
+  std::vector<int> out;
+  if (text == "all") {
+    for (int i = 0; i < count; ++i) out.push_back(i);
+    return out;
+  }
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    char* end = nullptr;
+    const long v = std::strtol(item.c_str(), &end, 10);
+    if (item.empty() || end != item.c_str() + item.size() || v < 0)
+      throw InputError("--demos: '" + item + "' is not a non-negative integer (give 'all' or indices i,j,...)");
+    if (v >= count)
+      throw InputError("--demos: index " + item + " is out of range: the file has " + std::to_string(count) +
+                       " demonstration(s), indices 0.." + std::to_string(count - 1));
+    if (std::find(out.begin(), out.end(), static_cast<int>(v)) != out.end())
+      throw InputError("--demos: index " + item + " is given twice");
+    out.push_back(static_cast<int>(v));
+  }
+  if (out.empty()) throw InputError("--demos: no index given");
+  return out;
+}
+
+void PrintErrors(const std::vector<DofErrors>& errs) {
+  std::printf("  %-12s %12s %10s %10s %10s\n", "DOF", "range", "RMSE %", "max %", "end %");
+  for (const auto& e : errs)
+    std::printf("  %-12s %12.6g %10.4f %10.4f %10.4f\n", e.name.c_str(), e.range, e.rmse_pct(), e.max_pct(), e.end_pct());
+}
+
+}  // namespace
+
+int RunCli(int argc, char** argv) {
+  CLI::App app{"revdmp: reversible Dynamic Movement Primitives (Iturrate et al. 2019) and the classic DMP"};
+  app.require_subcommand(1);
+
+  // learn
+  CLI::App* learn = app.add_subcommand("learn", "Learn a model from one demonstration (CSV or MAT-file)");
+  std::string learn_demo, learn_out;
+  DemoFlags learn_demo_flags;
+  ModelFlags model_flags;
+  IntegratorFlags learn_integ;
+  learn->add_option("demo", learn_demo, "Demonstration file (.csv or .mat)")->required();
+  learn->add_option("-o,--output", learn_out, "Model file to write (JSON)")->required();
+  std::string learn_demos;
+  FitFlags fit_flags;
+  learn_demo_flags.Add(learn);
+  CLI::Option* learn_demos_opt =
+      learn->add_option("--demos", learn_demos,
+                        "Several demonstrations of one skill in a MAT-file, fitted by one model (rdmp; ls or a Ceres "
+                        "method): 'all' or 0-based indices i,j,...");
+  model_flags.Add(learn);
+  fit_flags.Add(learn);
+
+  // rollout
+  CLI::App* rollout = app.add_subcommand("rollout", "Execute a model and write the trajectory as CSV");
+  std::string ro_model, ro_out, ro_goal, ro_start, ro_schedule = "0:1";
+  double ro_dt = 0.001, ro_duration = 0.0;
+  IntegratorFlags ro_integ;
+  rollout->add_option("model", ro_model, "Model file (JSON)")->required();
+  rollout->add_option("-o,--output", ro_out, "Trajectory CSV to write (t, then the DOFs)")->required();
+  rollout->add_option("--dt", ro_dt, "Output spacing [s] (and rk4/euler step)")->capture_default_str();
+  rollout->add_option("--duration", ro_duration, "Length [s] (default: until the phase ends after the last speed switch)");
+  rollout->add_option("--goal", ro_goal, "New goal, one value per DOF: v1,v2,...");
+  rollout->add_option("--start", ro_start, "New start, one value per DOF: v1,v2,...");
+  rollout->add_option("--lambda-schedule", ro_schedule,
+                      "Speed t0:l0,t1:l1,...: piecewise constant from each time on (0:1,3:-1 = forward 3 s, then back), or piecewise "
+                      "linear with a linear: prefix (linear:0:1,1:0,2:-1 slows, halts and reverses smoothly)")
+      ->capture_default_str();
+  ro_integ.Add(rollout);
+
+  // evaluate
+  CLI::App* evaluate = app.add_subcommand("evaluate", "Reproduction errors of a model against a demonstration");
+  std::string ev_model, ev_demo;
+  DemoFlags ev_demo_flags;
+  IntegratorFlags ev_integ;
+  evaluate->add_option("model", ev_model, "Model file (JSON)")->required();
+  evaluate->add_option("demo", ev_demo, "Demonstration file")->required();
+  std::string ev_lambda = "1";
+  ev_demo_flags.Add(evaluate);
+  ev_integ.Add(evaluate);
+  evaluate->add_option("--lambda", ev_lambda,
+                       "Speed of the reproduction: a number > 0, or auto = model duration / demonstration duration "
+                       "(a model of several demonstrations reproduces each at its own duration)")
+      ->capture_default_str();
+
+  // synth
+  CLI::App* synth = app.add_subcommand("synth", "Write the project's synthetic demonstrations into a directory");
+  std::string synth_dir;
+  std::uint64_t synth_seed = 1;
+  synth->add_option("dir", synth_dir, "Output directory")->required();
+  synth->add_option("--seed", synth_seed, "Random seed")->capture_default_str();
+
+  // demo (the main job for now)
+  CLI::App* showcase = app.add_subcommand("demo", "Learn, reproduce, reverse and generalise on demonstration files, printing the errors");
+  ShowcaseOptions sc;
+  showcase->add_option("paths", sc.paths, "Demonstration files or directories (.csv, .mat)")->required();
+  showcase->add_option("--rate", sc.csv_rate, "Rate [Hz] for CSV files without time stamps")->capture_default_str();
+  showcase->add_option("--mat-rate", sc.mat_rate, "Rate [Hz] for MAT-files without dt")->capture_default_str();
+  showcase->add_option("--glitches", sc.glitches, "Glitch policy (see learn --help)")->capture_default_str();
+
+  SubcommandHooks hooks;
+  AddExperimentCommands(app, &hooks);
+  AddTuneCommand(app, &hooks);
+  AddFitReportCommand(app, &hooks);
+
+  try {
+    try {
+      app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+      return app.exit(e);
+    }
+    if (learn->parsed()) {
+      CheckOutputPath(learn_out);
+      std::vector<std::string> notes;
+      std::vector<Demonstration> demos;
+      if (learn_demos_opt->count() > 0) {
+        if (learn->count("--index") > 0) throw InputError("--demos and --index exclude each other");
+        for (int index : ParseDemoIndices(learn_demos, CountDemonstrations(learn_demo))) {
+          PrepareOptions po = learn_demo_flags.Options();
+          po.load.index = index;
+          demos.push_back(PrepareDemonstration(learn_demo, po, &notes));
+        }
+      } else {
+        demos.push_back(PrepareDemonstration(learn_demo, learn_demo_flags.Options(), &notes));
+      }
+      CeresFitSummary summary;
+      Primitive p = model_flags.Learn(demos, fit_flags, &summary);
+      std::visit([&](auto& m) { m.info.notes.insert(m.info.notes.begin(), notes.begin(), notes.end()); }, p.model);
+      notes = p.info().notes;
+      SaveModel(learn_out, p);
+      for (const auto& n : notes) std::printf("note: %s\n", n.c_str());
+      const FitInfo& fit = p.info().fit;
+      std::printf("%s\n", FitInfoBrief(fit).c_str());
+      if (!fit.converged)
+        std::fprintf(stderr, "revdmp: warning: the fit did not converge (%s); %s holds the best model so far, marked "
+                     "as such\n", fit.message.c_str(), learn_out.c_str());
+      int samples = 0;
+      for (const auto& d : demos) samples += d.samples();
+      std::printf("learned %s from %s%s: %d DOFs, %d samples, %.4g s -> %s\n", ToString(p.kind()).c_str(),
+                  demos.front().source.c_str(),
+                  demos.size() > 1 ? (" and " + std::to_string(demos.size() - 1) + " more").c_str() : "",
+                  demos.front().dofs(), samples, p.duration(), learn_out.c_str());
+      return 0;
+    }
+    if (rollout->parsed()) {
+      CheckOutputPath(ro_out);
+      const Primitive p = LoadModel(ro_model);
+      RolloutOptions o;
+      o.dt = ro_dt;
+      o.duration = ro_duration;
+      o.schedule = SpeedSchedule::Parse(ro_schedule);
+      if (!ro_goal.empty()) o.goal = ParseVector("--goal", ro_goal);
+      if (!ro_start.empty()) o.start = ParseVector("--start", ro_start);
+      const int D = static_cast<int>(p.dof_names().size());
+      if (o.goal && o.goal->size() != D)
+        throw InputError("--goal has " + std::to_string(o.goal->size()) + " values; the model has " + std::to_string(D) + " DOFs");
+      if (o.start && o.start->size() != D)
+        throw InputError("--start has " + std::to_string(o.start->size()) + " values; the model has " + std::to_string(D) + " DOFs");
+      ro_integ.Apply(&o);
+      auto sys = p.MakeSystem();
+      const Trajectory tr = Rollout(*sys, o);
+      WriteTrajectoryCsv(ro_out, tr.dof_names, tr.t, tr.y);
+      std::printf("%ld samples, %s: %ld steps, %ld RHS evaluations -> %s\n", static_cast<long>(tr.t.size()),
+                  tr.integrator.c_str(), tr.stats.steps, tr.stats.rhs_evaluations, ro_out.c_str());
+      return 0;
+    }
+    if (evaluate->parsed()) {
+      const Primitive p = LoadModel(ev_model);
+      std::vector<std::string> notes;
+      const Demonstration demo = PrepareDemonstration(ev_demo, ev_demo_flags.Options(), &notes);
+      if (demo.dofs() != static_cast<int>(p.dof_names().size()))
+        throw InputError(ev_demo + " has " + std::to_string(demo.dofs()) + " DOFs; the model has " +
+                         std::to_string(p.dof_names().size()));
+      RolloutOptions o;
+      ev_integ.Apply(&o);
+      auto sys = p.MakeSystem();
+      std::printf("%s on %s (%s):\n", ToString(p.kind()).c_str(), demo.source.c_str(), FitInfoBrief(p.info().fit).c_str());
+      double lambda = 1.0;
+      if (ev_lambda == "auto") {
+        lambda = p.duration() / demo.duration();
+      } else {
+        char* end = nullptr;
+        lambda = std::strtod(ev_lambda.c_str(), &end);
+        if (ev_lambda.empty() || end != ev_lambda.c_str() + ev_lambda.size() || !(lambda > 0.0) || !std::isfinite(lambda))
+          throw InputError("--lambda: '" + ev_lambda + "' is neither auto nor a finite number > 0");
+      }
+      if (lambda != 1.0) std::printf("  at lambda = %.6g\n", lambda);
+      PrintErrors(ReproductionErrors(*sys, demo, o, lambda));
+      return 0;
+    }
+    if (synth->parsed()) {
+      WriteSynthData(synth_dir, synth_seed);
+      std::printf("wrote synthetic data to %s\n", synth_dir.c_str());
+      return 0;
+    }
+    if (showcase->parsed()) {
+      return RunShowcase(sc, std::cout);
+    }
+    for (auto& [sub, action] : hooks.commands) {
+      if (sub->parsed()) return action();
+    }
+  } catch (const InputError& e) {
+    std::fprintf(stderr, "revdmp: error: %s\n", e.what());
+    return 2;
+  } catch (const NumericalError& e) {
+    std::fprintf(stderr, "revdmp: numerical error: %s\n", e.what());
+    return 3;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "revdmp: error: %s\n", e.what());
+    return 4;
+  }
+  return 1;
+}
+
+}  // namespace revdmp

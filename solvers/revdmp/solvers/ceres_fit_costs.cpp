@@ -1,0 +1,465 @@
+// Residuals of the Ceres fits: the non-template parts. See ceres_fit_costs.hpp.
+#include "revdmp/solvers/ceres_fit_costs.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <sstream>
+
+#include "revdmp/error.hpp"
+
+namespace revdmp::ceres_fit {
+
+double InverseSoftplus(double v) {
+  // log(e^v - 1) = v + log(1 - e^-v), the second form for large v.
+  if (v > 30.0) return v + std::log(-std::expm1(-v));
+  return std::log(std::expm1(v));
+}
+
+long StepsFor(double span, double max_step) {
+  if (!(max_step > 0.0)) return 1;
+  return std::max(1L, static_cast<long>(std::ceil(span / max_step * (1.0 - 1e-12))));
+}
+
+namespace {
+
+double MarginFor(int N) { return N > 1 ? 0.5 / (N - 1) : 0.5; }
+
+}  // namespace
+
+BasisParametrisation RdmpBasisParametrisation(const RdmpModel& model) {
+  BasisParametrisation b;
+  b.phase = BasisParametrisation::Phase::kRdmp;
+  b.N = model.basis.size();
+  // The phase covers s in [s_start, s_start + alpha_z T] over the demonstrated
+  // duration (= [-s_end, s_end] when alpha_z is the default).
+  b.s_start = model.s_start;
+  b.s_end = model.s_start + model.options.alpha_z * model.duration;
+  b.margin = MarginFor(b.N);
+  return b;
+}
+
+BasisParametrisation DmpBasisParametrisation(const DmpModel& model) {
+  BasisParametrisation b;
+  b.phase = BasisParametrisation::Phase::kDmp;
+  b.N = model.basis.size();
+  b.alpha_x = model.alpha_x;  // x(t) = exp(-alpha_x t / tau), tau = T
+  b.margin = MarginFor(b.N);
+  return b;
+}
+
+void BasisParametrisation::FromBasis(const GaussianBasis& basis, std::vector<double>* u, std::vector<double>* ell) {
+  if (basis.size() != N)
+    throw InputError("basis parametrisation: expected " + std::to_string(N) + " basis functions, got " +
+                     std::to_string(basis.size()));
+  std::vector<double> theta(static_cast<size_t>(N));
+  for (int i = 0; i < N; ++i) {
+    const double c = basis.centres()(i);
+    double th;
+    if (phase == Phase::kRdmp) {
+      th = (std::atanh(c) - s_start) / (s_end - s_start);
+    } else {
+      th = -std::log(c) / alpha_x;
+    }
+    if (!std::isfinite(th)) throw InputError("basis centre " + std::to_string(i) + " = " + std::to_string(c) + " is not a phase value");
+    theta[static_cast<size_t>(i)] = th;
+  }
+  for (int i = 0; i < N; ++i) {
+    const double lo = i == 0 ? -margin : theta[static_cast<size_t>(i - 1)];
+    const double hi = i + 1 == N ? 1.0 + margin : theta[static_cast<size_t>(i + 1)];
+    const double th = theta[static_cast<size_t>(i)];
+    if (!(th > lo && th < hi)) {
+      std::ostringstream os;
+      os << "basis centre " << i << " lies at time fraction " << th
+         << ": the Ceres fit needs the centres strictly ordered in time inside (" << -margin << ", " << 1.0 + margin
+         << ") (the demonstrated interval and half a spacing beyond)";
+      throw InputError(os.str());
+    }
+  }
+  u->assign(static_cast<size_t>(N), 0.0);
+  ell->assign(static_cast<size_t>(N), 0.0);
+  u0 = InverseSoftplus(theta[0] + margin);
+  for (int k = 1; k <= N; ++k) {
+    const double d = k < N ? theta[static_cast<size_t>(k)] - theta[static_cast<size_t>(k - 1)]
+                           : 1.0 + margin - theta[static_cast<size_t>(N - 1)];
+    (*u)[static_cast<size_t>(k - 1)] = InverseSoftplus(d);
+  }
+  for (int i = 0; i < N; ++i) {
+    const double d = MapDerivative(theta[static_cast<size_t>(i)]);
+    (*ell)[static_cast<size_t>(i)] = std::log(basis.widths()(i) * d * d);
+  }
+}
+
+GaussianBasis BasisParametrisation::ToBasis(const double* u, const double* ell) const {
+  Eigen::VectorXd theta(N), c(N), h(N);
+  Evaluate(u, ell, theta.data(), c.data(), h.data());
+  return GaussianBasis(c, h);
+}
+
+void NonFiniteLog::Record(const std::string& message) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (set_.load(std::memory_order_relaxed)) return;
+  message_ = message;
+  set_.store(true, std::memory_order_release);
+}
+
+std::string NonFiniteLog::message() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return message_;
+}
+
+namespace detail {
+
+std::string SampleMessage(const char* what, const std::string& dof, const std::string& source, int sample, double t) {
+  std::ostringstream os;
+  os << "non-finite " << what << " (a NaN or infinity in the residual or its derivatives) at DOF '" << dof << "' of "
+     << source << ", sample " << sample << " (0-based";
+  if (t >= 0.0) os << ", t = " << t << " s";
+  os << "): the fit is stopped";
+  return os.str();
+}
+
+}  // namespace detail
+
+RdmpTargetFunctor::RdmpTargetFunctor(RdmpDofProblem problem, bool reverse) : pb_(std::move(problem)), reverse_(reverse) {
+  const bool two = pb_.sub->options.forcing_terms == ForcingTerms::kTwo;
+  for (const auto& d : pb_.series) num_residuals_ += static_cast<int>(d.t.size());
+  // r = e / ((range / T) sqrt(n D)), n = both parts' residuals: the weight of
+  // a demonstration is T / (range sqrt(n D)).
+  const int n = num_residuals_ * (two ? 2 : 1);
+  weight_scale_ = pb_.sub->duration / std::sqrt(static_cast<double>(n) * pb_.total_dofs);
+}
+
+RdmpTrajectoryFunctor::RdmpTrajectoryFunctor(RdmpDofProblem problem, bool backward, double max_step)
+    : pb_(std::move(problem)), backward_(backward), max_step_(max_step) {
+  layout_.has_rev = backward_ && pb_.sub->options.forcing_terms == ForcingTerms::kTwo;
+  for (const auto& d : pb_.series) {
+    const int K = static_cast<int>(d.t.size());
+    num_residuals_ += K + (backward_ ? K - 1 : 0);
+  }
+  weight_scale_ = 1.0 / std::sqrt(static_cast<double>(num_residuals_) * pb_.total_dofs);
+}
+
+DmpTargetFunctor::DmpTargetFunctor(BasisParametrisation basis, std::vector<double> phase, std::vector<double> target,
+                                   double amplitude, double range, int total_dofs, std::string dof_name,
+                                   std::string source, std::shared_ptr<NonFiniteLog> log)
+    : basis_(std::move(basis)),
+      phase_(std::move(phase)),
+      target_(std::move(target)),
+      amplitude_(amplitude),
+      dof_name_(std::move(dof_name)),
+      source_(std::move(source)),
+      log_(std::move(log)) {
+  weight_ = 1.0 / (range * std::sqrt(static_cast<double>(target_.size()) * total_dofs));
+}
+
+
+// ---------------------------------------------------------------------------
+// RdmpDofCost
+// ---------------------------------------------------------------------------
+
+RdmpDofCost::RdmpDofCost(Kind kind, RdmpDofProblem problem, bool backward, double max_step, bool reverse)
+    : kind_(kind),
+      pb_(std::move(problem)),
+      backward_(kind == Kind::kTrajectory && backward),
+      reverse_(kind == Kind::kTarget && reverse),
+      max_step_(max_step) {
+  const RdmpModel& sub = *pb_.sub;
+  const int N = pb_.basis.N;
+  two_terms_ = sub.options.forcing_terms == ForcingTerms::kTwo;
+  layout_.has_rev = two_terms_ && backward_;
+  int normalisation = 0;
+  for (const auto& d : pb_.series) {
+    const int K = static_cast<int>(d.t.size());
+    if (kind_ == Kind::kTarget) {
+      num_res_ += K;
+      normalisation += K * (two_terms_ ? 2 : 1);
+    } else {
+      num_res_ += K + (backward_ ? K - 1 : 0);
+      normalisation = num_res_;
+    }
+  }
+  weight_scale_ = (kind_ == Kind::kTarget ? sub.duration : 1.0) / std::sqrt(static_cast<double>(normalisation) * pb_.total_dofs);
+  set_num_residuals(num_res_);
+  for (int b = 0; b < layout_.num_blocks(); ++b) mutable_parameter_block_sizes()->push_back(N);
+  // Shells: the sub-model with W basis functions (the kernel takes the
+  // values from its Params; only the size is the shell's).
+  for (int W = 1; W <= N; ++W) {
+    auto m = std::make_shared<RdmpModel>(sub);
+    Eigen::VectorXd c(W);
+    for (int i = 0; i < W; ++i) c(i) = W > 1 ? -0.5 + static_cast<double>(i) / (W - 1) : 0.0;
+    m->basis = GaussianBasis::FromCentres(c);
+    m->options.basis_count = W;
+    m->w_fwd = Eigen::MatrixXd::Zero(1, W);
+    m->w_rev = Eigen::MatrixXd::Zero(1, W);
+    shells_.push_back(std::move(m));
+  }
+  if (kind_ == Kind::kTarget) target_values_ = std::make_unique<RdmpTargetFunctor>(pb_, reverse_);
+  else trajectory_values_ = std::make_unique<RdmpTrajectoryFunctor>(pb_, backward_, max_step_);
+}
+
+RdmpDofCost::Stats RdmpDofCost::last_stats() const {
+  std::lock_guard<std::mutex> lock(stats_mutex_);
+  return stats_;
+}
+
+void RdmpDofCost::Window(const double* c, const double* h, const double* s, int ns, int* lo, int* hi) const {
+  const int N = pb_.basis.N;
+  int a = N, b = -1;
+  for (int q = 0; q < ns; ++q) {
+    const double z = std::tanh(s[q]);
+    double emin = INFINITY;
+    for (int i = 0; i < N; ++i) emin = std::min(emin, h[i] * (z - c[i]) * (z - c[i]));
+    for (int i = 0; i < N; ++i) {
+      if (h[i] * (z - c[i]) * (z - c[i]) - emin <= kWindowExponent) {
+        a = std::min(a, i);
+        b = std::max(b, i);
+      }
+    }
+  }
+  if (b < 0) {  // non-finite phase or parameters: all of them
+    a = 0;
+    b = N - 1;
+  }
+  *lo = a;
+  *hi = b;
+}
+
+template <int S>
+void RdmpDofCost::DerivsChunk(bool step, double lambda, const DofMap& map, const double* c, const double* h,
+                              const double* w, int lo, int hi, const Seed* seeds, int n, double dt, const double x[2],
+                              double* A, double* B) const {
+  using J = ceres::Jet<double, S>;
+  const int W = hi - lo + 1;
+  const RdmpModel& shell = *shells_[static_cast<size_t>(W - 1)];
+  // Per-thread scratch, sized once (Ceres evaluates blocks on several threads).
+  thread_local std::vector<J> cJ, hJ, wJ, phi;
+  if (cJ.size() < static_cast<size_t>(W)) {
+    cJ.resize(static_cast<size_t>(W));
+    hJ.resize(cJ.size());
+    wJ.resize(cJ.size());
+    phi.resize(cJ.size());
+  }
+  for (int i = 0; i < W; ++i) {
+    cJ[static_cast<size_t>(i)] = J(c[lo + i]);
+    hJ[static_cast<size_t>(i)] = J(h[lo + i]);
+    wJ[static_cast<size_t>(i)] = J(w[lo + i]);
+  }
+  const int off = step ? 1 : 0;
+  for (int d = 0; d < n; ++d) {
+    std::vector<J>& arr = seeds[d].kind == 0 ? wJ : (seeds[d].kind == 1 ? cJ : hJ);  // NOLINT
+    arr[static_cast<size_t>(seeds[d].index - lo)].v[off + d] = 1.0;
+  }
+  rdmp_kernel::Params<J> P;
+  P.centres = cJ.data();
+  P.widths = hJ.data();
+  P.weights_fwd = wJ.data();
+  P.weights_rev = wJ.data();
+  P.alpha_y = J(shell.options.alpha_y);
+  P.alpha_z = J(shell.options.alpha_z);
+  P.gating_m = J(shell.options.gating_m);
+  J xs[2] = {J(x[0]), J(x[1])};
+  if (step) {
+    xs[1].v[0] = 1.0;
+    J k1[2], k2[2], k3[2], k4[2], tmp[2];
+    Rk4Step(shell, &map, lambda, P, dt, xs, k1, k2, k3, k4, tmp, phi.data());
+    *A = xs[1].v[0];
+    for (int d = 0; d < n; ++d) B[d] = xs[1].v[1 + d];
+  } else {
+    J xd[2];
+    KernelDerivatives(shell, &map, lambda, P, xs, xd, phi.data());
+    for (int d = 0; d < n; ++d) B[d] = xd[1].v[d];
+  }
+}
+
+void RdmpDofCost::Derivs(bool step, double lambda, const DofMap& map, const double* c, const double* h,
+                         const double* w, int lo, int hi, const std::vector<Seed>& seeds, double dt, const double x[2],
+                         double* A, double* B) const {
+  const int off = step ? 1 : 0;
+  const int n = static_cast<int>(seeds.size());
+  const int need = n + off;
+  int S = need <= 8 ? 8 : need <= 16 ? 16 : need <= 24 ? 24 : need <= 32 ? 32 : 48;
+  const int per = S - off;
+  *A = 0.0;
+  if (n == 0 && step) {
+    DerivsChunk<8>(step, lambda, map, c, h, w, lo, hi, seeds.data(), 0, dt, x, A, B);
+    return;
+  }
+  for (int first = 0; first < n; first += per) {
+    const int m = std::min(per, n - first);
+    switch (S) {
+      case 8: DerivsChunk<8>(step, lambda, map, c, h, w, lo, hi, seeds.data() + first, m, dt, x, A, B + first); break;
+      case 16: DerivsChunk<16>(step, lambda, map, c, h, w, lo, hi, seeds.data() + first, m, dt, x, A, B + first); break;
+      case 24: DerivsChunk<24>(step, lambda, map, c, h, w, lo, hi, seeds.data() + first, m, dt, x, A, B + first); break;
+      case 32: DerivsChunk<32>(step, lambda, map, c, h, w, lo, hi, seeds.data() + first, m, dt, x, A, B + first); break;
+      default: DerivsChunk<48>(step, lambda, map, c, h, w, lo, hi, seeds.data() + first, m, dt, x, A, B + first); break;
+    }
+  }
+}
+
+namespace {
+
+/// dc/du and dh/du (N x N each, row i = function i) of the parametrisation,
+/// by Jets in chunks of 16 directions.
+void ParametrisationJacobian(const BasisParametrisation& bp, const double* u, const double* ell, Eigen::MatrixXd* dc_du,
+                             Eigen::MatrixXd* dh_du) {
+  using J = ceres::Jet<double, 16>;
+  const int N = bp.N;
+  dc_du->resize(N, N);
+  dh_du->resize(N, N);
+  std::vector<J> uj(static_cast<size_t>(N)), lj(uj.size()), th(uj.size()), c(uj.size()), h(uj.size());
+  for (int i = 0; i < N; ++i) lj[static_cast<size_t>(i)] = J(ell[i]);
+  for (int first = 0; first < N; first += 16) {
+    const int m = std::min(16, N - first);
+    for (int i = 0; i < N; ++i) uj[static_cast<size_t>(i)] = J(u[i]);
+    for (int d = 0; d < m; ++d) uj[static_cast<size_t>(first + d)].v[d] = 1.0;
+    bp.Evaluate(uj.data(), lj.data(), th.data(), c.data(), h.data());
+    for (int i = 0; i < N; ++i)
+      for (int d = 0; d < m; ++d) {
+        (*dc_du)(i, first + d) = c[static_cast<size_t>(i)].v[d];
+        (*dh_du)(i, first + d) = h[static_cast<size_t>(i)].v[d];
+      }
+  }
+}
+
+}  // namespace
+
+bool RdmpDofCost::WithJacobian(const double* c, const double* h, const double* wf, const double* wr, double* r,
+                               Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>* Jm,
+                               bool seed_w_fwd, bool seed_w_rev, bool seed_c, bool seed_h) const {
+  const RdmpModel& sub = *pb_.sub;
+  const int N = pb_.basis.N;
+  Jm->setZero(num_res_, 4 * N);
+  rdmp_kernel::Params<double> P;
+  P.centres = c;
+  P.widths = h;
+  P.weights_fwd = wf;
+  P.weights_rev = wr;
+  P.alpha_y = sub.options.alpha_y;
+  P.alpha_z = sub.options.alpha_z;
+  P.gating_m = sub.options.gating_m;
+  std::vector<double> phi(static_cast<size_t>(N)), B;
+  std::vector<Seed> seeds;
+  Eigen::VectorXd sens(4 * N);
+  long jet_steps = 0;
+  int max_window = 0;
+  auto make_seeds = [&](int lo, int hi, bool rev_set) {
+    seeds.clear();
+    const bool sw = rev_set ? seed_w_rev : seed_w_fwd;
+    for (int i = lo; i <= hi; ++i) {
+      if (sw) seeds.push_back({0, i, (rev_set ? N : 0) + i});
+      if (seed_c) seeds.push_back({1, i, 2 * N + i});
+      if (seed_h) seeds.push_back({2, i, 3 * N + i});
+    }
+    B.resize(seeds.size());
+    max_window = std::max(max_window, hi - lo + 1);
+  };
+  auto check_row = [&](int ri, const DofSeries& d, int k, const char* what) {
+    if (Jm->row(ri).allFinite()) return true;
+    pb_.log->Record(detail::SampleMessage(what, pb_.dof_name, d.source, k, d.t[static_cast<size_t>(k)]));
+    return false;
+  };
+  int ri = 0;
+  for (const DofSeries& d : pb_.series) {
+    const double wt = weight_scale_ / d.range;
+    const int K = static_cast<int>(d.t.size());
+    if (kind_ == Kind::kTarget) {
+      for (int k = 0; k < K; ++k) {
+        const double x[2] = {sub.s_start + d.lambda * sub.options.alpha_z * d.t[static_cast<size_t>(k)], d.y[static_cast<size_t>(k)]};
+        int lo, hi;
+        Window(c, h, x, 1, &lo, &hi);
+        // The part's weights are in the w_fwd slot (block 0).
+        make_seeds(lo, hi, false);
+        double A;
+        Derivs(false, reverse_ ? -d.lambda : d.lambda, d.map, c, h, wf, lo, hi, seeds, 0.0, x, &A, B.data());
+        ++jet_steps;
+        for (size_t q = 0; q < seeds.size(); ++q) (*Jm)(ri, seeds[q].dir) = -B[q] * wt;
+        if (!check_row(ri, d, k, reverse_ ? "derivative of the reverse target residual (22)" : "derivative of the forward target residual (22)"))
+          return false;
+        ++ri;
+      }
+      continue;
+    }
+    // Trajectory: values and sensitivities step by step.
+    double x[2] = {sub.s_start, d.map.y0};
+    sens.setZero();
+    ++ri;  // sample 0: the start, independent of the parameters
+    auto advance = [&](double lambda, double span) {
+      const long n = StepsFor(span, max_step_);
+      const double hs = span / static_cast<double>(n);
+      const bool rev_set = two_terms_ && lambda < 0.0;
+      const double* w = rev_set ? wr : wf;
+      for (long st = 0; st < n; ++st) {
+        // The stage phases exactly as the RK4 step computes them.
+        const double rate = lambda * sub.options.alpha_z;
+        const double ph[3] = {x[0], x[0] + (0.5 * hs) * rate, x[0] + hs * rate};
+        int lo, hi;
+        Window(c, h, ph, 3, &lo, &hi);
+        make_seeds(lo, hi, rev_set);
+        double A;
+        Derivs(true, lambda, d.map, c, h, w, lo, hi, seeds, hs, x, &A, B.data());
+        ++jet_steps;
+        sens *= A;
+        for (size_t q = 0; q < seeds.size(); ++q) sens(seeds[q].dir) += B[q];
+        double k1[2], k2[2], k3[2], k4[2], tmp[2];
+        Rk4Step(sub, &d.map, lambda, P, hs, x, k1, k2, k3, k4, tmp, phi.data());
+      }
+    };
+    for (int k = 1; k < K; ++k) {
+      advance(d.lambda, d.t[static_cast<size_t>(k)] - d.t[static_cast<size_t>(k - 1)]);
+      Jm->row(ri) = sens.transpose() * wt;
+      if (!check_row(ri, d, k, "derivative of the forward rollout")) return false;
+      ++ri;
+    }
+    if (backward_) {
+      for (int k = K - 2; k >= 0; --k) {
+        advance(-d.lambda, d.t[static_cast<size_t>(k + 1)] - d.t[static_cast<size_t>(k)]);
+        Jm->row(ri) = sens.transpose() * wt;
+        if (!check_row(ri, d, k, "derivative of the backward rollout")) return false;
+        ++ri;
+      }
+    }
+  }
+  (void)r;
+  std::lock_guard<std::mutex> lock(stats_mutex_);
+  stats_.max_window = max_window;
+  stats_.jet_steps = jet_steps;
+  return true;
+}
+
+bool RdmpDofCost::Evaluate(double const* const* p, double* r, double** jacobians) const {
+  const int N = pb_.basis.N;
+  // Values: the reference functors in double.
+  bool ok;
+  if (kind_ == Kind::kTarget) ok = (*target_values_)(p, r);
+  else ok = (*trajectory_values_)(p, r);
+  if (!ok) return false;
+  if (!jacobians) return true;
+  const int iu = layout_.u_index(), il = layout_.ell_index();
+  const bool jw = jacobians[0] != nullptr;
+  const bool jr = layout_.has_rev && jacobians[1] != nullptr;
+  const bool ju = jacobians[iu] != nullptr, jl = jacobians[il] != nullptr;
+  if (!jw && !jr && !ju && !jl) return true;
+  std::vector<double> theta(static_cast<size_t>(N)), c(theta.size()), h(theta.size());
+  pb_.basis.Evaluate(p[iu], p[il], theta.data(), c.data(), h.data());
+  const double* wf = p[0];
+  const double* wr = layout_.has_rev ? p[1] : p[0];
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> Jm;
+  if (!WithJacobian(c.data(), h.data(), wf, wr, r, &Jm, jw, jr, ju, ju || jl)) return false;
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  if (jw) Eigen::Map<RowMat>(jacobians[0], num_res_, N) = Jm.middleCols(0, N);
+  if (jr) Eigen::Map<RowMat>(jacobians[1], num_res_, N) = Jm.middleCols(N, N);
+  if (ju) {
+    Eigen::MatrixXd dc_du, dh_du;
+    ParametrisationJacobian(pb_.basis, p[iu], p[il], &dc_du, &dh_du);
+    Eigen::Map<RowMat>(jacobians[iu], num_res_, N) = Jm.middleCols(2 * N, N) * dc_du + Jm.middleCols(3 * N, N) * dh_du;
+  }
+  if (jl) {
+    // h_i = exp(ell_i) / P'(theta_i)^2 and theta does not depend on ell.
+    Eigen::Map<const Eigen::VectorXd> hv(h.data(), N);
+    Eigen::Map<RowMat>(jacobians[il], num_res_, N) = Jm.middleCols(3 * N, N) * hv.asDiagonal();
+  }
+  return true;
+}
+
+}  // namespace revdmp::ceres_fit

@@ -1,0 +1,104 @@
+// Synthetic demonstrations. See synth.hpp.
+#include "revdmp/workflow/synth.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <random>
+#include <sstream>
+
+#include "revdmp/io/demo_io.hpp"
+
+namespace revdmp {
+
+namespace {
+
+// Minimum-jerk profile s(u) on u in [0, 1]: 10u^3 - 15u^4 + 6u^5.
+double MinJerk(double u) {
+  u = std::min(1.0, std::max(0.0, u));
+  return u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
+}
+
+// Standard normal by Box-Muller from a 64-bit engine: the same numbers on
+// every platform (std::normal_distribution is implementation-defined).
+class Normal {
+ public:
+  explicit Normal(std::uint64_t seed) : eng_(seed) {}
+  double operator()() {
+    const double u1 = (static_cast<double>(eng_() >> 11) + 0.5) * 0x1.0p-53;
+    const double u2 = (static_cast<double>(eng_() >> 11) + 0.5) * 0x1.0p-53;
+    return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
+  }
+
+ private:
+  std::mt19937_64 eng_;
+};
+
+std::string Fmt(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.6f", v);
+  return b;
+}
+
+}  // namespace
+
+Demonstration SynthInsertion(std::uint64_t seed, double noise_m) {
+  const double rate = 125.0, T = 4.0;
+  const int K = static_cast<int>(T * rate) + 1;
+  Normal noise(seed);
+  Demonstration d;
+  d.dof_names = {"x", "y", "z"};
+  d.source = "synthetic insertion";
+  d.t.resize(K);
+  d.y.resize(K, 3);
+  for (int k = 0; k < K; ++k) {
+    const double t = k / rate, u = t / T;
+    d.t(k) = t;
+    const double x = 0.40 + 0.15 * MinJerk(u);
+    const double y = 0.10 + 0.04 * std::pow(std::sin(M_PI * MinJerk(u)), 2);
+    // Descent to 0.14 in the first 80 %, then a slow 2 cm insertion.
+    const double z = u < 0.8 ? 0.30 - 0.16 * MinJerk(u / 0.8) : 0.14 - 0.02 * MinJerk((u - 0.8) / 0.2);
+    d.y(k, 0) = x + noise_m * noise();
+    d.y(k, 1) = y + noise_m * noise();
+    d.y(k, 2) = z + noise_m * noise();
+  }
+  return d;
+}
+
+Demonstration SynthPickPlace(std::uint64_t seed, double noise_m) {
+  const double T = 3.0;
+  const int K = 301;
+  Normal noise(seed ^ 0x9e3779b97f4a7c15ULL);
+  Demonstration d;
+  d.dof_names = {"x", "y"};
+  d.source = "synthetic pick-place";
+  d.t.resize(K);
+  d.y.resize(K, 2);
+  for (int k = 0; k < K; ++k) {
+    // Jitter of +-2 ms around a 10 ms grid keeps the stamps increasing.
+    const double jitter = (k == 0 || k == K - 1) ? 0.0 : 0.002 * std::tanh(noise());
+    const double t = T * k / (K - 1) + jitter;
+    const double u = t / T;
+    d.t(k) = t;
+    d.y(k, 0) = -0.20 + 0.35 * MinJerk(u) + noise_m * noise();
+    d.y(k, 1) = 0.05 + 0.12 * std::sin(M_PI * MinJerk(u)) + 0.005 * MinJerk(u) + noise_m * noise();
+  }
+  return d;
+}
+
+void WriteSynthData(const std::string& dir, std::uint64_t seed) {
+  const Demonstration ins = SynthInsertion(seed);
+  std::ostringstream a;
+  a << "# SYNTHETIC data made by `revdmp synth` (seed " << seed << "): approach-and-insert at 125 Hz, no time column\n";
+  a << "x,y,z\n";
+  for (int k = 0; k < ins.samples(); ++k) a << Fmt(ins.y(k, 0)) << "," << Fmt(ins.y(k, 1)) << "," << Fmt(ins.y(k, 2)) << "\n";
+  WriteFileAtomically(dir + "/insertion_125hz.csv", a.str());
+
+  const Demonstration pp = SynthPickPlace(seed);
+  std::ostringstream b;
+  b << "# SYNTHETIC data made by `revdmp synth` (seed " << seed << "): pick-and-place arc, jittered time stamps\n";
+  b << "t,x,y\n";
+  for (int k = 0; k < pp.samples(); ++k) b << Fmt(pp.t(k)) << "," << Fmt(pp.y(k, 0)) << "," << Fmt(pp.y(k, 1)) << "\n";
+  WriteFileAtomically(dir + "/pick_place.csv", b.str());
+}
+
+}  // namespace revdmp
