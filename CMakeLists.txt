@@ -87,10 +87,15 @@ revdmp_add_library(revdmp_ipopt ${REVDMP_SOLVERS_ROOT} SOURCES ${REVDMP_SOLVERS}
 revdmp_add_library(revdmp_nlopt ${REVDMP_SOLVERS_ROOT} SOURCES ${REVDMP_SOLVERS}/nlopt_gain_solver.cpp
                    LINK revdmp_gain_problem NLopt::nlopt)
 
+# --- model descriptors and registry, model files (src/revdmp/models) ---
+file(GLOB REVDMP_MODELS_SOURCES CONFIGURE_DEPENDS ${REVDMP_SRC}/models/*.cpp)
+revdmp_add_library(revdmp_models ${CMAKE_CURRENT_SOURCE_DIR}/src SOURCES ${REVDMP_MODELS_SOURCES}
+                   LINK revdmp_core revdmp_io revdmp_ceres)
+
 # --- workflows: demonstration preparation, rollouts, metrics, tuning ---
 file(GLOB REVDMP_WORKFLOW_SOURCES CONFIGURE_DEPENDS ${REVDMP_SRC}/workflow/*.cpp)
 revdmp_add_library(revdmp_workflow ${CMAKE_CURRENT_SOURCE_DIR}/src SOURCES ${REVDMP_WORKFLOW_SOURCES}
-                   LINK revdmp_core revdmp_io revdmp_cvode revdmp_ceres revdmp_ipopt revdmp_nlopt)
+                   LINK revdmp_core revdmp_io revdmp_models revdmp_cvode revdmp_ceres revdmp_ipopt revdmp_nlopt)
 
 # --- experiments: drivers, sweeps, simulations (experiments/revdmp/experiments) ---
 file(GLOB REVDMP_EXPERIMENT_SOURCES CONFIGURE_DEPENDS ${REVDMP_EXPERIMENTS}/*.cpp)

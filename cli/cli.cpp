@@ -10,6 +10,8 @@
 #include <cmath>
 #include <cstdio>
 #include <iostream>
+#include <iterator>
+#include <list>
 #include <sstream>
 
 #include "experiment_cli.hpp"
@@ -22,7 +24,8 @@
 #include "revdmp/workflow/synth.hpp"
 #include "tune_cli.hpp"
 #include "revdmp/io/demo_io.hpp"
-#include "revdmp/io/model_json.hpp"
+#include "revdmp/models/model_json.hpp"
+#include "revdmp/models/registry.hpp"
 #include "revdmp/error.hpp"
 
 namespace revdmp {
@@ -129,103 +132,111 @@ struct IntegratorFlags {
   }
 };
 
-struct ModelFlags {
-  std::string model = "rdmp";
-  int basis = 0;
-  double ridge = 1e-9;
-  double alpha_y = 0.0, alpha_y_T = 4.0, alpha_z = 0.0, epsilon = 1e-2, gating_m = 3.0;
-  double beta_y = 0.0, x_end = 0.01;
-  std::string gating_support = "phase-end";
-  std::string velocities = "auto";
-  int smoothing = 0;
-  std::string forcing_terms = "two", stabilisation = "stabilised", lde_form = "normalised", amplitude = "range";
-  double degenerate_threshold = 0.1, min_scale = 0.1;
-  bool no_speed_scaling = false;
-  bool dmp_forcing_after_T = false;
+/// --model and every registered model's options, as flags generated from the
+/// model descriptors (models/registry.hpp). A flag given for an option the
+/// chosen model does not have is refused, naming the model's options.
+class ModelFlags {
+ public:
   void Add(CLI::App* app) {
-    app->add_option("--model", model, "rdmp (reversible DMP) or dmp (classic DMP)")->capture_default_str();
-    app->add_option("--basis", basis, "Number of basis functions (default: 15 per second of demonstration, 10..100)")
-        ->check(CLI::NonNegativeNumber);
-    app->add_option("--ridge", ridge, "Least-squares regularisation, relative to the normal matrix")->capture_default_str();
-    app->add_option("--alpha-y", alpha_y, "LDE gain [1/s] (rdmp; default alpha_y_T / T) or spring gain (dmp; default 25)");
-    app->add_option("--alpha-y-T", alpha_y_T, "rdmp: alpha_y * T when --alpha-y is not given")->capture_default_str();
-    app->add_option("--alpha-z", alpha_z, "rdmp: phase rate [1/s] (default 2 atanh(1 - epsilon) / T)");
-    app->add_option("--epsilon", epsilon, "rdmp: phase start offset, z(0) = -1 + epsilon")->capture_default_str();
-    app->add_option("--gating-m", gating_m, "rdmp: gating exponent m of (20)")->capture_default_str();
-    app->add_option("--gating-support", gating_support,
-                    "rdmp: phase-end (gating 0 at t = 0 and T) or asymptotic (0 at z = +-1, as printed)")->capture_default_str();
-    app->add_option("--forcing-terms", forcing_terms, "rdmp: single or two (eq. 21)")->capture_default_str();
-    app->add_option("--stabilisation", stabilisation, "rdmp: stabilised (SLDE 13-15) or raw (LDE 10)")->capture_default_str();
-    app->add_option("--lde-form", lde_form, "rdmp: normalised (option A) or printed")->capture_default_str();
-    app->add_flag("--no-speed-scaling", no_speed_scaling, "rdmp: p = f(z) instead of lambda f(z) (option B)");
-    app->add_option("--amplitude", amplitude, "Forcing amplitude: range (robust default) or displacement (g - y0)")->capture_default_str();
-    app->add_option("--degenerate-threshold", degenerate_threshold,
-                    "A DOF with |g - y0| below this fraction of its range is translated, not scaled")->capture_default_str();
-    app->add_option("--min-scale", min_scale, "Smallest spatial scale |S| for a new goal")->capture_default_str();
-    app->add_option("--velocities", velocities,
-                    "auto (supplied if consistent with the positions, else finite differences), supplied or fd")
-        ->capture_default_str();
-    app->add_option("--smooth", smoothing,
-                    "Differentiate by local quadratic fits over 2*H+1 samples (noisy recordings); 0 = finite differences")
-        ->check(CLI::Range(0, 1000));
-    app->add_option("--beta-y", beta_y, "dmp: damping gain (default alpha_y / 4)");
-    app->add_option("--x-end", x_end, "dmp: phase value at t = T")->capture_default_str();
-    app->add_flag("--forcing-after-T", dmp_forcing_after_T,
-                  "dmp: keep the forcing (3) active after T (default: off once the phase passes x_end)");
-  }
-  /// Learns from `demos` (one, or several with --demos: reversible DMP only)
-  /// with the method and options of `fit`; `summary` receives Ceres' summary.
-  Primitive Learn(const std::vector<Demonstration>& demos, const FitFlags& fit, CeresFitSummary* summary) const {
-    const ModelKind kind = ParseEnum("--model", model, {ModelKind::kRdmp, ModelKind::kDmp});
-    const FitMethod method = fit.Method();
-    const CeresFitOptions fit_options = fit.Options();
-    const Demonstration& demo = demos.front();
-    AmplitudeOptions amp;
-    amp.mode = ParseEnum("--amplitude", amplitude, {AmplitudeMode::kRange, AmplitudeMode::kDisplacement});
-    amp.degenerate_threshold = degenerate_threshold;
-    amp.min_scale = min_scale;
-    RegressionOptions reg;
-    reg.method = fit.StartRegression();
-    reg.ridge = ridge;
-    const VelocitySource vel = ParseEnum("--velocities", velocities,
-                                         {VelocitySource::kAuto, VelocitySource::kSupplied, VelocitySource::kFiniteDifference});
-    Primitive p;
-    if (kind == ModelKind::kRdmp) {
-      RdmpOptions o;
-      o.velocities = vel;
-      o.smoothing = smoothing;
-      o.basis_count = basis;
-      o.alpha_y = alpha_y;
-      o.alpha_y_times_duration = alpha_y_T;
-      o.alpha_z = alpha_z;
-      o.epsilon = epsilon;
-      o.gating_m = gating_m;
-      o.speed_scales_forcing = !no_speed_scaling;
-      o.gating_support = ParseEnum("--gating-support", gating_support, {GatingSupport::kPhaseEnd, GatingSupport::kAsymptotic});
-      o.forcing_terms = ParseEnum("--forcing-terms", forcing_terms, {ForcingTerms::kSingle, ForcingTerms::kTwo});
-      o.stabilisation = ParseEnum("--stabilisation", stabilisation, {Stabilisation::kStabilised, Stabilisation::kRaw});
-      o.lde_form = ParseEnum("--lde-form", lde_form, {LdeForm::kNormalised, LdeForm::kPrinted});
-      o.amplitude = amp;
-      o.regression = reg;
-      if (demos.size() > 1) p.model = FitRdmpToDemonstrations(demos, o, method, fit_options, summary);
-      else p.model = FitRdmp(demo, o, method, fit_options, summary);
-    } else {
-      DmpOptions o;
-      o.velocities = vel;
-      o.smoothing = smoothing;
-      o.basis_count = basis;
-      if (alpha_y > 0.0) o.alpha_y = alpha_y;
-      o.beta_y = beta_y;
-      o.x_end = x_end;
-      o.forcing_ends_at_T = !dmp_forcing_after_T;
-      o.amplitude = amp;
-      o.regression = reg;
-      if (demos.size() > 1)
-        throw InputError("--demos: several demonstrations are fitted by the reversible DMP only (--model rdmp)");
-      p.model = FitDmp(demo, o, method, fit_options, summary);
+    std::string models;
+    for (const ModelDescriptor* d : RegisteredModels()) models += "\n  " + d->name + ": " + d->description;
+    app->add_option("--model", model_, "Model (default rdmp):" + models);
+    // One flag per option name, shared by the models that have it.
+    for (const ModelDescriptor* d : RegisteredModels()) {
+      for (const OptionSpec& o : d->options) {
+        auto it = std::find_if(flags_.begin(), flags_.end(), [&](const Flag& f) { return f.name == o.name; });
+        if (it == flags_.end()) {
+          flags_.push_back(Flag{o.name, o.Flag(), {}, nullptr, {}});
+          it = std::prev(flags_.end());
+        }
+        const std::string text = o.help + " (default " + FormatOptionValue(o.default_value) + ", " + o.BoundsText() + ")";
+        auto same = std::find_if(it->helps.begin(), it->helps.end(), [&](const auto& h) { return h.second == text; });
+        if (same != it->helps.end()) same->first += ", " + d->name;
+        else it->helps.emplace_back(d->name, text);
+      }
     }
-    return p;
+    for (Flag& f : flags_) {
+      for (const auto& [models, text] : f.helps) f.help += (f.help.empty() ? "" : "; ") + models + ": " + text;
+      std::string names = f.flag;
+      const OptionSpec* spec = AnySpec(f.name);
+      for (const auto& alias : spec->cli_aliases) names += "," + alias;
+      f.option = app->add_option(names, f.text, f.help);
+      for (const auto& [sw, value] : spec->cli_switches) {
+        CLI::Option* opt = app->add_flag(std::string(sw))->description("Sets " + f.name + " = " + (value ? "true" : "false"));
+        f.switches.push_back(Switch{opt, value, sw});
+      }
+    }
   }
+
+  /// The chosen model's options from the flags given; an InputError names
+  /// the flag.
+  OptionValues Values(const ModelDescriptor& d) const {
+    OptionValues v;
+    for (const Flag& f : flags_) {
+      const bool given = f.option->count() > 0;
+      const Switch* sw = nullptr;
+      for (const Switch& s : f.switches)
+        if (s.option->count() > 0) sw = &s;
+      if (!given && !sw) continue;
+      const std::string used = given ? f.flag : sw->flag;
+      const OptionSpec* spec = d.FindOption(f.name);
+      if (!spec) {
+        std::string valid;
+        for (const auto& o : d.options) valid += (valid.empty() ? "" : ", ") + o.Flag();
+        throw InputError(used + " is not an option of model '" + d.name + "' (its options: " + valid + ")");
+      }
+      if (given && sw) throw InputError(f.flag + " and " + sw->flag + " exclude each other");
+      OptionValue value;
+      try {
+        value = given ? spec->Parse(f.text) : OptionValue(sw->value);
+      } catch (const InputError& e) {
+        throw InputError(used + ": " + e.what());
+      }
+      const std::string err = spec->Check(value);
+      if (!err.empty()) throw InputError(used + ": model '" + d.name + "': " + err);
+      v.Set(f.name, value);
+    }
+    return v;
+  }
+
+  /// Learns from r->demos (one, or several with --demos) with the method and
+  /// options of `fit`; `summary` receives Ceres' summary.
+  Primitive Learn(const FitFlags& fit, LearnRequest* r, CeresFitSummary* summary) const {
+    const ModelDescriptor* d = nullptr;
+    try {
+      d = &FindModel(model_);
+    } catch (const InputError& e) {
+      throw InputError(std::string("--model: ") + e.what());
+    }
+    if (r->demos.size() > 1 && !d->multi_demo)
+      throw InputError("--demos: model '" + d->name + "' learns from one demonstration (several: --model rdmp)");
+    r->options = Values(*d);
+    r->fit.method = fit.Method();
+    r->fit.start = fit.StartRegression();
+    r->fit.ceres = fit.Options();
+    return revdmp::Learn(d->name, *r, summary);
+  }
+
+ private:
+  struct Switch {
+    CLI::Option* option;
+    bool value;
+    std::string flag;
+  };
+  struct Flag {
+    std::string name, flag, text;
+    CLI::Option* option;
+    std::vector<Switch> switches;
+    std::string help;
+    std::vector<std::pair<std::string, std::string>> helps;  // (models, text): models sharing a text are listed together
+  };
+  static const OptionSpec* AnySpec(const std::string& name) {
+    for (const ModelDescriptor* d : RegisteredModels())
+      if (const OptionSpec* s = d->FindOption(name)) return s;
+    return nullptr;
+  }
+  std::string model_ = "rdmp";
+  std::list<Flag> flags_;  // stable addresses: CLI11 keeps pointers to `text`
 };
 
 /// --demos: "all" or 0-based indices "i,j,..." (distinct, each < count).
@@ -330,6 +341,11 @@ int RunCli(int argc, char** argv) {
   showcase->add_option("--mat-rate", sc.mat_rate, "Rate [Hz] for MAT-files without dt")->capture_default_str();
   showcase->add_option("--glitches", sc.glitches, "Glitch policy (see learn --help)")->capture_default_str();
 
+  // models
+  CLI::App* models = app.add_subcommand("models", "List the registered models and their options");
+  bool models_json = false;
+  models->add_flag("--json", models_json, "As JSON (names, labels, options with defaults, bounds and help)");
+
   SubcommandHooks hooks;
   AddExperimentCommands(app, &hooks);
   AddTuneCommand(app, &hooks);
@@ -343,22 +359,21 @@ int RunCli(int argc, char** argv) {
     }
     if (learn->parsed()) {
       CheckOutputPath(learn_out);
-      std::vector<std::string> notes;
-      std::vector<Demonstration> demos;
+      LearnRequest request;
+      std::vector<Demonstration>& demos = request.demos;
       if (learn_demos_opt->count() > 0) {
         if (learn->count("--index") > 0) throw InputError("--demos and --index exclude each other");
         for (int index : ParseDemoIndices(learn_demos, CountDemonstrations(learn_demo))) {
           PrepareOptions po = learn_demo_flags.Options();
           po.load.index = index;
-          demos.push_back(PrepareDemonstration(learn_demo, po, &notes));
+          demos.push_back(PrepareDemonstration(learn_demo, po, &request.notes));
         }
       } else {
-        demos.push_back(PrepareDemonstration(learn_demo, learn_demo_flags.Options(), &notes));
+        demos.push_back(PrepareDemonstration(learn_demo, learn_demo_flags.Options(), &request.notes));
       }
       CeresFitSummary summary;
-      Primitive p = model_flags.Learn(demos, fit_flags, &summary);
-      std::visit([&](auto& m) { m.info.notes.insert(m.info.notes.begin(), notes.begin(), notes.end()); }, p.model);
-      notes = p.info().notes;
+      const Primitive p = model_flags.Learn(fit_flags, &request, &summary);
+      const std::vector<std::string>& notes = p.info().notes;
       SaveModel(learn_out, p);
       for (const auto& n : notes) std::printf("note: %s\n", n.c_str());
       const FitInfo& fit = p.info().fit;
@@ -368,7 +383,7 @@ int RunCli(int argc, char** argv) {
                      "as such\n", fit.message.c_str(), learn_out.c_str());
       int samples = 0;
       for (const auto& d : demos) samples += d.samples();
-      std::printf("learned %s from %s%s: %d DOFs, %d samples, %.4g s -> %s\n", ToString(p.kind()).c_str(),
+      std::printf("learned %s from %s%s: %d DOFs, %d samples, %.4g s -> %s\n", p.kind().c_str(),
                   demos.front().source.c_str(),
                   demos.size() > 1 ? (" and " + std::to_string(demos.size() - 1) + " more").c_str() : "",
                   demos.front().dofs(), samples, p.duration(), learn_out.c_str());
@@ -406,7 +421,7 @@ int RunCli(int argc, char** argv) {
       RolloutOptions o;
       ev_integ.Apply(&o);
       auto sys = p.MakeSystem();
-      std::printf("%s on %s (%s):\n", ToString(p.kind()).c_str(), demo.source.c_str(), FitInfoBrief(p.info().fit).c_str());
+      std::printf("%s on %s (%s):\n", p.kind().c_str(), demo.source.c_str(), FitInfoBrief(p.info().fit).c_str());
       double lambda = 1.0;
       if (ev_lambda == "auto") {
         lambda = p.duration() / demo.duration();
@@ -418,6 +433,19 @@ int RunCli(int argc, char** argv) {
       }
       if (lambda != 1.0) std::printf("  at lambda = %.6g\n", lambda);
       PrintErrors(ReproductionErrors(*sys, demo, o, lambda));
+      return 0;
+    }
+    if (models->parsed()) {
+      if (models_json) {
+        std::printf("%s\n", DescribeModels().dump(1).c_str());
+        return 0;
+      }
+      for (const ModelDescriptor* d : RegisteredModels()) {
+        std::printf("%s  (%s)\n  %s\n", d->name.c_str(), d->label.c_str(), d->description.c_str());
+        for (const OptionSpec& o : d->options)
+          std::printf("    %-26s %-7s default %-10s %-22s %s\n", o.Flag().c_str(), ToString(o.type).c_str(),
+                      FormatOptionValue(o.default_value).c_str(), o.BoundsText().c_str(), o.help.c_str());
+      }
       return 0;
     }
     if (synth->parsed()) {

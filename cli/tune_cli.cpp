@@ -15,7 +15,8 @@
 #include "revdmp/workflow/prepare.hpp"
 #include "revdmp/workflow/rollout.hpp"
 #include "revdmp/io/demo_io.hpp"
-#include "revdmp/io/model_json.hpp"
+#include "revdmp/models/builtin.hpp"
+#include "revdmp/models/model_json.hpp"
 #include "revdmp/error.hpp"
 
 namespace revdmp {
@@ -736,8 +737,7 @@ int RunTune(const TuneFlags& f) {
   if (!f.summary.empty()) WriteFileAtomically(f.summary, s.ToJson() + "\n");
   if (s.status == TuneStatus::kFeasible || s.status == TuneStatus::kFeasibleSlowed) {
     model.info.notes.insert(model.info.notes.begin(), notes.begin(), notes.end());
-    Primitive p;
-    p.model = model;
+    const Primitive p = MakePrimitive(model);
     SaveModel(f.output, p);
     std::printf("wrote %s\n", f.output.c_str());
     return 0;

@@ -34,6 +34,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
 find_package(ZLIB REQUIRED)
+find_package(Ceres REQUIRED)
 
 set(REVDMP_SAN_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
 
@@ -43,8 +44,10 @@ set(REVDMP_SAN_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=all -fno
 # config parser (toml++, header-only).
 file(GLOB REVDMP_FUZZ_SOURCES CONFIGURE_DEPENDS
      ${REVDMP_ROOT}/src/revdmp/*.cpp
-     ${REVDMP_ROOT}/src/revdmp/io/*.cpp)
+     ${REVDMP_ROOT}/src/revdmp/io/*.cpp
+     ${REVDMP_ROOT}/src/revdmp/models/*.cpp)
 list(APPEND REVDMP_FUZZ_SOURCES ${REVDMP_ROOT}/solvers/revdmp/solvers/cvode_integrator.cpp
+     ${REVDMP_ROOT}/solvers/revdmp/solvers/ceres_fit.cpp ${REVDMP_ROOT}/solvers/revdmp/solvers/ceres_fit_costs.cpp
      ${REVDMP_ROOT}/src/revdmp/workflow/rollout.cpp
      ${REVDMP_ROOT}/experiments/revdmp/experiments/experiment_config.cpp)
 add_library(revdmp_fuzz_lib STATIC ${REVDMP_FUZZ_SOURCES})
@@ -53,7 +56,7 @@ target_compile_options(revdmp_fuzz_lib PUBLIC ${REVDMP_SAN_FLAGS} PRIVATE -fsani
 target_compile_definitions(revdmp_fuzz_lib PUBLIC _GLIBCXX_ASSERTIONS)
 target_link_options(revdmp_fuzz_lib PUBLIC -fsanitize=address,undefined)
 target_link_libraries(revdmp_fuzz_lib PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
-                                             PkgConfig::MATIO ZLIB::ZLIB SUNDIALS::cvode)
+                                             PkgConfig::MATIO ZLIB::ZLIB SUNDIALS::cvode Ceres::ceres)
 
 foreach(target csv mat model_json speed_schedule experiment_config)
   add_executable(fuzz_${target} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_${target}.cpp)

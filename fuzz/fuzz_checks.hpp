@@ -35,7 +35,7 @@
 #include "revdmp/experiments/experiment_config.hpp"
 #include "revdmp/workflow/rollout.hpp"
 #include "revdmp/io/demo_io.hpp"
-#include "revdmp/io/model_json.hpp"
+#include "revdmp/models/model_json.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/primitive.hpp"
 

@@ -9,7 +9,8 @@
 #include <string>
 
 #include "revdmp/io/demo_io.hpp"
-#include "revdmp/io/model_json.hpp"
+#include "revdmp/models/builtin.hpp"
+#include "revdmp/models/model_json.hpp"
 #include "revdmp/primitive.hpp"
 
 using namespace revdmp;
@@ -41,8 +42,7 @@ int main(int argc, char** argv) {
     const Demonstration demo = LoadCsv(argv[1], load);
     auto rdmp = [&](const std::string& name, RdmpOptions o) {
       try {
-        Primitive p;
-        p.model = LearnRdmp(demo, o);
+        const Primitive p = MakePrimitive(LearnRdmp(demo, o));
         (Save(out + "/" + name + ".json", p) ? written : failed)++;
       } catch (const std::exception& e) {
         std::fprintf(stderr, "gen_model_seeds: %s: %s\n", name.c_str(), e.what());
@@ -51,8 +51,7 @@ int main(int argc, char** argv) {
     };
     auto dmp = [&](const std::string& name, DmpOptions o) {
       try {
-        Primitive p;
-        p.model = LearnDmp(demo, o);
+        const Primitive p = MakePrimitive(LearnDmp(demo, o));
         (Save(out + "/" + name + ".json", p) ? written : failed)++;
       } catch (const std::exception& e) {
         std::fprintf(stderr, "gen_model_seeds: %s: %s\n", name.c_str(), e.what());

@@ -18,7 +18,7 @@
 #include "revdmp/workflow/prepare.hpp"
 #include "revdmp/solvers/ceres_fit.hpp"
 #include "revdmp/solvers/ceres_fit_costs.hpp"
-#include "revdmp/io/model_json.hpp"
+#include "revdmp/models/model_json.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/learning.hpp"
 #include "revdmp/rdmp_kernel.hpp"

@@ -3,7 +3,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "revdmp/io/model_json.hpp"
+#include "revdmp/models/builtin.hpp"
+#include "revdmp/models/model_json.hpp"
 #include "model_fixtures.hpp"
 #include "revdmp/error.hpp"
 
@@ -29,11 +30,11 @@ void ExpectSameDynamics(const Primitive& a, const Primitive& b) {
   }
 }
 
-TEST(ModelJson, RoundTripsBothModelsExactly) {
-  for (ModelKind kind : {ModelKind::kRdmp, ModelKind::kDmp}) {
-    Primitive p;
-    if (kind == ModelKind::kRdmp) p.model = LearnRdmp(testing::InsertionDemo(), {});
-    else p.model = LearnDmp(testing::InsertionDemo(), {});
+TEST(ModelJson, RoundTripsEveryRegisteredModelExactly) {
+  for (const ModelDescriptor* d : RegisteredModels()) {
+    const std::string kind = d->name;
+    SCOPED_TRACE(kind);
+    const Primitive p = Learn(kind, {testing::InsertionDemo()});
     const std::string text = ModelToJson(p);
     const Primitive q = ModelFromJson(text, "mem");
     EXPECT_EQ(q.kind(), kind);
@@ -43,8 +44,7 @@ TEST(ModelJson, RoundTripsBothModelsExactly) {
 }
 
 TEST(ModelJson, MalformedFilesNameTheField) {
-  Primitive p;
-  p.model = LearnRdmp(testing::MonotoneDemo(), {});
+  const Primitive p = MakePrimitive(LearnRdmp(testing::MonotoneDemo(), {}));
   const std::string good = ModelToJson(p);
   auto expect_error = [](const std::string& text, const std::string& needle) {
     try {

@@ -18,7 +18,8 @@
 
 #include "revdmp/workflow/prepare.hpp"
 #include "tune_cli.hpp"
-#include "revdmp/io/model_json.hpp"
+#include "revdmp/models/builtin.hpp"
+#include "revdmp/models/model_json.hpp"
 #include "revdmp/solvers/gain_problem.hpp"
 #include "revdmp/solvers/ipopt_gain_solver.hpp"
 #include "revdmp/solvers/nlopt_gain_solver.hpp"
@@ -83,13 +84,11 @@ RdmpModel RoundTrip(const RdmpModel& m) {
   char tmpl[] = "/tmp/revdmp_tune_XXXXXX";
   const std::string dir = mkdtemp(tmpl);
   const std::string path = dir + "/m.json";
-  Primitive p;
-  p.model = m;
-  SaveModel(path, p);
+  SaveModel(path, MakePrimitive(m));
   const Primitive back = LoadModel(path);
   std::remove(path.c_str());
   rmdir(dir.c_str());
-  return std::get<RdmpModel>(back.model);
+  return *back.As<RdmpModel>();
 }
 
 // ---------------------------------------------------------------------------

@@ -70,7 +70,7 @@ struct DmpModel {
 
 DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options);
 
-class DmpSystem final : public MovementSystem {
+class DmpSystem : public MovementSystem {
  public:
   explicit DmpSystem(const DmpModel& model);
   int state_size() const override { return 1 + 2 * dofs_; }

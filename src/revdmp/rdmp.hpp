@@ -193,7 +193,7 @@ class FastGating {
 
 /// Executes an RdmpModel. Holds the execution inputs and all scratch; one per
 /// thread. Derivatives(), Jacobian(), Roots() and the setters never allocate.
-class RdmpSystem final : public MovementSystem {
+class RdmpSystem : public MovementSystem {
  public:
   explicit RdmpSystem(const RdmpModel& model);
 

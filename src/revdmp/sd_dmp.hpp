@@ -97,7 +97,7 @@ SdDmpModel LearnSdDmp(const Demonstration& demo, const SdDmpOptions& options);
 
 /// Executes an SdDmpModel; one per thread. Derivatives(), Jacobian(),
 /// Roots() and the setters never allocate.
-class SdDmpSystem final : public MovementSystem {
+class SdDmpSystem : public MovementSystem {
  public:
   explicit SdDmpSystem(const SdDmpModel& model);
 

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "revdmp/models/registry.hpp"
 #include "revdmp/workflow/prepare.hpp"
 #include "revdmp/error.hpp"
 
@@ -52,7 +53,7 @@ double Worst(const std::vector<DofErrors>& e, double (DofErrors::*f)() const) {
 
 ShowcaseRow MeasurePrimitive(const Primitive& p, const Demonstration& demo) {
   ShowcaseRow row;
-  row.model = ToString(p.kind());
+  row.model = p.kind();
   auto sys = p.MakeSystem();
   const Eigen::VectorXd range = DofRanges(demo);
   const int D = demo.dofs();
@@ -137,18 +138,16 @@ int RunShowcase(const ShowcaseOptions& options, std::ostream& out) {
       continue;
     }
     std::string name = f.substr(f.find_last_of('/') == std::string::npos ? 0 : f.find_last_of('/') + 1);
-    for (ModelKind kind : {ModelKind::kRdmp, ModelKind::kDmp}) {
+    for (const char* kind : {"rdmp", "dmp"}) {
       try {
-        Primitive p;
-        if (kind == ModelKind::kRdmp) p.model = LearnRdmp(demo, RdmpOptions{});
-        else p.model = LearnDmp(demo, DmpOptions{});
+        const Primitive p = Learn(kind, {demo});
         ShowcaseRow r = MeasurePrimitive(p, demo);
         std::snprintf(line, sizeof line, "%-34s %-5s %9.4f %9.4f %9.4f %10.4g %10.4g %10.4f\n", name.c_str(), r.model.c_str(),
                       r.rmse, r.max, r.rmse_rk4, r.retrace, r.back_to_start, r.goal_end);
         out << line;
         if (!r.failure.empty()) out << "      (" << r.failure << ")\n";
       } catch (const std::exception& e) {
-        out << "  " << name << " " << ToString(kind) << ": failed: " << e.what() << "\n";
+        out << "  " << name << " " << kind << ": failed: " << e.what() << "\n";
         ++failures;
       }
     }
