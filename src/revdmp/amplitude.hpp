@@ -1,4 +1,4 @@
-// Per-DOF amplitude and spatial generalisation (FORMULATION option C).
+// Per-DOF amplitude and spatial generalisation (option C; docs/formulation.md §5).
 //
 // The printed formulation scales the forcing by (g - y0) and, with option A,
 // divides the LDE term by it. For a DOF that ends where it started

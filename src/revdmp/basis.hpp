@@ -1,4 +1,5 @@
-// Normalised Gaussian radial basis on a scalar phase variable.
+// Normalised Gaussian radial basis on a scalar phase variable
+// (docs/formulation.md §7.1).
 //
 //   psi_i(q) = exp(-h_i (q - c_i)^2)                      (4)
 //   Phi_i(q) = psi_i(q) / sum_k psi_k(q)                  (normalised weights)

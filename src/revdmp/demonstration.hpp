@@ -28,6 +28,7 @@ void ValidateDemonstration(const Demonstration& demo, int min_samples = 3);
 /// second-order central differences inside, second-order one-sided at the ends.
 Eigen::MatrixXd FiniteDifferenceVelocities(const Eigen::VectorXd& t, const Eigen::MatrixXd& y);
 
+/// Glitch detection: docs/formulation.md §7.4.
 /// A single-sample glitch: sample `sample` of DOF `dof` jumps away from and
 /// back to its neighbours by `jump`, `ratio` times the DOF's typical step.
 struct Glitch {
@@ -64,8 +65,7 @@ Demonstration ExcludeGlitches(const Demonstration& demo, const std::vector<Glitc
 /// DOF `dof` is `ratio` times the DOF's typical step while the steps just
 /// before and after it are ordinary: the trajectory jumps to a new place and
 /// goes on from there (a gap in the recording), unlike a Glitch, which comes
-/// back. Single-sample repair cannot fix it. Most robot3d demonstrations have
-/// one, 10-300x the median step, in their first 100 samples.
+/// back (as in the robot3d recordings). Single-sample repair cannot fix it.
 struct Discontinuity {
   std::string source;
   int dof = 0;

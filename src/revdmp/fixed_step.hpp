@@ -1,6 +1,7 @@
 // Fixed-step explicit integrators (classic RK4, forward Euler) for real-time
 // control loops (125 Hz - 1 kHz). Buffers are sized in Reset(); Step() and
-// IntegrateTo() never allocate (tested).
+// IntegrateTo() never allocate (tested). Accuracy on the models:
+// docs/formulation.md §10.3.
 //
 // Real-time use:
 //   FixedStepIntegrator rk4(FixedStepMethod::kRk4, 0.008);

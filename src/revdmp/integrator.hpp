@@ -1,4 +1,5 @@
-// Integrator interface. Integrators own the stepping of an OdeSystem.
+// Integrator interface. Integrators own the stepping of an OdeSystem
+// (docs/formulation.md §10.1).
 //
 // Usage:
 //   integrator.Reset(system, t0, x0);

@@ -1,4 +1,5 @@
-// Linear regression of forcing-term weights (learning targets (5) and (22)).
+// Linear regression of forcing-term weights (learning targets (5) and (22);
+// docs/formulation.md §7.2, options §6.9-6.10).
 //
 // Both models' forcing terms have the form  f(q_k) = Phi(q_k)·w · m_k  with
 // normalised basis weights Phi (K x N), a known per-sample multiplier m_k
@@ -50,8 +51,8 @@ bool FromString(const std::string& s, VelocitySource* v);
 /// trapezoidal integral stays within this fraction of each DOF's range of the
 /// positions over the whole demonstration. The models are judged on
 /// positions, and reproduce them to ~0.02 % of the range from consistent
-/// velocities: a drift above 0.05 % would dominate the error. (Measured: the
-/// LASA files' `vel` drifts by 0.17-0.30 %, the robot3d files' by 2.5-33 %.)
+/// velocities: a drift above 0.05 % would dominate the error
+/// (docs/formulation.md §6.10).
 constexpr double kVelocityConsistency = 5e-4;
 
 /// Velocities for learning (K x D). `notes` receives a line explaining a
@@ -94,10 +95,10 @@ struct BandedRows {
   const double* row(int k) const { return values.data() + offset[static_cast<size_t>(k)]; }
   /// Values per row to reserve for a Gaussian basis window: kernels that
   /// cross at 1/2 have exponents 4 ln2 d^2 at d spacings, under the cut-off
-  /// kNegligibleExponent = 40 for |d| < 3.8: 8 or 9 kernels (measured on
-  /// LASA at N = 50: 8.5 on average, 12 at most, where the spacing in the
-  /// phase varies). Reserving for that, not for the widest case, keeps the
-  /// buffer small (a row beyond it only makes the vector grow).
+  /// kNegligibleExponent = 40 for |d| < 3.8: 8 or 9 kernels, a few more
+  /// where the spacing in the phase varies. Reserving for that, not for the
+  /// widest case, keeps the buffer small (a row beyond it only makes the
+  /// vector grow).
   static constexpr int kTypicalWindow = 12;
   /// Room for `rows` rows of about `width` values.
   void Reserve(int rows, int width);

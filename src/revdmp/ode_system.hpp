@@ -3,7 +3,8 @@
 // OdeSystem: the one interface between models and integrators (Drake's
 // system/integrator split). A system computes time derivatives of its state,
 // optionally an analytic Jacobian and root (event) functions; it never steps.
-// Integrators (src/revdmp/integrators.hpp, solvers/revdmp/solvers/) own the stepping.
+// Integrators (src/revdmp/integrator.hpp, solvers/revdmp/solvers/) own the stepping
+// (docs/formulation.md §1.2).
 //
 // A system is a *per-rollout* object: it references an immutable, learned
 // model and owns the execution inputs (speed lambda, start, goal) and all

@@ -5,7 +5,8 @@
 // for the x86-64 baseline (SSE2: two 2-wide operations per vector) and for
 // AVX2, and chosen at run time by the CPU. Both compilations give the same
 // bits (the element-wise operations are the same; tested), so results do
-// not depend on the machine they were computed on, only the speed does.
+// not depend on the machine they were computed on, only the speed does
+// (docs/formulation.md §7.3).
 #pragma once
 
 #include <cstddef>
@@ -25,7 +26,6 @@ bool Avx2Supported();
 /// r + r^2 u(r) (|t| < 0.42) carries rounding errors of a few units of its
 /// own size (below 1 ulp of a result in [0.70, 1.42]); truncation (< 5e-18)
 /// and reduction (< 1e-19) add almost nothing, scaling by 2^k is exact.
-/// Measured: 0.998 ulp on 4e6 points (glibc's exp: 0.506).
 constexpr double kExpUlpBound = 1.5;
 
 /// y[i] = exp(x[i]) for x[i] in [-700, 0] (below -700 as -700; NaN gives
@@ -101,7 +101,7 @@ void Expm1NonPositive(const double* x, double* y, int n);
 /// Bound on Expm1NonPositive's error in ulps of the exact value: k = 0 is
 /// the polynomial alone (about 1 ulp, as the exponential); otherwise
 /// (2^k - 1) + 2^k e rounds once more and, for k = -1, e's error counts up
-/// to 0.71 of a result ulp. Measured 1.29 ulp.
+/// to 0.71 of a result ulp.
 constexpr double kExpm1UlpBound = 2.0;
 
 /// y[i] = x[i]^p = exp(p log x[i]) for x[i] > 0 finite with |p log x[i]| <=

@@ -1,7 +1,8 @@
 // revdmp — reversible Dynamic Movement Primitives.
 //
 // CvodeIntegrator: adaptive variable-order multistep integration of an
-// OdeSystem with SUNDIALS CVODE (BDF for stiff, Adams for non-stiff problems).
+// OdeSystem with SUNDIALS CVODE (BDF for stiff, Adams for non-stiff problems;
+// docs/formulation.md §10.2).
 //
 //   CvodeOptions options;
 //   options.rtol = 1e-8;

@@ -16,6 +16,7 @@
 //   - nesting deeper than 32 levels, a compressed variable inflating beyond
 //     512 MB, a file larger than 1 GB.
 // MAT 7.3 files (HDF5) are not level-5 data elements and are not checked here.
+// What the fuzzers found: docs/reliability.md §2.
 #pragma once
 
 #include <string>

@@ -2,11 +2,9 @@
 // benchmarks). glibc returns freed memory to the system: blocks above the
 // mmap threshold are unmapped on free and the heap's top is trimmed, so a
 // program that learns one large demonstration after another (a sweep, a
-// benchmark loop) faults every page of its buffers in again each time. On
-// this project's virtual machines a page fault costs about 11 us
-// (bench/bench_calibration.cpp), which made learning from 30,000 samples
-// 5x slower than from 10,000 x 3 (1,700 faults per learn). With the policy,
-// freed memory up to kRetainBytes stays with the process and is reused.
+// benchmark loop) faults every page of its buffers in again each time
+// (the cost: docs/benchmarks.md §4). With the policy, freed memory up to
+// kRetainBytes stays with the process and is reused.
 // A library call does not set it (it is the program's choice); programs
 // embedding revdmp can call RetainFreedMemory() themselves.
 #pragma once

@@ -1,4 +1,5 @@
-// Preparing a demonstration for learning: loading, then the glitch policy.
+// Preparing a demonstration for learning: loading, then the glitch policy
+// (docs/cli.md §2).
 #pragma once
 
 #include <string>
