@@ -18,7 +18,7 @@ namespace {
 struct ExperimentFlags {
   std::string config, out;
   int jobs = 0;
-  std::vector<std::string> data;
+  std::vector<std::string> data, set;
 };
 
 struct SweepFlags {
@@ -55,6 +55,8 @@ void AddExperimentCommands(CLI::App& app, SubcommandHooks* hooks) {
   exp->add_option("-o,--out", ef->out, "Results directory (default: results/<name>)");
   exp->add_option("-j,--jobs", ef->jobs, "Threads (default: all cores)")->check(CLI::NonNegativeNumber);
   exp->add_option("--data", ef->data, "Data files or directories replacing the config's data.paths");
+  exp->add_option("--set", ef->set, "Override a config value: section.key=value (repeatable; recorded in the "
+                  "resolved config.toml), e.g. --set recovery.trials=20 --set experiment.models=rdmp_two,sd");
 
   auto sf = std::make_shared<SweepFlags>();
   CLI::App* sweep = app.add_subcommand("sweep", "Run a config's [sweep] grid: resumable, shardable, one file per point");
@@ -71,7 +73,9 @@ void AddExperimentCommands(CLI::App& app, SubcommandHooks* hooks) {
   // The merge entry comes first: `sweep` is parsed as well when `sweep merge` is.
   hooks->commands.emplace_back(merge, [sf] { return MergeSweepCommand(sf->merge_dirs, sf->merge_out); });
   hooks->commands.emplace_back(exp, [ef, &app] {
-    return RunExperimentCommand(ef->config, ef->out, DefaultJobs(ef->jobs), ef->data, CommandLine(app) + " " + ef->config);
+    std::string cmd = CommandLine(app) + " " + ef->config;
+    for (const auto& a : ef->set) cmd += " --set " + a;
+    return RunExperimentCommand(ef->config, ef->out, DefaultJobs(ef->jobs), ef->data, cmd, ef->set);
   });
   hooks->commands.emplace_back(sweep, [sf, &app] {
     if (sf->config.empty()) throw InputError("sweep: a CONFIG is required (or `revdmp sweep merge DIR... --out DIR`)");

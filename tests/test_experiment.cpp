@@ -307,7 +307,7 @@ TEST_F(Experiment, BadValuesAreRejectedNamingTheKey) {
     }
     return std::string();
   };
-  EXPECT_NE(error_of("[rdmp]\nepsilon = 2.0\n").find("epsilon = 2. Violated constraint"), std::string::npos);
+  EXPECT_NE(error_of("[rdmp]\nepsilon = 2.0\n").find("[rdmp]: epsilon = 2: must be in (0, 1)"), std::string::npos);
   EXPECT_NE(error_of("[sd]\nstiffness = -1.0\n").find("[sd]: stiffness"), std::string::npos);
   EXPECT_NE(error_of("[reversibility]\nfractions = [0.5, 1.5]\n", "reversibility").find("reversibility.fractions"),
             std::string::npos);

@@ -161,7 +161,7 @@ TrialResult RunTrial(const ModelSet& set, ModelId m, const Demonstration& demo, 
   std::unique_ptr<MovementSystem> fwd, back;
   try {
     fwd = set.Forward(m);
-    if (m == ModelId::kDmpPair) back = set.BackwardPrimitive();
+    if (m->reversal == Reversal::kPair) back = set.BackwardPrimitive(m);
   } catch (const NumericalError& e) {
     res.reason = e.what();
     return res;
@@ -208,7 +208,7 @@ TrialResult RunTrial(const ModelSet& set, ModelId m, const Demonstration& demo, 
           res.time = t;
           return res;
         }
-        if (m == ModelId::kDmpPair) {
+        if (m->reversal == Reversal::kPair) {
           back->SetStart(y);
           back->SetGoal(y0);
           Eigen::VectorXd xb(back->state_size());
@@ -276,8 +276,9 @@ ExperimentOutput RunRecovery(const ParamSet& p, const std::vector<DemoItem>& dat
   std::vector<ModelId> models;
   ExperimentOutput out;
   for (ModelId m : SelectedModels(p)) {
-    if (m == ModelId::kDmp) {
-      out.notes.push_back("recovery: dmp skipped (the classic DMP alone cannot back off: see dmp_naive and dmp_pair)");
+    if (m->reversal == Reversal::kNone) {
+      out.notes.push_back(m->name == "dmp" ? "recovery: dmp skipped (the classic DMP alone cannot back off: see dmp_naive and dmp_pair)"
+                                           : "recovery: " + m->name + " skipped (it cannot run backwards)");
       continue;
     }
     models.push_back(m);

@@ -279,35 +279,40 @@ std::vector<DemoItem> LoadExperimentData(const ParamSet& p, const std::string& c
 // ---------------------------------------------------------------------------
 // Models
 
-std::string ToString(ModelId m) {
-  switch (m) {
-    case ModelId::kDmp: return "dmp";
-    case ModelId::kDmpNaive: return "dmp_naive";
-    case ModelId::kDmpPair: return "dmp_pair";
-    case ModelId::kRdmpSingle: return "rdmp_single";
-    case ModelId::kRdmpTwo: return "rdmp_two";
-    case ModelId::kSd: return "sd";
-  }
-  return "unknown";
-}
-
-ModelId ModelIdFromString(const std::string& s) {
-  for (ModelId m : {ModelId::kDmp, ModelId::kDmpNaive, ModelId::kDmpPair, ModelId::kRdmpSingle, ModelId::kRdmpTwo, ModelId::kSd})
-    if (ToString(m) == s) return m;
-  throw std::logic_error("unknown model '" + s + "'");
-}
-
 std::vector<ModelId> SelectedModels(const ParamSet& p) {
   std::vector<ModelId> out;
   for (const auto& s : p.StrList("experiment.models")) {
-    const ModelId m = ModelIdFromString(s);
+    const ModelId m(FindStrategy(s));
     if (std::find(out.begin(), out.end(), m) == out.end()) out.push_back(m);
   }
   if (out.empty()) throw InputError("config: experiment.models is empty");
   return out;
 }
 
-bool IsReversibleModel(ModelId m) { return m == ModelId::kRdmpSingle || m == ModelId::kRdmpTwo || m == ModelId::kSd; }
+bool IsReversibleModel(ModelId m) { return RetracesItsPath(*m); }
+
+LearnRequest ModelOptionsFrom(const ParamSet& p, const Strategy& s) {
+  const ModelDescriptor& d = FindModel(s.model);
+  LearnRequest r;
+  for (const OptionSpec& o : d.options) {
+    const ParamValue& v = p.Get(d.name + "." + o.name);
+    OptionValue ov;
+    if (const long long* i = std::get_if<long long>(&v)) ov = *i;
+    else if (const double* x = std::get_if<double>(&v)) ov = *x;
+    else if (const bool* b = std::get_if<bool>(&v)) ov = *b;
+    else ov = std::get<std::string>(v);
+    const std::string err = o.Check(o.Convert(ov));
+    if (!err.empty()) throw InputError("config [" + d.name + "]: " + err);
+    r.options.Set(o.name, ov);
+  }
+  for (const auto& [name, value] : s.overrides.values()) r.options.Set(name, value);
+  if (FindParam(d.name + ".fit")) {
+    FitMethod m;
+    if (!FromString(p.Str(d.name + ".fit"), &m)) throw std::logic_error("schema choices out of sync for " + d.name + ".fit");
+    r.fit.method = m;
+  }
+  return r;
+}
 
 namespace {
 
@@ -318,81 +323,7 @@ E Enum(const ParamSet& p, const std::string& key) {
   return e;
 }
 
-AmplitudeOptions AmplitudeFrom(const ParamSet& p, const std::string& sec) {
-  AmplitudeOptions a;
-  a.mode = Enum<AmplitudeMode>(p, sec + ".amplitude");
-  a.degenerate_threshold = p.Float(sec + ".degenerate_threshold");
-  a.min_scale = p.Float(sec + ".min_scale");
-  return a;
-}
-
-RegressionOptions RegressionFrom(const ParamSet& p, const std::string& sec) {
-  RegressionOptions r;
-  r.method = Enum<RegressionMethod>(p, sec + ".fit");
-  r.ridge = p.Float(sec + ".ridge");
-  return r;
-}
-
-int BasisCount(const ParamSet& p, const std::string& key) {
-  const long long n = p.Int(key);
-  if (n < 0 || n > 100000) throw InputError("config [" + key.substr(0, key.find('.')) + "]: " + key.substr(key.find('.') + 1) +
-                                            " = " + std::to_string(n) + ". Violated constraint: 0 <= basis_count <= 100000");
-  return static_cast<int>(n);
-}
-
 }  // namespace
-
-DmpOptions DmpOptionsFrom(const ParamSet& p) {
-  DmpOptions o;
-  o.basis_count = BasisCount(p, "dmp.basis_count");
-  o.alpha_y = p.Float("dmp.alpha_y");
-  o.beta_y = p.Float("dmp.beta_y");
-  o.x_end = p.Float("dmp.x_end");
-  o.forcing_ends_at_T = p.Bool("dmp.forcing_ends_at_T");
-  o.amplitude = AmplitudeFrom(p, "dmp");
-  o.regression = RegressionFrom(p, "dmp");
-  o.velocities = Enum<VelocitySource>(p, "dmp.velocities");
-  o.smoothing = p.NonNegativeInt("dmp.smoothing");
-  std::string err;
-  if (!o.IsValid(&err)) throw InputError("config [dmp]: " + err);
-  return o;
-}
-
-RdmpOptions RdmpOptionsFrom(const ParamSet& p, ForcingTerms terms) {
-  RdmpOptions o;
-  o.basis_count = BasisCount(p, "rdmp.basis_count");
-  o.epsilon = p.Float("rdmp.epsilon");
-  o.alpha_z = p.Float("rdmp.alpha_z");
-  o.alpha_y = p.Float("rdmp.alpha_y");
-  o.alpha_y_times_duration = p.Float("rdmp.alpha_y_times_duration");
-  o.gating_m = p.Float("rdmp.gating_m");
-  o.gating_support = Enum<GatingSupport>(p, "rdmp.gating_support");
-  o.speed_scales_forcing = p.Bool("rdmp.speed_scales_forcing");
-  o.stabilisation = Enum<Stabilisation>(p, "rdmp.stabilisation");
-  o.lde_form = Enum<LdeForm>(p, "rdmp.lde_form");
-  o.forcing_terms = terms;
-  o.amplitude = AmplitudeFrom(p, "rdmp");
-  o.regression = RegressionFrom(p, "rdmp");
-  o.velocities = Enum<VelocitySource>(p, "rdmp.velocities");
-  o.smoothing = p.NonNegativeInt("rdmp.smoothing");
-  o.escape_bound = p.Float("rdmp.escape_bound");
-  std::string err;
-  if (!o.IsValid(&err)) throw InputError("config [rdmp]: " + err);
-  return o;
-}
-
-SdDmpOptions SdDmpOptionsFrom(const ParamSet& p) {
-  SdDmpOptions o;
-  o.basis_count = BasisCount(p, "sd.basis_count");
-  o.kernel_overlap = p.Float("sd.kernel_overlap");
-  o.stiffness = p.Float("sd.stiffness");
-  o.damping = p.Float("sd.damping");
-  o.amplitude = AmplitudeFrom(p, "sd");
-  o.regression = RegressionFrom(p, "sd");
-  std::string err;
-  if (!o.IsValid(&err)) throw InputError("config [sd]: " + err);
-  return o;
-}
 
 RolloutOptions RolloutOptionsFrom(const ParamSet& p) {
   RolloutOptions o;
@@ -417,69 +348,69 @@ RolloutOptions RolloutOptionsFrom(const ParamSet& p) {
   return o;
 }
 
+namespace {
+// Strategies that learn the same model with the same options share it.
+std::string LearnKey(const Strategy& s) {
+  std::string k = s.model;
+  for (const auto& [name, value] : s.overrides.values()) k += ";" + name + "=" + FormatOptionValue(value);
+  return k;
+}
+}  // namespace
+
 ModelSet ModelSet::Learn(const Demonstration& demo, const ParamSet& p, const std::vector<ModelId>& models) {
-  auto has = [&](ModelId m) { return std::find(models.begin(), models.end(), m) != models.end(); };
   ModelSet s;
-  auto attempt = [&](std::vector<ModelId> ids, const std::function<void()>& learn) {
-    try {
-      learn();
-    } catch (const std::exception& e) {  // InputError (e.g. a degenerate DOF) or NumericalError: a result
-      for (ModelId m : ids) s.errors[m] = std::string("learning failed: ") + e.what();
+  for (const ModelId& m : models) {
+    const std::string key = LearnKey(*m);
+    s.key_[m->name] = key;
+    LearnRequest r = ModelOptionsFrom(p, *m);  // throws InputError for a bad config
+    r.demos = {demo};
+    if (!s.learned_.count(key) && !s.errors_.count(key)) {
+      try {
+        s.learned_[key] = revdmp::Learn(m->model, r);
+      } catch (const std::exception& e) {  // InputError (e.g. a degenerate DOF) or NumericalError: a result
+        s.errors_[key] = std::string("learning failed: ") + e.what();
+      }
     }
-  };
-  if (has(ModelId::kDmp) || has(ModelId::kDmpNaive) || has(ModelId::kDmpPair)) {
-    const DmpOptions o = DmpOptionsFrom(p);
-    attempt({ModelId::kDmp, ModelId::kDmpNaive, ModelId::kDmpPair}, [&] { s.dmp = LearnDmp(demo, o); });
-    if (has(ModelId::kDmpPair))
-      attempt({ModelId::kDmpPair}, [&] { s.dmp_rev = LearnDmp(TimeReversed(demo), o); });
-  }
-  if (has(ModelId::kRdmpSingle)) {
-    const RdmpOptions o = RdmpOptionsFrom(p, ForcingTerms::kSingle);
-    attempt({ModelId::kRdmpSingle}, [&] { s.rdmp_single = LearnRdmp(demo, o); });
-  }
-  if (has(ModelId::kRdmpTwo)) {
-    const RdmpOptions o = RdmpOptionsFrom(p, ForcingTerms::kTwo);
-    attempt({ModelId::kRdmpTwo}, [&] { s.rdmp_two = LearnRdmp(demo, o); });
-  }
-  if (has(ModelId::kSd)) {
-    const SdDmpOptions o = SdDmpOptionsFrom(p);
-    attempt({ModelId::kSd}, [&] { s.sd = LearnSdDmp(demo, o); });
+    if (m->reversal == Reversal::kPair && !s.reversed_.count(key) && !s.errors_.count(key + "#rev")) {
+      r.demos = {TimeReversed(demo)};
+      try {
+        s.reversed_[key] = revdmp::Learn(m->model, r);
+      } catch (const std::exception& e) {
+        s.errors_[key + "#rev"] = std::string("learning failed: ") + e.what();
+      }
+    }
   }
   return s;
 }
 
 std::string ModelSet::Error(ModelId m) const {
-  auto it = errors.find(m);
-  if (it != errors.end()) return it->second;
-  switch (m) {
-    case ModelId::kDmp:
-    case ModelId::kDmpNaive: return dmp ? "" : "not learned";
-    case ModelId::kDmpPair: return dmp && dmp_rev ? "" : "not learned";
-    case ModelId::kRdmpSingle: return rdmp_single ? "" : "not learned";
-    case ModelId::kRdmpTwo: return rdmp_two ? "" : "not learned";
-    case ModelId::kSd: return sd ? "" : "not learned";
+  auto k = key_.find(m->name);
+  if (k == key_.end()) return "not learned";
+  if (auto e = errors_.find(k->second); e != errors_.end()) return e->second;
+  if (!learned_.count(k->second)) return "not learned";
+  if (m->reversal == Reversal::kPair) {
+    if (auto e = errors_.find(k->second + "#rev"); e != errors_.end()) return e->second;
+    if (!reversed_.count(k->second)) return "not learned";
   }
-  return "not learned";
+  return "";
 }
 
 std::unique_ptr<MovementSystem> ModelSet::Forward(ModelId m) const {
   const std::string err = Error(m);
   if (!err.empty()) throw NumericalError(err);
-  switch (m) {
-    case ModelId::kDmp:
-    case ModelId::kDmpNaive:
-    case ModelId::kDmpPair: return std::make_unique<DmpSystem>(*dmp);
-    case ModelId::kRdmpSingle: return std::make_unique<RdmpSystem>(*rdmp_single);
-    case ModelId::kRdmpTwo: return std::make_unique<RdmpSystem>(*rdmp_two);
-    case ModelId::kSd: return std::make_unique<SdDmpSystem>(*sd);
-  }
-  throw std::logic_error("model");
+  return learned_.at(key_.at(m->name)).MakeSystem();
 }
 
-std::unique_ptr<MovementSystem> ModelSet::BackwardPrimitive() const {
-  const std::string err = Error(ModelId::kDmpPair);
+std::unique_ptr<MovementSystem> ModelSet::BackwardPrimitive(ModelId m) const {
+  if (m->reversal != Reversal::kPair) throw std::logic_error("BackwardPrimitive: " + m->name + " is not a pair");
+  const std::string err = Error(m);
   if (!err.empty()) throw NumericalError(err);
-  return std::make_unique<DmpSystem>(*dmp_rev);
+  return reversed_.at(key_.at(m->name)).MakeSystem();
+}
+
+const Primitive* ModelSet::Model(ModelId m) const {
+  if (!Error(m).empty()) return nullptr;
+  return &learned_.at(key_.at(m->name));
 }
 
 // ---------------------------------------------------------------------------
@@ -553,8 +484,8 @@ PlanResult RunForwardThenBack(const ModelSet& set, ModelId m, const Demonstratio
   out.y = Eigen::MatrixXd::Constant(rows, D, NAN);
   try {
     const double t_rev = dt * n_fwd;
-    if (m == ModelId::kDmpPair) {
-      auto fwd = set.Forward(ModelId::kDmp);
+    if (m->reversal == Reversal::kPair) {
+      auto fwd = set.Forward(m);
       Eigen::VectorXd x0(fwd->state_size());
       fwd->InitialState(x0);
       std::vector<PlanEvent> ev;
@@ -568,7 +499,7 @@ PlanResult RunForwardThenBack(const ModelSet& set, ModelId m, const Demonstratio
         out.failure = "forward: " + a.failure;
         return out;
       }
-      auto back = set.BackwardPrimitive();
+      auto back = set.BackwardPrimitive(m);
       back->SetStart(a.y.row(n_fwd).transpose());
       back->SetGoal(demo.y.row(0).transpose());
       Eigen::VectorXd xb(back->state_size());
@@ -687,21 +618,16 @@ void AddStatsCells(std::vector<std::string>* row, const Stats& s) {
 // Dispatch, provenance, results directory
 
 ExperimentOutput RunExperimentKind(const ParamSet& p, const std::string& config_dir, int jobs) {
-  const std::string kind = p.Str("experiment.kind");
-  SelectedModels(p);  // non-empty
+  const ExperimentKind& kind = FindExperimentKind(p.Str("experiment.kind"));
+  for (ModelId m : SelectedModels(p)) ModelOptionsFrom(p, *m);  // non-empty, options within their bounds
   RolloutOptionsFrom(p);  // validates [rollout]
   if (p.Int("experiment.trajectories") < 0) throw InputError("config: experiment.trajectories must be >= 0");
-  if (kind == "figures") return RunFigures(p);
+  if (kind.check) kind.check(p);
   std::vector<std::string> notes;
-  const std::vector<DemoItem> data = LoadExperimentData(p, config_dir, &notes);
-  ExperimentOutput out;
-  if (kind == "accuracy") out = RunAccuracy(p, data, jobs);
-  else if (kind == "generalisation") out = RunGeneralisation(p, data, jobs);
-  else if (kind == "reversibility") out = RunReversibility(p, data, jobs);
-  else if (kind == "perturbation") out = RunPerturbation(p, data, jobs);
-  else if (kind == "speed") out = RunSpeed(p, data, jobs);
-  else if (kind == "recovery") out = RunRecovery(p, data, jobs);
-  else throw std::logic_error("unknown kind " + kind);
+  std::vector<DemoItem> data;
+  if (kind.needs_data) data = LoadExperimentData(p, config_dir, &notes);
+  ExperimentOutput out = kind.run(p, data, jobs);
+  if (!kind.needs_data) return out;
   std::vector<std::string> all = notes;
   all.push_back("demonstrations: " + std::to_string(data.size()));
   for (const auto& d : data)
@@ -836,9 +762,11 @@ void PrintSummary(const Table& t, std::ostream& os) {
 constexpr unsigned long long kExperimentOutputBytes = 16ull << 20;
 
 int RunExperimentCommand(const std::string& config_path, const std::string& out_dir_in, int jobs,
-                         const std::vector<std::string>& data_override, const std::string& command_line) {
+                         const std::vector<std::string>& data_override, const std::string& command_line,
+                         const std::vector<std::string>& overrides) {
   const auto t0 = std::chrono::steady_clock::now();
   ExperimentConfig cfg = LoadExperimentConfig(config_path);
+  for (const auto& o : overrides) ApplyOverride(&cfg, o);
   if (!cfg.sweep.empty())
     throw InputError(config_path + " has a [sweep] table (" + std::to_string(cfg.PointCount()) +
                      " points): run it with `revdmp sweep`");

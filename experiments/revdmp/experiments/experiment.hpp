@@ -54,9 +54,11 @@
 // config gives identical bytes.
 #pragma once
 
+#include <functional>
 #include <string>
 #include <vector>
 
+#include "revdmp/demonstration.hpp"
 #include "revdmp/experiments/experiment_config.hpp"
 
 namespace revdmp {
@@ -81,6 +83,36 @@ struct ExperimentOutput {
   std::vector<std::string> notes;   // notes.txt
 };
 
+/// One demonstration of the experiment's data.
+struct DemoItem {
+  std::string name;  // "lasa/Angle.mat#0": relative to its data.paths entry, independent of where the data lives
+  Demonstration demo;
+  std::vector<std::string> notes;  // glitch handling
+};
+
+/// An experiment kind (experiment.kind): a plugin. `params` are the keys of
+/// its own config section ([name]: each ParamSpec's key without the section),
+/// added to the schema; `run` gets the resolved config and the loaded data
+/// (empty if !needs_data) and returns the metric tables. A kind checks its
+/// parameters in `run` (or `check`, called before the data is loaded) and
+/// throws InputError naming the key. docs/extending.md shows how to add one.
+struct ExperimentKind {
+  std::string name;
+  std::string description;
+  std::vector<ParamSpec> params;  // keys relative to the section, e.g. "push"
+  bool needs_data = true;
+  std::function<void(const ParamSet&)> check;  // optional
+  std::function<ExperimentOutput(const ParamSet&, const std::vector<DemoItem>&, int jobs)> run;
+};
+
+/// Adds a kind; throws std::invalid_argument if the name is taken, it has
+/// no `run`, or one of its keys is malformed.
+void RegisterExperimentKind(ExperimentKind kind);
+/// Every kind, the built-in ones first.
+std::vector<const ExperimentKind*> RegisteredExperimentKinds();
+/// Throws InputError listing the registered kinds.
+const ExperimentKind& FindExperimentKind(const std::string& name);
+
 /// Runs the driver named by params["experiment.kind"] on `jobs` threads.
 /// Relative data paths resolve against `config_dir`. Throws InputError for a
 /// bad config (naming the key), never for a numerical failure of a model
@@ -92,9 +124,11 @@ std::string ProvenanceJson(const ParamSet& params, const std::string& config_pat
                            const std::string& command_line);
 
 /// Runs a config (which must have no [sweep]) and writes the results
-/// directory. `data_override`, if non-empty, replaces data.paths. Returns 0.
+/// directory. `data_override`, if non-empty, replaces data.paths;
+/// `overrides` are applied with ApplyOverride. Returns 0.
 int RunExperimentCommand(const std::string& config_path, const std::string& out_dir, int jobs,
-                         const std::vector<std::string>& data_override, const std::string& command_line);
+                         const std::vector<std::string>& data_override, const std::string& command_line,
+                         const std::vector<std::string>& overrides = {});
 
 /// Makes a directory and its parents (mkdir -p). Throws InputError.
 void MakeDirectories(const std::string& path);

@@ -7,13 +7,18 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <algorithm>
 #include <limits>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <sstream>
 #include <stdexcept>
 
 #include "revdmp/error.hpp"
+#include "revdmp/experiments/experiment.hpp"
+#include "revdmp/experiments/strategies.hpp"
+#include "revdmp/models/registry.hpp"
 
 namespace revdmp {
 
@@ -78,15 +83,39 @@ ParamSpec FL(const char* key, std::vector<double> def, const char* help) {
   return {key, ParamType::kFloatList, std::move(def), {}, help};
 }
 
+// A model's section: its closed-form fit method and every option of its
+// descriptor, with the descriptor's defaults and choices.
+void AppendModelSection(const ModelDescriptor& d, std::vector<ParamSpec>* schema) {
+  std::vector<std::string> fits;
+  for (FitMethod m : {FitMethod::kLeastSquares, FitMethod::kLwr})
+    if (std::find(d.fit_methods.begin(), d.fit_methods.end(), m) != d.fit_methods.end()) fits.push_back(ToString(m));
+  for (const OptionSpec& o : d.options) {
+    ParamSpec q;
+    q.key = d.name + "." + o.name;
+    q.help = o.help + " (" + o.BoundsText() + ")";
+    switch (o.type) {
+      case OptionType::kBool: q.type = ParamType::kBool; q.default_value = std::get<bool>(o.default_value); break;
+      case OptionType::kInt: q.type = ParamType::kInt; q.default_value = std::get<long long>(o.default_value); break;
+      case OptionType::kFloat: q.type = ParamType::kFloat; q.default_value = std::get<double>(o.default_value); break;
+      case OptionType::kChoice:
+        q.type = ParamType::kString;
+        q.default_value = std::get<std::string>(o.default_value);
+        q.choices = o.choices;
+        break;
+    }
+    schema->push_back(std::move(q));
+  }
+  if (!fits.empty()) schema->push_back(S((d.name + ".fit").c_str(), fits.front().c_str(), fits, "Regression"));
+}
+
 std::vector<ParamSpec> BuildSchema() {
-  const std::vector<std::string> kFit = {"ls", "lwr"}, kVel = {"auto", "supplied", "fd"}, kAmp = {"range", "displacement"};
-  const std::vector<std::string> kModels = {"dmp", "dmp_naive", "dmp_pair", "rdmp_single", "rdmp_two", "sd"};
-  return {
+  std::vector<std::string> kModels, kKinds;
+  for (const Strategy& st : Strategies()) kModels.push_back(st.name);
+  for (const ExperimentKind* k : RegisteredExperimentKinds()) kKinds.push_back(k->name);
+  std::vector<ParamSpec> schema = {
       S("experiment.name", "", {}, "Name of the experiment (default: the config file's stem)"),
-      S("experiment.kind", "accuracy",
-        {"accuracy", "generalisation", "reversibility", "perturbation", "speed", "recovery", "figures"},
-        "Which driver runs"),
-      SL("experiment.models", kModels, kModels,
+      S("experiment.kind", "accuracy", kKinds, "Which driver runs (an experiment kind)"),
+      SL("experiment.models", std::vector<std::string>(kModels.begin(), kModels.begin() + 6), kModels,
          "Models to compare: dmp (classic DMP), dmp_naive (classic DMP reversed by lambda = -1), dmp_pair "
          "(a second DMP learned on the time-reversed demonstration), rdmp_single, rdmp_two (reversible DMP with "
          "one or two forcing terms), sd (Sidiropoulos & Doulgeri 2021)"),
@@ -104,48 +133,9 @@ std::vector<ParamSpec> BuildSchema() {
       S("data.glitches", "repair", {"error", "repair", "exclude", "ignore"}, "Glitch policy (see revdmp learn --help)"),
       F("data.glitch_ratio", 20.0, "A glitch departs from its neighbours by more than this many typical steps"),
 
-      I("dmp.basis_count", 0, "Basis functions (0: 15 per second, 10..100)"),
-      F("dmp.alpha_y", 25.0, "Spring gain alpha_y"),
-      F("dmp.beta_y", 0.0, "Damping gain (0: alpha_y / 4)"),
-      F("dmp.x_end", 0.01, "Phase value at t = T"),
-      B("dmp.forcing_ends_at_T", true, "Forcing off once the phase passes x_end (false: eq. (3) after T)"),
-      S("dmp.fit", "ls", kFit, "Regression"),
-      F("dmp.ridge", 1e-9, "Least-squares regularisation"),
-      S("dmp.velocities", "auto", kVel, "Velocity source for learning"),
-      I("dmp.smoothing", 0, "Half-window of the local quadratic fits differentiating noisy data (0: finite differences)"),
-      S("dmp.amplitude", "range", kAmp, "Forcing amplitude"),
-      F("dmp.degenerate_threshold", 0.1, "Degenerate-DOF threshold (fraction of the range)"),
-      F("dmp.min_scale", 0.1, "Smallest spatial scale |S|"),
-
-      I("rdmp.basis_count", 0, "Basis functions (0: 15 per second, 10..100)"),
-      F("rdmp.epsilon", 1e-2, "Phase start offset (option D)"),
-      F("rdmp.alpha_z", 0.0, "Phase rate [1/s] (0: 2 atanh(1 - epsilon) / T)"),
-      F("rdmp.alpha_y", 0.0, "LDE gain [1/s] (0: alpha_y_times_duration / T)"),
-      F("rdmp.alpha_y_times_duration", 4.0, "alpha_y * T when alpha_y = 0"),
-      F("rdmp.gating_m", 3.0, "Gating exponent m (option E)"),
-      S("rdmp.gating_support", "phase-end", {"phase-end", "asymptotic"}, "Where the gating vanishes"),
-      B("rdmp.speed_scales_forcing", true, "Option B: p = lambda f(z)"),
-      S("rdmp.stabilisation", "stabilised", {"stabilised", "raw"}, "SLDE (13)-(15) or raw LDE (10)"),
-      S("rdmp.lde_form", "normalised", {"normalised", "printed"}, "Option A"),
-      S("rdmp.fit", "ls", kFit, "Regression"),
-      F("rdmp.ridge", 1e-9, "Least-squares regularisation"),
-      S("rdmp.velocities", "auto", kVel, "Velocity source for learning"),
-      I("rdmp.smoothing", 0, "Half-window of the local quadratic fits differentiating noisy data (0: finite differences)"),
-      S("rdmp.amplitude", "range", kAmp, "Forcing amplitude"),
-      F("rdmp.degenerate_threshold", 0.1, "Degenerate-DOF threshold (fraction of the range)"),
-      F("rdmp.min_scale", 0.1, "Smallest spatial scale |S|"),
-      F("rdmp.escape_bound", 100.0, "Raw LDE: escape detection bound (ranges)"),
-
-      I("sd.basis_count", 0, "Basis functions (0: 15 per second, 10..100)"),
-      F("sd.kernel_overlap", 0.8, "Kernel value half-way to the next centre"),
-      F("sd.stiffness", 100.0, "Tracking stiffness K [1/s^2]"),
-      F("sd.damping", 0.0, "Tracking damping D [1/s] (0: 2 sqrt(K))"),
-      S("sd.fit", "ls", kFit, "Regression"),
-      F("sd.ridge", 1e-9, "Least-squares regularisation"),
-      S("sd.amplitude", "range", kAmp, "Amplitude treatment"),
-      F("sd.degenerate_threshold", 0.1, "Degenerate-DOF threshold (fraction of the range)"),
-      F("sd.min_scale", 0.1, "Smallest spatial scale |S|"),
-
+    };
+  for (const ModelDescriptor* d : RegisteredModels()) AppendModelSection(*d, &schema);
+  schema.insert(schema.end(), {
       S("rollout.integrator", "cvode", {"cvode", "rk4", "euler"}, "Integrator"),
       S("rollout.method", "bdf", {"bdf", "adams"}, "CVODE method"),
       F("rollout.rtol", 1e-8, "CVODE relative tolerance"),
@@ -155,45 +145,14 @@ std::vector<ParamSpec> BuildSchema() {
       F("rollout.step", 0.001, "rk4/euler step [s]"),
       I("rollout.samples", 1000, "Output samples per demonstrated duration T (all drivers but accuracy)"),
 
-      FL("generalisation.ring_radii", {0.1, 0.25}, "Goal ring radii (fraction of each DOF's range)"),
-      I("generalisation.ring_points", 8, "Goals per ring for 2-DOF data (1 DOF: 2; 3+ DOFs: 6 axes + 8 diagonals)"),
-      FL("generalisation.amplitude_scales", {0.5, 2.0}, "Goals g' = y0 + s (g - y0)"),
-      F("generalisation.settle", 0.5, "Run on for this many T after T before the end point is taken"),
-
-      FL("reversibility.fractions", {0.25, 0.5, 0.75, 1.0}, "Reverse at these fractions of the forward run"),
-
-      F("perturbation.push", 0.1, "Push size (fraction of each DOF's range, every DOF)"),
-      F("perturbation.at", 0.4, "Push time (fraction of T into the forward or backward run)"),
-      F("perturbation.threshold", 0.01, "Recovered once the deviation stays under this fraction of the range"),
-      F("perturbation.window", 1.5, "Length of each run after its start (T)"),
-
-      F("speed.start", 0.3, "lambda starts to slow down at this fraction of T"),
-      F("speed.ramp", 0.1, "Each smooth transition of lambda lasts this many T"),
-      F("speed.halt", 0.2, "Halt (lambda = 0) for this many T"),
-      F("speed.reverse", 0.15, "Run backwards (lambda = -1) for this many T"),
-      F("speed.step", 0.001, "RK4 step [s]; lambda is updated before every step"),
-
-      I("recovery.trials", 100, "Seeded trials per strategy"),
-      F("recovery.rate", 125.0, "Control rate [Hz] (FixedStepIntegrator::Step, RK4)"),
-      S("recovery.z_dof", "z", {}, "Name of the vertical DOF"),
-      F("recovery.depth", 0.02, "Hole depth [m] above the demonstrated goal"),
-      F("recovery.clearance", 1e-3, "Radial clearance of the peg in the hole [m]"),
-      F("recovery.hole_offset", 1.5e-3, "Hole offset from the taught position: uniform in a disc of this radius [m]"),
-      F("recovery.jam_probability", 0.3, "Probability that an attempt jams inside the hole"),
-      F("recovery.stiffness", 5000.0, "Contact stiffness [N/m]"),
-      F("recovery.threshold", 5.0, "Contact force [N] that triggers a back-off"),
-      F("recovery.max_force", 30.0, "Contact force [N] that damages the part (trial failed)"),
-      F("recovery.retreat", 0.005, "Back off until this far [m] above the hole's surface"),
-      F("recovery.spiral_step", 6e-4, "Retry offsets: Vogel spiral r_k = step sqrt(k) [m]"),
-      F("recovery.ramp", 0.3, "The retry offset is blended in over this time [s]"),
-      I("recovery.max_attempts", 10, "Attempts per trial"),
-      F("recovery.time_limit", 60.0, "Time limit per trial [s]"),
-
-      F("figures.y0", 1.0, "Fig. 1-2: start y0"),
-      F("figures.g", 5.0, "Fig. 1-2: goal g"),
-      F("figures.t_end", 2.0, "Fig. 1-2: trajectory length [s]"),
-      FL("figures.starts", {0.5, 1.05, 2.0, 3.0, 4.0, 4.95, 5.5}, "Fig. 1-2: initial values"),
-  };
+  });
+  for (const ExperimentKind* k : RegisteredExperimentKinds())
+    for (const ParamSpec& q : k->params) {
+      ParamSpec full = q;
+      full.key = k->name + "." + q.key;
+      schema.push_back(std::move(full));
+    }
+  return schema;
 }
 
 // The sections of the schema, in order.
@@ -479,17 +438,38 @@ std::string FormatParamCell(const ParamValue& v) {
   }
 }
 
-const std::vector<ParamSpec>& ExperimentSchema() {
-  static const std::vector<ParamSpec> schema = BuildSchema();
-  return schema;
+namespace {
+
+// The schema depends on the registered models, strategies and experiment
+// kinds; it is rebuilt when one is added. Earlier versions are kept (never
+// freed), so references handed out stay valid.
+struct SchemaVersion {
+  size_t registered = 0;
+  std::vector<ParamSpec> specs;
+  std::map<std::string, const ParamSpec*> index;
+};
+
+const SchemaVersion& CurrentSchema() {
+  static std::mutex mutex;
+  static const SchemaVersion* current = nullptr;
+  const size_t registered = RegisteredModels().size() + Strategies().size() + RegisteredExperimentKinds().size();
+  std::lock_guard<std::mutex> lock(mutex);
+  if (!current || current->registered != registered) {
+    auto* v = new SchemaVersion;
+    v->registered = registered;
+    v->specs = BuildSchema();
+    for (const auto& p : v->specs) v->index[p.key] = &p;
+    current = v;
+  }
+  return *current;
 }
 
+}  // namespace
+
+const std::vector<ParamSpec>& ExperimentSchema() { return CurrentSchema().specs; }
+
 const ParamSpec* FindParam(const std::string& key) {
-  static const std::map<std::string, const ParamSpec*> index = [] {
-    std::map<std::string, const ParamSpec*> m;
-    for (const auto& p : ExperimentSchema()) m[p.key] = &p;
-    return m;
-  }();
+  const auto& index = CurrentSchema().index;
   auto it = index.find(key);
   return it == index.end() ? nullptr : it->second;
 }
@@ -602,7 +582,10 @@ ParamSet ExperimentConfig::PointParams(std::size_t index) const {
 }
 
 std::string ExperimentConfig::ResolvedToml() const {
-  std::string s = params.ToToml();
+  std::string s;
+  for (const auto& o : overrides) s += "# --set " + o + "\n";
+  if (!overrides.empty()) s += "\n";
+  s += params.ToToml();
   if (!sweep.empty()) {
     s += "\n[sweep]\n";
     for (const auto& a : sweep) {
@@ -814,6 +797,52 @@ std::string Fnv1a64Hex(const std::string& text) {
   char buf[17];
   std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
   return buf;
+}
+
+}  // namespace revdmp
+
+namespace revdmp {
+
+void ApplyOverride(ExperimentConfig* cfg, const std::string& assignment) {
+  const auto eq = assignment.find('=');
+  const std::string where = "--set " + assignment;
+  if (eq == std::string::npos || eq == 0)
+    throw InputError(where + ": expected section.key=value (e.g. recovery.trials=20)");
+  const std::string key = assignment.substr(0, eq), text = assignment.substr(eq + 1);
+  const ParamSpec* spec = FindParam(key);
+  if (!spec) {
+    const std::string sec = key.substr(0, key.find('.'));
+    throw InputError(where + ": unknown key '" + key + "' (valid keys in [" + sec + "]: " + ValidKeysOf(sec) + ")");
+  }
+  if (key == "sweep" || key.rfind("sweep.", 0) == 0) throw InputError(where + ": the [sweep] table cannot be set");
+  // The value as TOML; a bare word is a string, and "a,b" a list.
+  std::string toml_text = text;
+  const bool list = spec->type == ParamType::kStringList || spec->type == ParamType::kFloatList;
+  if (list && (text.empty() || text.front() != '[')) {
+    toml_text = "[";
+    size_t start = 0;
+    while (start <= text.size() && !text.empty()) {
+      const size_t comma = text.find(',', start);
+      const std::string item = text.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+      toml_text += (toml_text.size() > 1 ? ", " : "") +
+                   (spec->type == ParamType::kStringList ? QuoteToml(item) : item);
+      if (comma == std::string::npos) break;
+      start = comma + 1;
+    }
+    toml_text += "]";
+  } else if (spec->type == ParamType::kString && (text.empty() || text.front() != '"')) {
+    toml_text = QuoteToml(text);
+  }
+  PrecheckToml("v = " + toml_text, where);
+  toml::table t;
+  try {
+    t = toml::parse("v = " + toml_text, where);
+  } catch (const toml::parse_error& e) {
+    throw InputError(where + ": not a valid value (" + std::string(e.description()) + ")");
+  }
+  const ParamValue v = FromToml(*t.get("v"), spec->type, "key '" + key + "'", where);
+  cfg->params.Set(key, v, where);
+  cfg->overrides.push_back(assignment);
 }
 
 }  // namespace revdmp

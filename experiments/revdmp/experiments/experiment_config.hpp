@@ -95,6 +95,7 @@ struct ExperimentConfig {
   std::string dir;     // directory of the file: relative data paths resolve against it
   ParamSet params;
   std::vector<SweepAxis> sweep;  // axes in key order; empty without [sweep]
+  std::vector<std::string> overrides;  // --set assignments applied, in order
 
   /// Number of sweep points (product of the axes' sizes; 1 without a sweep).
   std::size_t PointCount() const;
@@ -111,6 +112,12 @@ struct ExperimentConfig {
 ExperimentConfig ParseExperimentConfig(const std::string& text, const std::string& origin, const std::string& dir);
 /// Reads and parses a config file. Throws InputError.
 ExperimentConfig LoadExperimentConfig(const std::string& path);
+
+/// Applies "section.key=value" (the CLI's --set) to cfg->params: the value is
+/// read as TOML of the key's type (a bare word is a string; "a,b" a list),
+/// checked like the file's values, and recorded in cfg->overrides (the
+/// resolved config then holds it). Throws InputError naming the assignment.
+void ApplyOverride(ExperimentConfig* cfg, const std::string& assignment);
 
 /// FNV-1a, 64 bit, as 16 hex digits.
 std::string Fnv1a64Hex(const std::string& text);

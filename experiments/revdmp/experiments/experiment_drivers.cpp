@@ -15,8 +15,8 @@ namespace {
 
 bool Has(const std::vector<ModelId>& v, ModelId m) { return std::find(v.begin(), v.end(), m) != v.end(); }
 
-bool RunsForward(ModelId m) { return m == ModelId::kDmp || IsReversibleModel(m); }
-bool RunsBackward(ModelId m) { return m != ModelId::kDmp; }
+bool RunsForward(ModelId m) { return m->forward; }
+bool RunsBackward(ModelId m) { return m->reversal != Reversal::kNone; }
 
 int Samples(const ParamSet& p) { return static_cast<int>(p.Int("rollout.samples")); }
 
@@ -137,10 +137,10 @@ ExperimentOutput RunAccuracy(const ParamSet& p, const std::vector<DemoItem>& dat
         std::vector<DofErrors> errs;
         PlanResult r;
         try {
-          std::unique_ptr<MovementSystem> sys = (!forward && m == ModelId::kDmpPair) ? set.BackwardPrimitive() : set.Forward(m);
+          std::unique_ptr<MovementSystem> sys = (!forward && m->reversal == Reversal::kPair) ? set.BackwardPrimitive(m) : set.Forward(m);
           Eigen::VectorXd x0(sys->state_size());
           double lambda = 1.0;
-          if (forward || m == ModelId::kDmpPair) {
+          if (forward || m->reversal == Reversal::kPair) {
             sys->InitialState(x0);
           } else {
             sys->FinalState(x0);  // at rest at the goal, then lambda = -1
@@ -453,7 +453,7 @@ ExperimentOutput RunReversibility(const ParamSet& p, const std::vector<DemoItem>
       const ModelId m = models[mi];
       for (size_t fi = 0; fi < fractions.size(); ++fi) {
         const int n_fwd = std::max(1, static_cast<int>(std::lround(fractions[fi] * n)));
-        const int n_back = m == ModelId::kDmpPair ? n : n_fwd;  // the second primitive always plays the whole way back
+        const int n_back = m->reversal == Reversal::kPair ? n : n_fwd;  // the second primitive always plays the whole way back
         const PlanResult pr = RunForwardThenBack(set, m, demo, n_fwd, n_back, dt, integ);
         const Eigen::Index valid = pr.valid;
         // Geometric retrace: each backward sample's distance (in ranges) to the nearest forward sample.
@@ -672,11 +672,20 @@ ExperimentOutput RunSpeed(const ParamSet& p, const std::vector<DemoItem>& data, 
   std::vector<ModelId> models;
   ExperimentOutput out;
   for (ModelId m : SelectedModels(p)) {
-    if (m == ModelId::kDmpPair) {
-      out.notes.push_back("speed: dmp_pair skipped (a pair of primitives has no continuous speed through zero)");
+    if (m->reversal == Reversal::kPair) {
+      out.notes.push_back("speed: " + m->name + " skipped (a pair of primitives has no continuous speed through zero)");
       continue;
     }
-    const ModelId mm = m == ModelId::kDmp ? ModelId::kDmpNaive : m;  // the classic DMP under lambda(t) < 0 is the naive reversal
+    ModelId mm = m;  // a forward-only strategy under lambda(t) < 0 is its model's naive reversal
+    if (m->reversal == Reversal::kNone) {
+      for (const Strategy& st : Strategies())
+        if (st.model == m->model && st.reversal == Reversal::kSpeed && st.overrides.values() == m->overrides.values())
+          mm = ModelId(st);
+      if (mm->reversal == Reversal::kNone) {
+        out.notes.push_back("speed: " + m->name + " skipped (no strategy runs its model backwards)");
+        continue;
+      }
+    }
     if (!Has(models, mm)) models.push_back(mm);
   }
   if (models.empty()) throw InputError("config: speed needs one of dmp, dmp_naive, rdmp_single, rdmp_two, sd");

@@ -10,6 +10,8 @@
 #include <vector>
 
 #include "revdmp/experiments/experiment.hpp"
+#include "revdmp/experiments/strategies.hpp"
+#include "revdmp/models/registry.hpp"
 #include "revdmp/workflow/rollout.hpp"
 #include "revdmp/dmp.hpp"
 #include "revdmp/rdmp.hpp"
@@ -17,12 +19,6 @@
 
 namespace revdmp {
 
-/// One demonstration of the experiment's data.
-struct DemoItem {
-  std::string name;  // "lasa/Angle.mat#0": relative to its data.paths entry, independent of where the data lives
-  Demonstration demo;
-  std::vector<std::string> notes;  // glitch handling
-};
 
 /// Loads data.paths (see the schema) in order: files sorted by name, every
 /// demonstration of each file up to data.max_demos_per_file. Skipped entries
@@ -30,34 +26,50 @@ struct DemoItem {
 /// loaded or a file cannot be read.
 std::vector<DemoItem> LoadExperimentData(const ParamSet& p, const std::string& config_dir, std::vector<std::string>* notes);
 
-enum class ModelId { kDmp, kDmpNaive, kDmpPair, kRdmpSingle, kRdmpTwo, kSd };
-std::string ToString(ModelId m);
-ModelId ModelIdFromString(const std::string& s);  // throws std::logic_error (names are checked by the schema)
-std::vector<ModelId> SelectedModels(const ParamSet& p);
-bool IsReversibleModel(ModelId m);  // rdmp_single, rdmp_two, sd
+/// A compared strategy (strategies.hpp), by value; equal if the names are.
+class ModelId {
+ public:
+  explicit ModelId(Strategy s) : s_(std::make_shared<const Strategy>(std::move(s))) {}
+  const Strategy& operator*() const { return *s_; }
+  const Strategy* operator->() const { return s_.get(); }
+  bool operator==(const ModelId& o) const { return s_->name == o.s_->name; }
+  bool operator!=(const ModelId& o) const { return !(*this == o); }
+  bool operator<(const ModelId& o) const { return s_->name < o.s_->name; }
 
-DmpOptions DmpOptionsFrom(const ParamSet& p);
-RdmpOptions RdmpOptionsFrom(const ParamSet& p, ForcingTerms terms);
-SdDmpOptions SdDmpOptionsFrom(const ParamSet& p);
+ private:
+  std::shared_ptr<const Strategy> s_;
+};
+inline std::string ToString(const ModelId& m) { return m->name; }
+std::vector<ModelId> SelectedModels(const ParamSet& p);
+/// A reversible model run backwards by its speed (rdmp_*, sd, reversible plugins).
+bool IsReversibleModel(ModelId m);
+
+/// The learning request of strategy `s` from the config: the options of its
+/// model's section with the strategy's overrides, and the section's fit
+/// method. Throws InputError naming the key of a value outside its bounds.
+LearnRequest ModelOptionsFrom(const ParamSet& p, const Strategy& s);
 /// Integrator settings of [rollout] (output times are set by each driver).
 RolloutOptions RolloutOptionsFrom(const ParamSet& p);
 
-/// The learned models of one demonstration (only those the selection needs).
-struct ModelSet {
-  std::optional<DmpModel> dmp;      // dmp, dmp_naive, dmp_pair (forward)
-  std::optional<DmpModel> dmp_rev;  // dmp_pair (backward), learned on TimeReversed(demo)
-  std::optional<RdmpModel> rdmp_single, rdmp_two;
-  std::optional<SdDmpModel> sd;
-  std::map<ModelId, std::string> errors;  // learning failures
-
+/// The learned models of one demonstration (only those the selection needs;
+/// strategies with the same model and options share one).
+class ModelSet {
+ public:
   static ModelSet Learn(const Demonstration& demo, const ParamSet& p, const std::vector<ModelId>& models);
-  /// The system that executes model m forwards (the dmp family: the forward
-  /// DMP). Throws NumericalError with the learning failure if m was not learned.
+  /// The system that executes m forwards. Throws NumericalError with the
+  /// learning failure if m was not learned.
   std::unique_ptr<MovementSystem> Forward(ModelId m) const;
-  /// dmp_pair's second primitive (start = demonstrated goal, goal = demonstrated start).
-  std::unique_ptr<MovementSystem> BackwardPrimitive() const;
+  /// A pair's second primitive (learned on the time-reversed demonstration).
+  std::unique_ptr<MovementSystem> BackwardPrimitive(ModelId m) const;
+  /// The learned forward model, or nullptr if learning failed.
+  const Primitive* Model(ModelId m) const;
   /// Empty if m was learned, else the reason.
   std::string Error(ModelId m) const;
+
+ private:
+  std::map<std::string, std::string> key_;  // strategy name -> learning key
+  std::map<std::string, Primitive> learned_, reversed_;
+  std::map<std::string, std::string> errors_;
 };
 
 /// A change of the inputs at time t: a new speed and/or a push (added to
