@@ -149,6 +149,7 @@ if(REVDMP_BUILD_TESTS)
     set(REVDMP_TEST_TIMEOUT 600)
   endif()
   gtest_discover_tests(revdmp_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT ${REVDMP_TEST_TIMEOUT})
+  add_subdirectory(tests/compile_fail)  # code that must not compile (dangling systems)
 endif()
 
 if(REVDMP_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)

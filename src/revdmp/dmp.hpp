@@ -73,6 +73,7 @@ DmpModel LearnDmp(const Demonstration& demo, const DmpOptions& options);
 class DmpSystem final : public MovementSystem {
  public:
   explicit DmpSystem(const DmpModel& model);
+  explicit DmpSystem(const DmpModel&&) = delete;  // it refers to the model: no temporaries
   int state_size() const override { return 1 + 2 * dofs_; }
   void Derivatives(double t, const ConstVecRef& x, VecRef xdot) override;
   bool HasJacobian() const override { return true; }

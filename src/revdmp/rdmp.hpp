@@ -196,6 +196,7 @@ class FastGating {
 class RdmpSystem final : public MovementSystem {
  public:
   explicit RdmpSystem(const RdmpModel& model);
+  explicit RdmpSystem(const RdmpModel&&) = delete;  // it refers to the model: no temporaries
 
   int state_size() const override { return 1 + dofs_; }
   void Derivatives(double t, const ConstVecRef& x, VecRef xdot) override;

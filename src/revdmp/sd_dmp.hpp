@@ -100,6 +100,7 @@ SdDmpModel LearnSdDmp(const Demonstration& demo, const SdDmpOptions& options);
 class SdDmpSystem final : public MovementSystem {
  public:
   explicit SdDmpSystem(const SdDmpModel& model);
+  explicit SdDmpSystem(const SdDmpModel&&) = delete;  // it refers to the model: no temporaries
 
   int state_size() const override { return 1 + 2 * dofs_; }
   void Derivatives(double t, const ConstVecRef& x, VecRef xdot) override;
