@@ -5,16 +5,20 @@ set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
-if(NOT CMAKE_BUILD_TYPE)
-  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
-endif()
+# Built inside another project (add_subdirectory), revdmp leaves the build
+# type, the output directories and installation to that project, and builds
+# neither its tests nor its benchmarks unless asked to.
 if(PROJECT_IS_TOP_LEVEL)
+  if(NOT CMAKE_BUILD_TYPE)
+    set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+  endif()
   set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 endif()
 
 option(REVDMP_BUILD_TESTS "Build the unit tests" ${PROJECT_IS_TOP_LEVEL})
 option(REVDMP_BUILD_BENCH "Build the Google Benchmark suite" ${PROJECT_IS_TOP_LEVEL})
 option(REVDMP_SANITIZE "Build with AddressSanitizer + UBSan" OFF)
+option(REVDMP_INSTALL "Generate the install rules and revdmpConfig.cmake" ${PROJECT_IS_TOP_LEVEL})
 
 if(REVDMP_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
@@ -114,23 +118,25 @@ add_executable(revdmp ${CMAKE_CURRENT_SOURCE_DIR}/cli/main.cpp)
 target_link_libraries(revdmp PRIVATE revdmp_cli)
 
 # --- installation: headers, libraries, the CLI, revdmpConfig.cmake ---
-include(GNUInstallDirs)
-include(CMakePackageConfigHelpers)
-install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/src/revdmp ${CMAKE_CURRENT_SOURCE_DIR}/solvers/revdmp
-                  ${CMAKE_CURRENT_SOURCE_DIR}/experiments/revdmp
-        DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.hpp")
-install(TARGETS ${REVDMP_LIBRARIES} EXPORT revdmpTargets
-        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
-        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-install(TARGETS revdmp RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-set(REVDMP_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/revdmp)
-install(EXPORT revdmpTargets NAMESPACE revdmp:: DESTINATION ${REVDMP_CMAKE_DIR})
-configure_package_config_file(${CMAKE_CURRENT_SOURCE_DIR}/cmake/revdmpConfig.cmake.in
-  ${CMAKE_CURRENT_BINARY_DIR}/revdmpConfig.cmake INSTALL_DESTINATION ${REVDMP_CMAKE_DIR})
-write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/revdmpConfigVersion.cmake
-  COMPATIBILITY SameMinorVersion)
-install(FILES ${CMAKE_CURRENT_BINARY_DIR}/revdmpConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/revdmpConfigVersion.cmake
-        DESTINATION ${REVDMP_CMAKE_DIR})
+# scripts/test_install.sh builds examples/cpp/ against an installed copy.
+if(REVDMP_INSTALL)
+  include(GNUInstallDirs)
+  include(CMakePackageConfigHelpers)
+  install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/src/revdmp ${CMAKE_CURRENT_SOURCE_DIR}/solvers/revdmp
+                    ${CMAKE_CURRENT_SOURCE_DIR}/experiments/revdmp
+          DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.hpp")
+  install(TARGETS ${REVDMP_LIBRARIES} EXPORT revdmpTargets
+          ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+  install(TARGETS revdmp RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+  set(REVDMP_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/revdmp)
+  install(EXPORT revdmpTargets NAMESPACE revdmp:: DESTINATION ${REVDMP_CMAKE_DIR})
+  configure_package_config_file(${CMAKE_CURRENT_SOURCE_DIR}/cmake/revdmpConfig.cmake.in
+    ${CMAKE_CURRENT_BINARY_DIR}/revdmpConfig.cmake INSTALL_DESTINATION ${REVDMP_CMAKE_DIR})
+  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/revdmpConfigVersion.cmake
+    COMPATIBILITY SameMinorVersion)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/revdmpConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/revdmpConfigVersion.cmake
+          DESTINATION ${REVDMP_CMAKE_DIR})
+endif()
 
 if(REVDMP_BUILD_TESTS)
   enable_testing()

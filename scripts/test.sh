@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # The test command: installs what is missing, builds Release, runs every test,
-# then the reliability stages:
+# then the installation stage and the reliability stages:
+#   install   examples/cpp/stepper built and run against the build installed into
+#             a temporary prefix (find_package(revdmp)), and with the source tree
+#             by add_subdirectory (scripts/test_install.sh)
 #   sanitize  the whole gtest suite built with ASan + UBSan (scripts/sanitize.sh,
 #             build-asan/, -O1), with the real data, failing on any report, failed
 #             or skipped test (about 25 min on 2 cores, most of it the build)
@@ -36,7 +39,12 @@ if [ "${REVDMP_REQUIRE_DATA:-0}" = "1" ] && grep -q "Skipped" "$log"; then
 fi
 t_tested=$(date +%s)
 
+echo "test: install stage (examples/cpp against the installed package and by add_subdirectory)"
+bash scripts/test_install.sh
+t_installed=$(date +%s)
+
 stages="setup+build $((t_built - t_start)) s, tests $((t_tested - t_built)) s"
+stages="$stages, install $((t_installed - t_tested)) s"
 if [ "${REVDMP_SKIP_SANITIZE:-0}" = 1 ]; then
   echo "test: sanitizer stage SKIPPED (REVDMP_SKIP_SANITIZE=1)"
   stages="$stages, sanitize skipped"
@@ -44,7 +52,7 @@ else
   echo "test: sanitizer stage (ASan + UBSan, whole suite)"
   bash scripts/sanitize.sh
   t_san=$(date +%s)
-  stages="$stages, sanitize $((t_san - t_tested)) s"
+  stages="$stages, sanitize $((t_san - t_installed)) s"
 fi
 t_fuzz0=$(date +%s)
 if [ "${REVDMP_SKIP_FUZZ:-0}" = 1 ]; then
