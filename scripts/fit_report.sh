@@ -89,7 +89,7 @@ if [ "${FIT_REPORT_SKIP_BENCH:-0}" != 1 ] || [ ! -f "$OUT/bench_fit.json" ]; the
 fi
 
 {
-  echo "report assembled $(date -u +%Y-%m-%dT%H:%M:%SZ) at commit $(git rev-parse --short HEAD)$(git diff --quiet HEAD -- src solvers || echo ' (with uncommitted changes to src/ or solvers/)'); the stages below may have run earlier (kept CSVs)"
+  echo "report assembled $(date -u +%Y-%m-%dT%H:%M:%SZ) at commit $(git rev-parse --short HEAD)$(git diff --quiet HEAD -- src solvers experiments cli || echo ' (with uncommitted changes to the library or the CLI)'); the stages below may have run earlier (kept CSVs)"
   echo "host: $(nproc) CPUs (shared), load average at the end: $(cut -d' ' -f1-3 /proc/loadavg)"
   lasa="" robot=""
   for sel in $LASA_DEMOS; do lasa="$lasa${lasa:+,}$sel"; done
