@@ -1,13 +1,16 @@
 // Experiment and sweep subcommands (experiments/revdmp/experiments/experiment_cli.hpp):
 //   revdmp experiment CONFIG [--out DIR] [--jobs N] [--data PATH...]
 //   revdmp sweep CONFIG [--out DIR] [--jobs N] [--resume] [--shard i/n] [--data PATH...]
+//   revdmp sweep CONFIG --out DIR --slurm N [--slurm-option OPT]... [--wait] [--dry-run]
 //   revdmp sweep merge DIR... --out DIR
+//   revdmp sweep status DIR
 #include "experiment_cli.hpp"
 
 #include <memory>
 #include <thread>
 
 #include "revdmp/experiments/experiment.hpp"
+#include "revdmp/experiments/slurm.hpp"
 #include "revdmp/experiments/sweep.hpp"
 #include "revdmp/error.hpp"
 
@@ -28,6 +31,10 @@ struct SweepFlags {
   std::vector<std::string> data;
   std::vector<std::string> merge_dirs;
   std::string merge_out;
+  int slurm = 0;  // 0: run here
+  std::vector<std::string> slurm_options;
+  bool wait = false, dry_run = false, slurm_task = false, slurm_merge = false;
+  std::string status_dir;
 };
 
 int DefaultJobs(int jobs) {
@@ -64,16 +71,30 @@ void AddExperimentCommands(CLI::App& app, SubcommandHooks* hooks) {
   sweep->add_flag("--resume", sf->resume, "Continue a killed sweep in --out (same config), running only the missing points");
   sweep->add_option("--shard", sf->shard, "Run shard i of n (0 <= i < n): the points with index i mod n")->capture_default_str();
   sweep->add_option("--data", sf->data, "Data files or directories replacing the config's data.paths");
+  sweep->add_option("--slurm", sf->slurm,
+                    "Run on Slurm as an array job of N tasks (shard i/N each) plus a merge job; on a part-way --out, "
+                    "submit only the missing shards (docs/cluster.md)");
+  sweep->add_option("--slurm-option", sf->slurm_options,
+                    "With --slurm: an sbatch option, passed through (repeatable; write --slurm-option=--time=2:00:00)")
+      ->allow_extra_args(false);
+  sweep->add_flag("--wait", sf->wait, "With --slurm: wait for the merge job; non-zero if a task or the merge failed");
+  sweep->add_flag("--dry-run", sf->dry_run, "With --slurm: write the batch scripts into DIR/slurm/ without submitting");
+  // Used by the scripts --slurm writes (slurm.hpp), not by hand.
+  sweep->add_flag("--slurm-task", sf->slurm_task, "(internal: an array task of --slurm)")->group("");
+  sweep->add_flag("--slurm-merge", sf->slurm_merge, "(internal: the merge job of --slurm)")->group("");
+  CLI::App* status = sweep->add_subcommand("status", "Points done per shard and the Slurm state of a --slurm sweep");
+  status->add_option("dir", sf->status_dir, "Sweep directory")->required();
   CLI::App* merge = sweep->add_subcommand("merge", "Combine sweep (shard) directories of one config into --out");
   merge->add_option("dirs", sf->merge_dirs, "Sweep directories")->required();
   merge->add_option("-o,--out", sf->merge_out, "Merged sweep directory")->required();
 
   // The merge entry comes first: `sweep` is parsed as well when `sweep merge` is.
   hooks->commands.emplace_back(merge, [sf] { return MergeSweepCommand(sf->merge_dirs, sf->merge_out); });
+  hooks->commands.emplace_back(status, [sf] { return SlurmSweepStatus(sf->status_dir); });
   hooks->commands.emplace_back(exp, [ef, &app] {
     return RunExperimentCommand(ef->config, ef->out, DefaultJobs(ef->jobs), ef->data, CommandLine(app) + " " + ef->config);
   });
-  hooks->commands.emplace_back(sweep, [sf, &app] {
+  hooks->commands.emplace_back(sweep, [sf, sweep, &app] {
     if (sf->config.empty()) throw InputError("sweep: a CONFIG is required (or `revdmp sweep merge DIR... --out DIR`)");
     SweepOptions o;
     o.config = sf->config;
@@ -83,6 +104,27 @@ void AddExperimentCommands(CLI::App& app, SubcommandHooks* hooks) {
     ParseShard(sf->shard, &o.shard_index, &o.shard_count);
     o.data_override = sf->data;
     o.command_line = CommandLine(app) + " " + sf->config + (sf->resume ? " --resume" : "") + " --shard " + sf->shard;
+    const bool slurm_only = sf->wait || sf->dry_run || !sf->slurm_options.empty();
+    if (sf->slurm == 0 && slurm_only) throw InputError("sweep: --wait, --dry-run and --slurm-option need --slurm N");
+    if (sf->slurm != 0 || sweep->count("--slurm") > 0) {
+      if (sf->resume || sf->shard != "0/1" || sf->slurm_task || sf->slurm_merge)
+        throw InputError("sweep: --slurm N chooses the shards itself and resumes a part-way --out; drop --resume and --shard");
+      if (sf->out.empty()) throw InputError("sweep --slurm: --out DIR is required (on a filesystem the nodes share)");
+      SlurmSweepOptions so;
+      so.sweep = o;
+      so.sweep.command_line = CommandLine(app) + " " + sf->config + " --slurm " + std::to_string(sf->slurm);
+      so.tasks = sf->slurm;
+      so.sbatch_options = sf->slurm_options;
+      so.wait = sf->wait;
+      so.dry_run = sf->dry_run;
+      return SubmitSlurmSweep(so);
+    }
+    if (sf->slurm_merge) {
+      o.command_line = CommandLine(app) + " " + sf->config + " --slurm-merge";
+      return MergeSlurmSweep(o);
+    }
+    o.slurm_task = sf->slurm_task;
+    if (o.slurm_task) o.command_line += " --slurm-task";
     return RunSweepCommand(o);
   });
 }

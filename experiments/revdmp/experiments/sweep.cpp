@@ -245,9 +245,10 @@ std::string SweepPointId(std::size_t index) {
   return b;
 }
 
-int RunSweepCommand(const SweepOptions& opt) {
-  const auto t0 = std::chrono::steady_clock::now();
-  ExperimentConfig cfg = LoadExperimentConfig(opt.config);
+SweepPlan PlanSweep(const SweepOptions& opt) {
+  SweepPlan plan;
+  plan.cfg = LoadExperimentConfig(opt.config);
+  ExperimentConfig& cfg = plan.cfg;
   if (!opt.data_override.empty()) {
     std::vector<std::string> abs;
     char cwd[4096];
@@ -255,41 +256,94 @@ int RunSweepCommand(const SweepOptions& opt) {
     for (const auto& d : opt.data_override) abs.push_back(!d.empty() && d[0] == '/' ? d : here + "/" + d);
     cfg.params.Set("data.paths", abs, "--data");
   }
-  if (opt.jobs < 1) throw InputError("--jobs must be >= 1");
-  if (opt.shard_count < 1 || opt.shard_index < 0 || opt.shard_index >= opt.shard_count)
-    throw InputError("--shard: expected 0 <= i < n");
-  const std::size_t total = cfg.PointCount();
-  if (total > 999999) throw InputError(opt.config + ": a sweep of " + std::to_string(total) + " points is more than 999999");
+  plan.total = cfg.PointCount();
+  if (plan.total > 999999)
+    throw InputError(opt.config + ": a sweep of " + std::to_string(plan.total) + " points is more than 999999");
   // Every point's values must be valid for its key (choices): fail before any work.
-  for (std::size_t i = 0; i < total; ++i) cfg.PointParams(i);
-  const std::string resolved = cfg.ResolvedToml();
-  const std::string hash = Fnv1a64Hex(resolved);
-  std::string out = opt.out.empty() ? "results/" + cfg.params.Str("experiment.name") + "-sweep" : opt.out;
-  while (out.size() > 1 && out.back() == '/') out.pop_back();
+  for (std::size_t i = 0; i < plan.total; ++i) cfg.PointParams(i);
+  plan.resolved = cfg.ResolvedToml();
+  plan.hash = Fnv1a64Hex(plan.resolved);
+  plan.name = cfg.params.Str("experiment.name");
+  plan.out = opt.out.empty() ? "results/" + plan.name + "-sweep" : opt.out;
+  while (plan.out.size() > 1 && plan.out.back() == '/') plan.out.pop_back();
+  return plan;
+}
 
+void PrepareSweepDirectory(const SweepPlan& plan, bool resume, const std::string& allowed_subdir) {
+  const std::string& out = plan.out;
   if (FileExists(out + "/sweep.json")) {
     const ManifestInfo m = ReadManifest(out);
-    if (!opt.resume)
-      throw InputError("'" + out + "' already holds a sweep; use --resume to continue it, or another --out");
-    if (m.hash != hash)
-      throw InputError("'" + out + "' holds a sweep of another config (hash " + m.hash + ", this config " + hash +
+    if (!resume) throw InputError("'" + out + "' already holds a sweep; use --resume to continue it, or another --out");
+    if (m.hash != plan.hash)
+      throw InputError("'" + out + "' holds a sweep of another config (hash " + m.hash + ", this config " + plan.hash +
                        "); use another --out");
   } else if (FileExists(out)) {
     // A run killed before it wrote sweep.json leaves at most its temporary files.
     for (const auto& name : ListDir(out))
-      if (!IsStaleTemporary(name)) throw InputError("'" + out + "' exists and is not a sweep directory");
+      if (!IsStaleTemporary(name) && name != allowed_subdir)
+        throw InputError("'" + out + "' exists and is not a sweep directory");
   }
   // Before any work: the directory is writable and has room for every point
   // file and sweep.csv (a read-only or full disk is reported now, not after
   // the first point).
-  CheckOutputDirectory(out, kSweepBaseBytes + kSweepBytesPerPoint * static_cast<unsigned long long>(total));
+  CheckOutputDirectory(out, kSweepBaseBytes + kSweepBytesPerPoint * static_cast<unsigned long long>(plan.total));
   // Stale temporary files of a killed run (of a point, the manifest, the merge).
   RemoveStaleTemporaries(out);
   RemoveStaleTemporaries(out + "/points");
   // The manifest first: from then on the directory is a resumable sweep.
-  WriteFileAtomically(out + "/sweep.json", Manifest(cfg, hash));
-  WriteFileAtomically(out + "/config.toml", resolved);
+  WriteFileAtomically(out + "/sweep.json", Manifest(plan.cfg, plan.hash));
+  WriteFileAtomically(out + "/config.toml", plan.resolved);
   MakeDirectories(out + "/points");
+}
+
+std::vector<bool> SweepPointsPresent(const std::string& dir, std::size_t total) {
+  std::vector<bool> present(total, false);
+  for (const auto& name : ListDir(dir + "/points")) {
+    const long idx = PointIndexOf(name);
+    if (idx >= 0 && static_cast<std::size_t>(idx) < total) present[static_cast<std::size_t>(idx)] = true;
+  }
+  return present;
+}
+
+std::string SweepProvenanceJson(const SweepPlan& plan, const SweepOptions& opt, double secs, std::size_t resumed,
+                                std::size_t run_now) {
+  nlohmann::ordered_json j =
+      nlohmann::ordered_json::parse(ProvenanceJson(plan.cfg.params, opt.config, opt.jobs, secs, opt.command_line));
+  j["sweep"] = {{"config_hash", plan.hash},
+                {"points", plan.total},
+                {"shard", std::to_string(opt.shard_index) + "/" + std::to_string(opt.shard_count)},
+                {"resumed_with_points_done", resumed},
+                {"points_run_now", run_now}};
+  return j.dump(2) + "\n";
+}
+
+void MergeSweepDirectory(const std::string& dir, std::size_t total) { MergePoints({dir}, dir, total); }
+
+int RunSweepCommand(const SweepOptions& opt) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (opt.jobs < 1) throw InputError("--jobs must be >= 1");
+  if (opt.shard_count < 1 || opt.shard_index < 0 || opt.shard_index >= opt.shard_count)
+    throw InputError("--shard: expected 0 <= i < n");
+  const SweepPlan plan = PlanSweep(opt);
+  const ExperimentConfig& cfg = plan.cfg;
+  const std::size_t total = plan.total;
+  const std::string& out = plan.out;
+  if (opt.slurm_task) {
+    // Shards of one array job share the directory, which the submitter has
+    // prepared: check it, but leave the manifest and the other shards'
+    // temporary files alone.
+    const ManifestInfo m = ReadManifest(out);
+    if (m.hash != plan.hash)
+      throw InputError("'" + out + "' holds a sweep of another config (hash " + m.hash + ", this config " + plan.hash + ")");
+    CheckOutputDirectory(out, kSweepBaseBytes + kSweepBytesPerPoint * static_cast<unsigned long long>(total));
+  } else {
+    PrepareSweepDirectory(plan, opt.resume);
+  }
+
+  // Fault injection for the tests (sweep.hpp): a point that fails, a delay per point.
+  long fail_point = -1, delay_ms = 0;
+  if (const char* v = std::getenv("REVDMP_FAULT_SWEEP_FAIL_POINT"); v && *v) fail_point = std::atol(v);
+  if (const char* v = std::getenv("REVDMP_FAULT_SWEEP_POINT_DELAY_MS"); v && *v) delay_ms = std::atol(v);
 
   std::vector<std::size_t> todo;
   std::size_t already = 0;
@@ -311,6 +365,9 @@ int RunSweepCommand(const SweepOptions& opt) {
       if (k >= todo.size() || stop.load()) break;
       const std::size_t idx = todo[k];
       try {
+        if (delay_ms > 0) std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
+        if (fail_point >= 0 && idx == static_cast<std::size_t>(fail_point))
+          throw InputError("injected fault (REVDMP_FAULT_SWEEP_FAIL_POINT=" + std::to_string(fail_point) + ")");
         const ParamSet params = cfg.PointParams(idx);
         const ExperimentOutput res = RunExperimentKind(params, cfg.dir, 1);
         WriteFileAtomically(out + "/points/" + SweepPointId(idx) + ".csv", PointCsv(cfg, idx, res.summary));
@@ -349,15 +406,24 @@ int RunSweepCommand(const SweepOptions& opt) {
   if (!error.empty()) throw InputError(error);
 
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::string prov = ProvenanceJson(cfg.params, opt.config, opt.jobs, secs, opt.command_line);
-  {
+  std::string prov = SweepProvenanceJson(plan, opt, secs, already, todo.size());
+  if (opt.slurm_task) {
+    // This shard's provenance, with where it ran; the merge job collects them.
     nlohmann::ordered_json j = nlohmann::ordered_json::parse(prov);
-    j["sweep"] = {{"config_hash", hash},
-                  {"points", total},
-                  {"shard", std::to_string(opt.shard_index) + "/" + std::to_string(opt.shard_count)},
-                  {"resumed_with_points_done", already},
-                  {"points_run_now", todo.size()}};
-    prov = j.dump(2) + "\n";
+    auto env = [](const char* k) { const char* v = std::getenv(k); return std::string(v ? v : ""); };
+    char host[256] = {0};
+    gethostname(host, sizeof host - 1);
+    j["slurm"] = {{"host", host},
+                  {"job_id", env("SLURM_JOB_ID")},
+                  {"array_job_id", env("SLURM_ARRAY_JOB_ID")},
+                  {"array_task_id", env("SLURM_ARRAY_TASK_ID")},
+                  {"cluster", env("SLURM_CLUSTER_NAME")},
+                  {"partition", env("SLURM_JOB_PARTITION")}};
+    MakeDirectories(out + "/slurm");
+    WriteFileAtomically(out + "/slurm/shard-" + std::to_string(opt.shard_index) + ".json", j.dump(2) + "\n");
+    std::printf("sweep %s, shard %d/%d: %zu of its %zu points done (%zu run now) in %s (%.1f s)\n", plan.name.c_str(),
+                opt.shard_index, opt.shard_count, already + todo.size(), mine, todo.size(), out.c_str(), secs);
+    return 0;
   }
   WriteFileAtomically(out + "/provenance.json", prov);
   std::size_t present = 0;
@@ -365,11 +431,11 @@ int RunSweepCommand(const SweepOptions& opt) {
   if (present == total) {
     MergePoints({out}, out, total);
     std::printf("sweep %s: %zu points (%zu run now, %zu resumed) -> %s/sweep.csv (%.1f s)\n",
-                cfg.params.Str("experiment.name").c_str(), total, todo.size(), already, out.c_str(), secs);
+                plan.name.c_str(), total, todo.size(), already, out.c_str(), secs);
   } else {
     std::printf("sweep %s, shard %d/%d: %zu of its %zu points done (%zu run now) in %s; merge the shards with "
                 "`revdmp sweep merge DIR... --out DIR` (%.1f s)\n",
-                cfg.params.Str("experiment.name").c_str(), opt.shard_index, opt.shard_count, already + todo.size(), mine,
+                plan.name.c_str(), opt.shard_index, opt.shard_count, already + todo.size(), mine,
                 todo.size(), out.c_str(), secs);
   }
   return 0;

@@ -37,11 +37,25 @@
 // point is present: C/sweep.csv equals the unsharded run's sweep.csv byte for
 // byte.
 //
+// Slurm: `--slurm N` (slurm.hpp) runs the shards as an array job into one
+// directory. Its tasks run with `slurm_task`: the submitter has prepared the
+// directory (manifest, config, points/), so a task only checks it, leaves the
+// other tasks' temporary files alone, writes its provenance (with host and
+// Slurm job and task ids) to slurm/shard-I.json, and does not merge (the merge
+// job does).
+//
+// Fault injection for the tests: REVDMP_FAULT_SWEEP_FAIL_POINT=K makes point K
+// fail (as a driver error would: the run stops with an error naming it), and
+// REVDMP_FAULT_SWEEP_POINT_DELAY_MS=M sleeps M ms before each point (to catch a
+// run part-way).
+//
 // Progress: a bar with the ETA on stderr, only when stderr is a terminal.
 #pragma once
 
 #include <string>
 #include <vector>
+
+#include "revdmp/experiments/experiment_config.hpp"
 
 namespace revdmp {
 
@@ -53,7 +67,36 @@ struct SweepOptions {
   int shard_index = 0, shard_count = 1;
   std::vector<std::string> data_override;  // replaces data.paths (relative to the working directory)
   std::string command_line;
+  bool slurm_task = false;  // a task of a `--slurm` array job (see above)
 };
+
+/// A sweep's config loaded and checked (data override applied, every point's
+/// values valid), with its output directory, resolved TOML and hash.
+struct SweepPlan {
+  ExperimentConfig cfg;
+  std::string out, name, resolved, hash;
+  std::size_t total = 0;
+};
+
+/// Loads and checks the config of `options`. Throws InputError.
+SweepPlan PlanSweep(const SweepOptions& options);
+
+/// Makes plan.out a sweep directory of plan's config: refuses a directory of
+/// another config (or any sweep without `resume`) or one holding other files
+/// (except `allowed_subdir`), checks that it is writable and has room, removes
+/// stale temporary files and writes sweep.json, config.toml and points/.
+void PrepareSweepDirectory(const SweepPlan& plan, bool resume, const std::string& allowed_subdir = "");
+
+/// Which of the `total` points have their file in dir/points.
+std::vector<bool> SweepPointsPresent(const std::string& dir, std::size_t total);
+
+/// provenance.json of a run of `options` (experiment provenance plus the sweep's
+/// hash, points, shard, resumed and run counts).
+std::string SweepProvenanceJson(const SweepPlan& plan, const SweepOptions& options, double run_time_s,
+                                std::size_t resumed, std::size_t run_now);
+
+/// Writes dir/sweep.csv from dir/points. Throws InputError if a point is missing.
+void MergeSweepDirectory(const std::string& dir, std::size_t total);
 
 /// Parses "i/n" with 0 <= i < n. Throws InputError naming the flag.
 void ParseShard(const std::string& text, int* index, int* count);
