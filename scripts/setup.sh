@@ -9,7 +9,8 @@ PACKAGES=(build-essential cmake pkg-config git
   libeigen3-dev libsundials-dev libmatio-dev zlib1g-dev nlohmann-json3-dev libcli11-dev
   libceres-dev coinor-libipopt-dev libnlopt-cxx-dev libtomlplusplus-dev
   libgtest-dev libbenchmark-dev
-  clang-14 libclang-rt-14-dev)  # clang-14 + libFuzzer/ASan runtimes: scripts/fuzz.sh
+  clang-14 libclang-rt-14-dev  # clang-14 + libFuzzer/ASan runtimes: scripts/fuzz.sh
+  slurmctld slurmd slurm-client munge)  # the local cluster of scripts/test_slurm.sh
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

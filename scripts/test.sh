@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The test command: installs what is missing, builds Release, runs every test,
 # then the reliability stages:
+#   slurm     `revdmp sweep --slurm` on a real single-node Slurm cluster that it
+#             starts and stops itself (scripts/test_slurm.sh; as root, about 1 min)
 #   sanitize  the whole gtest suite built with ASan + UBSan (scripts/sanitize.sh,
 #             build-asan/, -O1), with the real data, failing on any report, failed
 #             or skipped test (about 25 min on 2 cores, most of it the build)
@@ -12,6 +14,7 @@
 # REVDMP_REQUIRE_DATA=1 a run in which they were skipped fails.
 #
 # Environment (local use only; .ci/run clears the SKIP variables):
+#   REVDMP_SKIP_SLURM=1      skip the Slurm stage
 #   REVDMP_SKIP_SANITIZE=1   skip the sanitizer stage
 #   REVDMP_SKIP_FUZZ=1       skip the fuzz stage
 #   REVDMP_FUZZ_SECONDS      seconds per fuzz target (default 45)
@@ -37,6 +40,16 @@ fi
 t_tested=$(date +%s)
 
 stages="setup+build $((t_built - t_start)) s, tests $((t_tested - t_built)) s"
+if [ "${REVDMP_SKIP_SLURM:-0}" = 1 ]; then
+  echo "test: Slurm stage SKIPPED (REVDMP_SKIP_SLURM=1)"
+  stages="$stages, slurm skipped"
+else
+  echo "test: Slurm stage (single-node cluster, scripts/test_slurm.sh)"
+  bash scripts/test_slurm.sh
+  t_slurm=$(date +%s)
+  stages="$stages, slurm $((t_slurm - t_tested)) s"
+  t_tested=$t_slurm
+fi
 if [ "${REVDMP_SKIP_SANITIZE:-0}" = 1 ]; then
   echo "test: sanitizer stage SKIPPED (REVDMP_SKIP_SANITIZE=1)"
   stages="$stages, sanitize skipped"
