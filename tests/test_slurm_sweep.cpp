@@ -146,6 +146,8 @@ TEST_F(SlurmSweep, BadRequestsAreRefusedBeforeAnythingIsWritten) {
       {"--slurm 13", "more array tasks than the sweep's 12 points"},
       {"--slurm 2 --shard 0/2", "drop --resume and --shard"},
       {"--wait", "need --slurm N"},
+      {"--slurm 2 --slurm-option=--array=0-1%1", "revdmp sets --array itself"},
+      {"--slurm 2 --slurm-option=-d", "revdmp sets -d itself"},
   };
   for (const auto& c : cases) {
     const auto r = testing::RunCli("sweep " + config_ + " --out " + out + " " + c.args);

@@ -410,6 +410,14 @@ std::string FindOnPath(const std::string& program) {
 
 int SubmitSlurmSweep(const SlurmSweepOptions& opt) {
   if (opt.tasks < 1) throw InputError("--slurm " + std::to_string(opt.tasks) + ": the number of array tasks must be >= 1");
+  // Options revdmp sets itself: another value would break the shard <-> task mapping or the merge's dependency.
+  for (const auto& o : opt.sbatch_options) {
+    const std::string name = o.substr(0, o.find('='));
+    if (name == "--array" || name == "--dependency" || name == "--wrap" || name == "--parsable" || name == "--test-only" ||
+        o.rfind("-a", 0) == 0 || o.rfind("-d", 0) == 0)
+      throw InputError("--slurm-option " + o + ": revdmp sets " + (name.size() > 2 ? name : o.substr(0, 2)) +
+                       " itself (the array is one task per shard, N = --slurm; the merge job depends on it)");
+  }
   SweepOptions so = opt.sweep;
   so.config = Absolute(so.config);
   for (auto& d : so.data_override) d = Absolute(d);
