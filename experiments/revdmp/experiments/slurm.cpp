@@ -205,8 +205,8 @@ std::map<std::string, JobState> QueryStates(const std::set<std::string>& ids) {
   for (const auto& id : ids) bases.insert(id.substr(0, id.find('_')));
   const std::string squeue = FindOnPath("squeue");
   if (!squeue.empty()) {
-    // All jobs, filtered here: squeue -j fails on a job id it no longer knows.
-    const ProcessResult r = RunProcess({squeue, "-h", "-r", "--states=all", "-o", "%i|%T|%r"});
+    // This user's jobs, filtered here (squeue -j fails on a job id it no longer knows).
+    const ProcessResult r = RunProcess({squeue, "--me", "-h", "-r", "--states=all", "-o", "%i|%T|%r"});
     if (r.code == 0) {
       std::stringstream ss(r.out);
       std::string line;
@@ -334,6 +334,12 @@ int WaitForSubmission(const std::string& out, const Submission& sub, double poll
   ids.insert(sub.merge_job);
   std::map<std::string, JobState> last;
   int unknown_polls = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  // The poll interval grows with the time waited (up to 30 s), to spare the controller on long sweeps.
+  auto pause = [&] {
+    const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::this_thread::sleep_for(std::chrono::duration<double>(std::min(30.0, poll_seconds * (1.0 + waited / 60.0))));
+  };
   for (;;) {
     auto states = QueryStates(ids);
     bool tasks_active = false, any_unknown = false;
@@ -348,7 +354,7 @@ int WaitForSubmission(const std::string& out, const Submission& sub, double poll
     if (!merge_known) any_unknown = true;
     // Unknown to the scheduler (forgotten, or not yet visible right after submission): retry a few times.
     if (any_unknown && ++unknown_polls < 5) {
-      std::this_thread::sleep_for(std::chrono::duration<double>(poll_seconds));
+      pause();
       continue;
     }
     const bool merge_active = merge_known && IsActive(m->second.state);
@@ -358,7 +364,7 @@ int WaitForSubmission(const std::string& out, const Submission& sub, double poll
       break;
     }
     if (!tasks_active && !merge_active) break;
-    std::this_thread::sleep_for(std::chrono::duration<double>(poll_seconds));
+    pause();
   }
   const std::string merge_state = last.count(sub.merge_job) ? last[sub.merge_job].state : "";
   if (merge_state == "COMPLETED" && FileExists(out + "/sweep.csv")) {

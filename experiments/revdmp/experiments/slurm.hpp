@@ -28,7 +28,8 @@
 // with `sbatch --test-only`, its message shown). If the merge submission fails
 // after the array was accepted, the array is cancelled: nothing is left queued.
 //
-// --wait polls squeue (sacct when squeue has forgotten a job) until the array's
+// --wait polls squeue (every 2 s, the interval growing to 30 s on long waits;
+// sacct when squeue has forgotten a job) until the array's
 // tasks and the merge job have ended; it returns 0 only when the merge job
 // completed, else 1 naming each failed task or merge with its state and log.
 //
