@@ -82,6 +82,7 @@ EOF
 }
 
 start() {
+  [ "$(id -u)" -eq 0 ] || die "run as root (the daemons run as root, SlurmUser=root)"
   install_packages
   if alive "$DIR/run/slurmctld.pid" || alive "$DIR/run/slurmd.pid" || alive "$DIR/run/munged.pid"; then
     die "a local cluster is already running in $DIR (scripts/slurm_local.sh stop first)"
@@ -98,6 +99,8 @@ start() {
     else dd if=/dev/urandom of="$DIR/munge/munge.key" bs=1024 count=1 status=none; fi
   fi
   chmod 400 "$DIR/munge/munge.key"
+  # A daemon that fails to start stops the ones already started.
+  trap 'log "start failed; stopping what was started"; stop_daemons' ERR
   munged --force --key-file="$DIR/munge/munge.key" --socket="$DIR/munge/munge.socket" \
     --pid-file="$DIR/run/munged.pid" --log-file="$DIR/log/munged.log" --seed-file="$DIR/munge/munged.seed"
   export SLURM_CONF="$DIR/slurm.conf"
@@ -116,6 +119,7 @@ start() {
     stop_daemons
     die "the local cluster did not come up"
   fi
+  trap - ERR
   log "up: node revdmp-node ($(nproc) CPUs) idle; clients need SLURM_CONF ($DIR/env.sh)"
   cat "$DIR/env.sh"
 }
