@@ -110,6 +110,8 @@ void AddExperimentCommands(CLI::App& app, SubcommandHooks* hooks) {
       if (sf->resume || sf->shard != "0/1" || sf->slurm_task || sf->slurm_merge)
         throw InputError("sweep: --slurm N chooses the shards itself and resumes a part-way --out; drop --resume and --shard");
       if (sf->out.empty()) throw InputError("sweep --slurm: --out DIR is required (on a filesystem the nodes share)");
+      if (sf->jobs > 0)
+        throw InputError("sweep --slurm: threads per task come from Slurm; use --slurm-option=--cpus-per-task=K, not --jobs");
       SlurmSweepOptions so;
       so.sweep = o;
       so.sweep.command_line = CommandLine(app) + " " + sf->config + " --slurm " + std::to_string(sf->slurm);

@@ -148,6 +148,7 @@ TEST_F(SlurmSweep, BadRequestsAreRefusedBeforeAnythingIsWritten) {
       {"--wait", "need --slurm N"},
       {"--slurm 2 --slurm-option=--array=0-1%1", "revdmp sets --array itself"},
       {"--slurm 2 --slurm-option=-d", "revdmp sets -d itself"},
+      {"--slurm 2 --jobs 4", "use --slurm-option=--cpus-per-task=K"},
   };
   for (const auto& c : cases) {
     const auto r = testing::RunCli("sweep " + config_ + " --out " + out + " " + c.args);
