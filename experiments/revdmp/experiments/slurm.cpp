@@ -441,8 +441,9 @@ int SubmitSlurmSweep(const SlurmSweepOptions& opt) {
     sbatch = FindOnPath("sbatch");
     if (sbatch.empty())
       throw InputError("--slurm: no sbatch on PATH (is this a Slurm login node? use --dry-run to only write the scripts)");
-    if (!subs.empty()) CheckNoActiveJobs(out, subs);
   }
+  // Also for --dry-run: preparing DIR removes temporary files, which would be those of running tasks.
+  if (!subs.empty() && (!opt.dry_run || !FindOnPath("squeue").empty())) CheckNoActiveJobs(out, subs);
 
   // Which shards have points missing (of what the directory holds now).
   std::vector<int> missing;
