@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # The test command: installs what is missing, builds Release, runs every test,
-# then the installation stage and the reliability stages:
+# then the installation, cluster and reliability stages:
 #   install   examples/cpp/stepper built and run against the build installed into
 #             a temporary prefix (find_package(revdmp)), and with the source tree
 #             by add_subdirectory (scripts/test_install.sh)
+#   slurm     `revdmp sweep --slurm` on a real single-node Slurm cluster that it
+#             starts and stops itself (scripts/test_slurm.sh; as root, about 1 min)
 #   sanitize  the whole gtest suite built with ASan + UBSan (scripts/sanitize.sh,
 #             build-asan/, -O1), with the real data, failing on any report, failed
 #             or skipped test (about 25 min on 2 cores, most of it the build)
@@ -15,6 +17,7 @@
 # REVDMP_REQUIRE_DATA=1 a run in which they were skipped fails.
 #
 # Environment (local use only; .ci/run clears the SKIP variables):
+#   REVDMP_SKIP_SLURM=1      skip the Slurm stage
 #   REVDMP_SKIP_SANITIZE=1   skip the sanitizer stage
 #   REVDMP_SKIP_FUZZ=1       skip the fuzz stage
 #   REVDMP_FUZZ_SECONDS      seconds per fuzz target (default 45)
@@ -45,6 +48,16 @@ t_installed=$(date +%s)
 
 stages="setup+build $((t_built - t_start)) s, tests $((t_tested - t_built)) s"
 stages="$stages, install $((t_installed - t_tested)) s"
+if [ "${REVDMP_SKIP_SLURM:-0}" = 1 ]; then
+  echo "test: Slurm stage SKIPPED (REVDMP_SKIP_SLURM=1)"
+  stages="$stages, slurm skipped"
+else
+  echo "test: Slurm stage (single-node cluster, scripts/test_slurm.sh)"
+  bash scripts/test_slurm.sh
+  t_slurm=$(date +%s)
+  stages="$stages, slurm $((t_slurm - t_installed)) s"
+  t_installed=$t_slurm
+fi
 if [ "${REVDMP_SKIP_SANITIZE:-0}" = 1 ]; then
   echo "test: sanitizer stage SKIPPED (REVDMP_SKIP_SANITIZE=1)"
   stages="$stages, sanitize skipped"
