@@ -13,6 +13,11 @@ add_executable(revdmp_bench
   ${CMAKE_CURRENT_SOURCE_DIR}/bench_learn.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/bench_rollout.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/bench_calibration.cpp)
+
+# Re-planning a time-optimal speed profile (docs/profile.md), and the Ipopt
+# transcription of the same problem.
+add_executable(revdmp_bench_profile ${CMAKE_CURRENT_SOURCE_DIR}/bench_profile.cpp)
+target_link_libraries(revdmp_bench_profile PRIVATE revdmp_bench_common benchmark::benchmark_main)
 target_link_libraries(revdmp_bench PRIVATE revdmp_bench_common benchmark::benchmark_main Threads::Threads)
 
 # Work-precision data (CSV): error against RHS evaluations and time for

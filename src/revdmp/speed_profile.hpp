@@ -1,0 +1,199 @@
+// The fastest speed profile lambda(t) of a reversible DMP along its own path
+// under per-DOF velocity and acceleration limits (docs/profile.md).
+//
+// With option B (p = lambda f(z)) the right-hand side is homogeneous in
+// lambda: xdot = |lambda| F(x; sign lambda). A run at any |lambda(t)| > 0 in
+// one direction therefore follows one path x(sigma), sigma the phase time
+// (ds/dsigma = +-alpha_z), with dsigma/dt = |lambda|. On that path
+//   v = lambda ybar'(sigma),   a = lambda_dot ybar' + lambda^2 ybar''
+// (ybar' = F_y, ybar'' = (dF/dx F)_y from the model's own right-hand side and
+// Jacobian), linear in (u, x) = (lambda^2, lambda_dot), u' = 2 x: the
+// time-optimal parametrisation is found by reachability analysis (TOPP-RA,
+// Pham & Pham, IEEE T-RO 2018): a backward pass of controllable sets K_i, a
+// forward pass that takes the largest admissible x at every grid point.
+//
+// Model / data split: SpeedProfilePlanner is built once for a model and grid
+// size (all memory allocated there); Plan() then never allocates (tested), so
+// a new goal, start or phase can be re-planned inside a control loop.
+#pragma once
+
+#include <Eigen/Core>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "revdmp/fixed_step.hpp"
+#include "revdmp/rdmp.hpp"
+
+namespace revdmp {
+
+enum class ProfileDirection { kForward, kBackward };
+std::string ToString(ProfileDirection d);
+bool FromString(const std::string& s, ProfileDirection* d);
+
+enum class ProfileStatus {
+  kOptimal,     // the profile is time-optimal on the grid and passes the dense check
+  kInexact,     // optimal on the grid, but the dense check still exceeds a limit (see max_violation)
+  kInfeasible,  // no profile satisfies the limits (message, failed_phase)
+  kNotPlanned,  // Plan() was not called
+};
+std::string ToString(ProfileStatus s);
+
+struct SpeedProfileOptions {
+  /// Grid intervals n (n + 1 points, uniform in phase time). Constraint: n >= 2.
+  int intervals = 1000;
+  /// Check points per interval at which the constraints are checked between
+  /// grid points (geometry from the same RK4 rollout, steps of
+  /// h / check_subdivisions), each local maximum refined by the vertex of
+  /// the parabola through it and its neighbours. Where the estimated maximum
+  /// exceeds a limit by more than tolerance / 10 the limits at that
+  /// interval's two grid points are tightened by the excess and the profile
+  /// re-planned (at most max_tightenings times). 1 = no dense check.
+  /// Constraint: >= 1.
+  int check_subdivisions = 16;
+  double tolerance = 1e-6;  // relative, of every limit; > 0
+  int max_tightenings = 30;
+  /// Largest |lambda| (1 = never faster than demonstrated); inf = none.
+  double max_speed = std::numeric_limits<double>::infinity();
+  /// Rest at the path's end (lambda = 0), or free (any admissible speed).
+  bool end_at_rest = true;
+
+  bool IsValid(std::string* error) const;
+};
+
+/// Per-DOF limits in the execution frame. vmax: size D, each >= 0 (inf = no
+/// limit). amax: size D or empty (no acceleration limit), each >= 0 or inf.
+struct ProfileLimits {
+  Eigen::VectorXd vmax, amax;
+};
+
+/// The planned profile: u = lambda^2 is linear in phase time sigma on each
+/// grid interval and lambda_dot = x_i is constant there, so lambda(t) is
+/// piecewise linear in time with knots (time(i), lambda(i)) - exact, not an
+/// interpolation. Sizes are those of the planner's grid (n + 1 points).
+struct SpeedProfile {
+  ProfileStatus status = ProfileStatus::kNotPlanned;
+  std::string message = "Plan() was not called";
+  double failed_phase = std::numeric_limits<double>::quiet_NaN();  // z where infeasible
+
+  ProfileDirection direction = ProfileDirection::kForward;
+  double alpha_z = 1.0;
+  Eigen::VectorXd start_state;  // x at sigma = 0 (phase state s, positions)
+  double length = 0.0;          // sigma at the path's end [s of phase time]
+  Eigen::VectorXd sigma;        // n + 1 grid points, uniform
+  Eigen::VectorXd lambda;       // signed speed at each grid point (<= 0 backwards)
+  Eigen::VectorXd lambda_dot;   // n: d|lambda|/dt on each interval, signed like lambda
+  Eigen::VectorXd time;         // time stamp of each grid point, time(0) = 0
+  double traversal_time = 0.0;
+  /// Per grid point (rows) and DOF (columns): |v| / vmax and |a| / amax (the
+  /// larger of the two sides of the point); 1 where the limit binds.
+  Eigen::MatrixXd velocity_ratio, acceleration_ratio;
+  /// Largest ratio at the dense check points (>= the grid's), and how many
+  /// times the limits were tightened to bring it within tolerance.
+  double max_violation = 0.0;
+  int tightenings = 0;
+
+  bool ok() const { return status == ProfileStatus::kOptimal || status == ProfileStatus::kInexact; }
+  int points() const { return static_cast<int>(sigma.size()); }
+  /// Phase state s at grid point i.
+  double PhaseStateAt(int i) const;
+  /// The signed speed at time t after the profile's start (lambda(t) held
+  /// at the end value after traversal_time).
+  double SpeedAtTime(double t) const;
+  /// The signed speed at phase state s (sqrt of the interpolated u).
+  double SpeedAtPhase(double s) const;
+};
+
+/// The path x(sigma) on the fine grid (n * check_subdivisions + 1 points):
+/// states, ybar' and ybar'' per DOF (rows: points).
+struct PathGeometry {
+  Eigen::MatrixXd state, dy, ddy;
+  double step = 0.0;  // fine spacing in sigma
+};
+
+class SpeedProfilePlanner {
+ public:
+  /// Throws InputError for invalid options or a model without option B
+  /// (p = f(z): lambda is then no time scale and the path depends on it).
+  SpeedProfilePlanner(const RdmpModel& model, const SpeedProfileOptions& options);
+
+  const SpeedProfileOptions& options() const { return options_; }
+  /// The execution system whose start and goal the path is planned for
+  /// (SetStart / SetGoal on it; the planner sets the speed).
+  RdmpSystem& system() { return system_; }
+
+  /// Copies the limits (sizes checked: InputError "expected D, got M").
+  void SetLimits(const ProfileLimits& limits);
+
+  /// Plans from state x_from (phase state and positions; a backward path
+  /// ends at the phase's start, a forward one at its end), starting at
+  /// |lambda| = initial_speed. Allocation-free. The result stays valid until
+  /// the next Plan().
+  const SpeedProfile& Plan(ProfileDirection direction, const ConstVecRef& x_from, double initial_speed = 0.0);
+  /// From rest at the path's beginning: InitialState() forward, FinalState()
+  /// backward.
+  const SpeedProfile& Plan(ProfileDirection direction);
+
+  const SpeedProfile& profile() const { return profile_; }
+  const PathGeometry& geometry() const { return geometry_; }
+
+ private:
+  bool ComputeGeometry(ProfileDirection direction, const ConstVecRef& x_from);
+  bool Reachability(double u0);
+  void Finish(ProfileDirection direction);
+  double DenseCheck(bool tighten);
+  void Fail(double sigma, const char* fmt, ...);
+
+  const RdmpModel& model_;
+  SpeedProfileOptions options_;
+  RdmpSystem system_;
+  FixedStepIntegrator rk4_;
+  int D_, n_, m_;
+  Eigen::VectorXd vmax_, amax_;
+  PathGeometry geometry_;
+  // Workspace of the reachability passes (sizes n + 1).
+  Eigen::VectorXd ubar_, kmin_, kmax_, u_, x_, cv_, ca_;
+  Eigen::VectorXd xdot_, xs_;  // state derivative and state scratch
+  Eigen::VectorXd rv_, ra_;    // one interval's ratios at the check points
+  Eigen::MatrixXd jac_;
+  double h_ = 0.0;
+  SpeedProfile profile_;
+};
+
+/// Executes profiles on a system between fixed steps (FixedStepIntegrator):
+/// the speed at time t is the current profile's lambda at (t - swap time +
+/// the profile time of the phase at the swap). A profile is swapped in at
+/// the phase the system has reached; planned from that state at the speed
+/// in force there (Plan(direction, x, |lambda|)), the speed stays
+/// continuous. Following by time rather than by phase feedback
+/// (lambda = sqrt(u(sigma(x)))) because a start from rest has the spurious
+/// solution sigma = 0 for ever under phase feedback (u(0) = 0).
+/// Swap() copies into storage sized at construction: allocation-free.
+class ProfileFollower final : public OdeSystem {
+ public:
+  /// capacity: the most grid points a profile may have.
+  ProfileFollower(RdmpSystem& system, int capacity);
+
+  /// Throws InputError if the profile is not ok() or has more points than
+  /// the capacity. t_now: the integrator's time; s_now: the phase state.
+  void Swap(const SpeedProfile& profile, double t_now, double s_now);
+  double SpeedAt(double t) const;
+
+  int state_size() const override { return system_.state_size(); }
+  void Derivatives(double t, const ConstVecRef& x, VecRef xdot) override;
+  bool HasJacobian() const override { return true; }
+  void Jacobian(double t, const ConstVecRef& x, MatRef J) override;
+  int num_roots() const override { return system_.num_roots(); }
+  void Roots(double t, const ConstVecRef& x, VecRef g) override;
+  void StateScale(VecRef scale) const override { system_.StateScale(scale); }
+  std::string CheckState(double t, const ConstVecRef& x) const override { return system_.CheckState(t, x); }
+
+ private:
+  RdmpSystem& system_;
+  int capacity_, n_ = 0;  // points of the current profile
+  Eigen::VectorXd time_, lambda_, lambda_dot_;
+  double t_offset_ = 0.0;  // profile time = t - t_offset_
+  bool active_ = false;
+};
+
+}  // namespace revdmp
