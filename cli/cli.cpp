@@ -17,10 +17,12 @@
 #include "fit_report.hpp"
 #include "revdmp/workflow/metrics.hpp"
 #include "revdmp/workflow/prepare.hpp"
+#include "revdmp/speed_profile.hpp"
 #include "revdmp/workflow/rollout.hpp"
 #include "revdmp/experiments/showcase.hpp"
 #include "revdmp/workflow/synth.hpp"
 #include "tune_cli.hpp"
+#include "profile_cli.hpp"
 #include "revdmp/io/demo_io.hpp"
 #include "revdmp/io/model_json.hpp"
 #include "revdmp/error.hpp"
@@ -299,6 +301,8 @@ int RunCli(int argc, char** argv) {
                       "linear with a linear: prefix (linear:0:1,1:0,2:-1 slows, halts and reverses smoothly)")
       ->capture_default_str();
   ro_integ.Add(rollout);
+  std::string ro_profile;
+  rollout->add_option("--speed-profile", ro_profile, "Execute a speed profile written by revdmp profile (sets the speed, start state, start, goal, duration)");
 
   // evaluate
   CLI::App* evaluate = app.add_subcommand("evaluate", "Reproduction errors of a model against a demonstration");
@@ -333,6 +337,7 @@ int RunCli(int argc, char** argv) {
   SubcommandHooks hooks;
   AddExperimentCommands(app, &hooks);
   AddTuneCommand(app, &hooks);
+  AddProfileCommand(app, &hooks);
   AddFitReportCommand(app, &hooks);
 
   try {
@@ -389,6 +394,12 @@ int RunCli(int argc, char** argv) {
       if (o.start && o.start->size() != D)
         throw InputError("--start has " + std::to_string(o.start->size()) + " values; the model has " + std::to_string(D) + " DOFs");
       ro_integ.Apply(&o);
+      if (!ro_profile.empty()) {
+        if (rollout->count("--lambda-schedule") || o.goal || o.start) throw InputError("--speed-profile excludes --lambda-schedule, --goal and --start (the profile was planned for its own)");
+        const SpeedProfileFile sp = LoadSpeedProfile(ro_profile);
+        if (sp.dof_names != p.dof_names()) throw InputError(ro_profile + " was planned for other DOFs than " + ro_model + "'s");
+        UseSpeedProfile(sp, &o);
+      }
       auto sys = p.MakeSystem();
       const Trajectory tr = Rollout(*sys, o);
       WriteTrajectoryCsv(ro_out, tr.dof_names, tr.t, tr.y);

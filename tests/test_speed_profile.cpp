@@ -7,6 +7,12 @@
 #include <new>
 
 #include "model_fixtures.hpp"
+#include "test_util.hpp"
+#include "revdmp/io/demo_io.hpp"
+#include "revdmp/io/model_json.hpp"
+#include "revdmp/primitive.hpp"
+#include <fstream>
+#include <stdlib.h>
 #include "revdmp/error.hpp"
 #include "revdmp/rdmp.hpp"
 #include "revdmp/solvers/ipopt_profile.hpp"
@@ -392,6 +398,43 @@ TEST(SpeedProfile, IpoptTranscriptionAgreesWithReachability) {
       if (n == 100) coarse_gap = gap; else EXPECT_LT(gap, coarse_gap) << "the gap shrinks with the grid";
     }
   }
+}
+
+TEST(SpeedProfile, CliWritesAProfileThatRolloutExecutesAndRefusesInfeasibleLimits) {
+  char tmpl[] = "/tmp/revdmp_profile_XXXXXX";
+  const std::string dir = mkdtemp(tmpl);
+  Primitive prim;
+  prim.model = TwoDofModel();
+  SaveModel(dir + "/m.json", prim);
+  const std::string m = dir + "/m.json", pf = dir + "/p.json", tr = dir + "/t.csv";
+  auto r = testing::RunCli("profile " + m + " -o " + pf + " --vmax 0.8,0.8 --amax 4 --intervals 200");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("time saved"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("velocity limit binds"), std::string::npos) << r.out;
+  const SpeedProfileFile f = LoadSpeedProfile(pf);
+  EXPECT_EQ(f.profile.points(), 201);
+  r = testing::RunCli("rollout " + m + " --speed-profile " + pf + " -o " + tr + " --dt 0.001");
+  ASSERT_EQ(r.code, 0) << r.out;
+  // The executed trajectory ends where the path does, at the profile's time.
+  const Demonstration d = LoadDemonstration(tr);
+  EXPECT_NEAR(d.t(d.t.size() - 1), f.profile.traversal_time, 1e-9);
+  // The trajectory's own finite-difference speed stays under the limit
+  // (to the O(dt^2) error of central differences).
+  double vpeak = 0.0;
+  for (Eigen::Index k = 1; k + 1 < d.t.size(); ++k)
+    vpeak = std::max(vpeak, ((d.y.row(k + 1) - d.y.row(k - 1)) / (d.t(k + 1) - d.t(k - 1))).cwiseAbs().maxCoeff());
+  EXPECT_LT(vpeak, 0.8 * (1.0 + 1e-3));
+  EXPECT_GT(vpeak, 0.8 * (1.0 - 1e-2));
+
+  const std::string bad = dir + "/bad.json";
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 0.8,0");
+  EXPECT_EQ(r.code, 5) << r.out;
+  EXPECT_NE(r.out.find("phase z = "), std::string::npos) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1,2,3");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
+  std::system(("rm -rf " + dir).c_str());
 }
 
 }  // namespace

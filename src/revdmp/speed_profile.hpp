@@ -104,6 +104,16 @@ struct SpeedProfile {
   double SpeedAtPhase(double s) const;
 };
 
+/// A speed profile file (JSON, written by `revdmp profile`; read and
+/// written by revdmp/workflow/rollout.hpp): the profile's knots, the state
+/// the path starts from, and the start, goal and limits it was planned for.
+struct SpeedProfileFile {
+  std::vector<std::string> dof_names;
+  Eigen::VectorXd start, goal;  // per DOF
+  ProfileLimits limits;
+  SpeedProfile profile;
+};
+
 /// The path x(sigma) on the fine grid (n * check_subdivisions + 1 points):
 /// states, ybar' and ybar'' per DOF (rows: points).
 struct PathGeometry {

@@ -2,9 +2,14 @@
 #include "revdmp/workflow/rollout.hpp"
 
 #include <cmath>
+#include <fstream>
+#include <limits>
+#include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "revdmp/error.hpp"
+#include "revdmp/io/demo_io.hpp"
+#include "revdmp/speed_profile.hpp"
 
 namespace revdmp {
 
@@ -156,6 +161,118 @@ class ScheduledSystem final : public OdeSystem {
 };
 
 }  // namespace
+
+namespace {
+nlohmann::json ToJson(const Eigen::VectorXd& v) {
+  nlohmann::json a = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < v.size(); ++i) {
+    if (std::isfinite(v(i))) a.push_back(v(i)); else a.push_back(nullptr);  // null: no limit
+  }
+  return a;
+}
+Eigen::VectorXd VectorFrom(const nlohmann::json& j, const std::string& where, bool null_is_inf) {
+  if (!j.is_array()) throw InputError(where + " is not an array");
+  Eigen::VectorXd v(static_cast<Eigen::Index>(j.size()));
+  for (size_t i = 0; i < j.size(); ++i) {
+    if (j[i].is_null() && null_is_inf) v(static_cast<Eigen::Index>(i)) = std::numeric_limits<double>::infinity();
+    else if (j[i].is_number()) v(static_cast<Eigen::Index>(i)) = j[i].get<double>();
+    else throw InputError(where + "[" + std::to_string(i) + "] is not a number");
+  }
+  return v;
+}
+}  // namespace
+
+void SaveSpeedProfile(const std::string& path, const SpeedProfileFile& f) {
+  const SpeedProfile& p = f.profile;
+  if (!p.ok()) throw InputError("speed profile is " + ToString(p.status) + ": " + p.message);
+  nlohmann::json j;
+  j["format"] = "revdmp-speed-profile";
+  j["version"] = 1;
+  j["dof_names"] = f.dof_names;
+  j["start"] = ToJson(f.start);
+  j["goal"] = ToJson(f.goal);
+  j["limits"] = {{"vmax", ToJson(f.limits.vmax)}, {"amax", ToJson(f.limits.amax)}};
+  j["direction"] = ToString(p.direction);
+  j["status"] = ToString(p.status);
+  j["message"] = p.message;
+  j["alpha_z"] = p.alpha_z;
+  j["start_state"] = ToJson(p.start_state);
+  j["length"] = p.length;
+  j["traversal_time"] = p.traversal_time;
+  j["max_violation"] = p.max_violation;
+  j["tightenings"] = p.tightenings;
+  j["time"] = ToJson(p.time);
+  j["lambda"] = ToJson(p.lambda);
+  j["sigma"] = ToJson(p.sigma);
+  WriteFileAtomically(path, j.dump(1) + "\n");
+}
+
+SpeedProfileFile LoadSpeedProfile(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw InputError("cannot open speed profile '" + path + "'");
+  nlohmann::json j;
+  try {
+    in >> j;
+  } catch (const std::exception& e) {
+    throw InputError(path + ": not JSON: " + e.what());
+  }
+  auto need = [&](const char* key) -> const nlohmann::json& {
+    if (!j.contains(key)) throw InputError(path + ": missing field '" + key + "'");
+    return j[key];
+  };
+  if (need("format") != "revdmp-speed-profile") throw InputError(path + ": not a revdmp speed profile (format)");
+  SpeedProfileFile f;
+  try {
+    f.dof_names = need("dof_names").get<std::vector<std::string>>();
+  } catch (const std::exception&) {
+    throw InputError(path + ": dof_names is not a list of names");
+  }
+  f.start = VectorFrom(need("start"), path + ": start", false);
+  f.goal = VectorFrom(need("goal"), path + ": goal", false);
+  f.limits.vmax = VectorFrom(need("limits").at("vmax"), path + ": limits.vmax", true);
+  f.limits.amax = VectorFrom(need("limits").at("amax"), path + ": limits.amax", true);
+  SpeedProfile& p = f.profile;
+  if (!need("direction").is_string() || !FromString(j["direction"].get<std::string>(), &p.direction))
+    throw InputError(path + ": direction must be forward or backward");
+  p.status = ProfileStatus::kOptimal;
+  if (j.value("status", std::string()) == "inexact") p.status = ProfileStatus::kInexact;
+  p.message = j.value("message", std::string());
+  p.alpha_z = need("alpha_z").get<double>();
+  p.start_state = VectorFrom(need("start_state"), path + ": start_state", false);
+  p.length = need("length").get<double>();
+  p.traversal_time = need("traversal_time").get<double>();
+  p.time = VectorFrom(need("time"), path + ": time", false);
+  p.lambda = VectorFrom(need("lambda"), path + ": lambda", false);
+  p.sigma = VectorFrom(need("sigma"), path + ": sigma", false);
+  const Eigen::Index n = p.time.size();
+  const size_t D = f.dof_names.size();
+  if (n < 2 || p.lambda.size() != n || p.sigma.size() != n)
+    throw InputError(path + ": time, lambda and sigma must have the same length >= 2");
+  if (f.start.size() != static_cast<Eigen::Index>(D) || f.goal.size() != static_cast<Eigen::Index>(D) ||
+      p.start_state.size() != static_cast<Eigen::Index>(D) + 1)
+    throw InputError(path + ": start, goal and start_state must match the " + std::to_string(D) + " DOFs");
+  if (!(p.alpha_z > 0.0) || !std::isfinite(p.traversal_time) || !p.lambda.allFinite() || !p.start_state.allFinite())
+    throw InputError(path + ": alpha_z, traversal_time, lambda and start_state must be finite (alpha_z > 0)");
+  p.lambda_dot.resize(n - 1);
+  for (Eigen::Index i = 0; i + 1 < n; ++i) {
+    const double dt = p.time(i + 1) - p.time(i);
+    if (!(dt > 0.0)) throw InputError(path + ": time must increase (entry " + std::to_string(i + 2) + ")");
+    p.lambda_dot(i) = (p.lambda(i + 1) - p.lambda(i)) / dt;
+  }
+  return f;
+}
+
+void UseSpeedProfile(const SpeedProfileFile& f, RolloutOptions* o) {
+  const SpeedProfile& p = f.profile;
+  std::vector<std::pair<double, double>> knots;
+  knots.reserve(static_cast<size_t>(p.points()));
+  for (int i = 0; i < p.points(); ++i) knots.emplace_back(p.time(i), p.lambda(i));
+  o->schedule = SpeedSchedule(std::move(knots), SpeedSchedule::Interpolation::kLinear);
+  o->initial_state = p.start_state;
+  o->start = f.start;
+  o->goal = f.goal;
+  if (o->duration == 0.0 && o->output_times.size() == 0) o->duration = p.traversal_time;
+}
 
 Trajectory Rollout(MovementSystem& system, const RolloutOptions& options) {
   if (options.start) system.SetStart(*options.start);

@@ -77,6 +77,19 @@ Eigen::VectorXd OutputTimes(const RolloutOptions& options, double T);
 /// Makes the integrator the options ask for.
 std::unique_ptr<Integrator> MakeIntegrator(const RolloutOptions& options);
 
+/// Speed profile files (speed_profile.hpp; declared, not included, so that
+/// this header does not bring the profile types into every rollout user).
+struct SpeedProfileFile;
+/// Atomic write. Throws InputError if the profile is not ok().
+void SaveSpeedProfile(const std::string& path, const SpeedProfileFile& file);
+/// Throws InputError naming the file and the bad field.
+SpeedProfileFile LoadSpeedProfile(const std::string& path);
+/// Sets the options to execute the profile exactly: lambda(t) piecewise
+/// linear through the knots (the profile's own form), the path's start state
+/// as the initial state, its start and goal, and the traversal time as the
+/// duration (unless `options` already has a duration or output times).
+void UseSpeedProfile(const SpeedProfileFile& file, RolloutOptions* options);
+
 /// Runs the rollout. Throws InputError for bad options (sizes, values) and
 /// NumericalError naming the cause if the integration fails (no partial
 /// trajectory is returned).

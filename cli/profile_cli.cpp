@@ -1,0 +1,210 @@
+// `revdmp profile`. See profile_cli.hpp.
+#include "profile_cli.hpp"
+
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <memory>
+#include <sstream>
+#include <variant>
+
+#include "revdmp/error.hpp"
+#include "revdmp/io/model_json.hpp"
+#include "revdmp/speed_profile.hpp"
+#include "revdmp/workflow/rollout.hpp"
+
+namespace revdmp {
+namespace {
+
+struct ProfileArgs {
+  std::string model, output, vmax, amax, direction = "forward", goal, start;
+  double from_phase = std::numeric_limits<double>::quiet_NaN();
+  double max_speed = std::numeric_limits<double>::infinity();
+  double initial_speed = 0.0;
+  int intervals = 1000, check = 16;
+};
+
+// One value for every DOF, or one per DOF; "inf" = no limit.
+Eigen::VectorXd PerDof(const std::string& flag, const std::string& text, int D) {
+  std::vector<double> v;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    char* end = nullptr;
+    const double d = std::strtod(item.c_str(), &end);
+    if (item.empty() || end != item.c_str() + item.size() || std::isnan(d))
+      throw InputError(flag + ": '" + item + "' is not a number");
+    if (d < 0.0) throw InputError(flag + ": " + item + " is negative");
+    v.push_back(d);
+  }
+  if (v.size() == 1) return Eigen::VectorXd::Constant(D, v[0]);
+  if (static_cast<int>(v.size()) != D)
+    throw InputError(flag + " has " + std::to_string(v.size()) + " values; the model has " + std::to_string(D) +
+                     " DOFs (give one value for all, or one per DOF)");
+  return Eigen::Map<Eigen::VectorXd>(v.data(), static_cast<Eigen::Index>(v.size()));
+}
+
+Eigen::VectorXd Positions(const std::string& flag, const std::string& text, int D) {
+  Eigen::VectorXd v = PerDof(flag + " (positions)", "0", D);
+  std::stringstream ss(text);
+  std::string item;
+  int k = 0;
+  while (std::getline(ss, item, ',')) {
+    char* end = nullptr;
+    const double d = std::strtod(item.c_str(), &end);
+    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(d))
+      throw InputError(flag + ": '" + item + "' is not a finite number");
+    if (k >= D) break;
+    v(k++) = d;
+  }
+  if (k != D || std::getline(ss, item, ','))
+    throw InputError(flag + ": expected " + std::to_string(D) + " values (one per DOF)");
+  return v;
+}
+
+// Phase intervals (z) where ratio(i, j) >= 1 - tol, as "[z0, z1]" items.
+std::string BindingRanges(const SpeedProfile& p, const Eigen::MatrixXd& ratio, int j, int* count) {
+  std::string out;
+  int runs = 0;
+  *count = 0;
+  const int n = p.points();
+  for (int i = 0; i < n;) {
+    if (!(ratio(i, j) >= 1.0 - 1e-6)) {
+      ++i;
+      continue;
+    }
+    int k = i;
+    while (k + 1 < n && ratio(k + 1, j) >= 1.0 - 1e-6) ++k;
+    *count += k - i + 1;
+    if (runs < 6) {
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "%s[%.4f, %.4f]", runs ? " " : "", std::tanh(p.PhaseStateAt(i)),
+                    std::tanh(p.PhaseStateAt(k)));
+      out += buf;
+    }
+    ++runs;
+    i = k + 1;
+  }
+  if (runs > 6) out += " ... (" + std::to_string(runs) + " ranges)";
+  return out.empty() ? "never" : out;
+}
+
+int RunProfile(const ProfileArgs& a) {
+  {  // The output's directory must be writable before any work.
+    const auto slash = a.output.find_last_of('/');
+    const std::string dir = slash == std::string::npos ? "." : (slash == 0 ? "/" : a.output.substr(0, slash));
+    if (access(dir.c_str(), W_OK) != 0) throw InputError("output directory '" + dir + "' does not exist or is not writable");
+  }
+  const Primitive prim = LoadModel(a.model);
+  if (prim.kind() != ModelKind::kRdmp)
+    throw InputError(a.model + " is a " + ToString(prim.kind()) + " model; speed profiles need a reversible DMP (rdmp)");
+  const RdmpModel& model = std::get<RdmpModel>(prim.model);
+  const int D = model.dofs();
+  ProfileDirection dir;
+  if (!FromString(a.direction, &dir)) throw InputError("--direction: '" + a.direction + "' (valid: forward, backward)");
+  SpeedProfileOptions so;
+  so.intervals = a.intervals;
+  so.check_subdivisions = a.check;
+  so.max_speed = a.max_speed;
+  SpeedProfilePlanner planner(model, so);
+  RdmpSystem& sys = planner.system();
+  if (!a.start.empty()) sys.SetStart(Positions("--start", a.start, D));
+  if (!a.goal.empty()) sys.SetGoal(Positions("--goal", a.goal, D));
+  ProfileLimits lim;
+  lim.vmax = PerDof("--vmax", a.vmax, D);
+  if (!a.amax.empty()) lim.amax = PerDof("--amax", a.amax, D);
+  planner.SetLimits(lim);
+
+  // The state the path starts from: the phase's start (forward) or end
+  // (backward, at the goal), or the nominal forward run's state at --from-phase.
+  Eigen::VectorXd x0(1 + D);
+  if (dir == ProfileDirection::kForward) sys.InitialState(x0); else sys.FinalState(x0);
+  if (!std::isnan(a.from_phase)) {
+    const double s_end = -model.s_start;
+    if (!(std::abs(a.from_phase) < 1.0) || !(std::atanh(a.from_phase) >= model.s_start) ||
+        !(std::atanh(a.from_phase) <= s_end))
+      throw InputError("--from-phase = " + std::to_string(a.from_phase) + ". Violated constraint: " +
+                       std::to_string(std::tanh(model.s_start)) + " <= z <= " + std::to_string(std::tanh(s_end)));
+    const double t_z = (std::atanh(a.from_phase) - model.s_start) / model.options.alpha_z;
+    sys.InitialState(x0);
+    if (t_z > 0.0) {
+      RolloutOptions ro;
+      ro.output_times = Eigen::Vector2d(0.0, t_z);
+      RdmpSystem nominal(model);
+      nominal.SetStart(sys.start());
+      nominal.SetGoal(sys.goal());
+      const Trajectory tr = Rollout(nominal, ro);
+      x0 = tr.state.bottomRows(1).transpose();
+    }
+  }
+  const SpeedProfile& p = planner.Plan(dir, x0, a.initial_speed);
+  if (p.status == ProfileStatus::kInfeasible) {
+    std::fprintf(stderr, "revdmp: infeasible at phase z = %.6f: %s; no profile written\n", p.failed_phase, p.message.c_str());
+    return 5;
+  }
+  // The constant lambda `tune` ends at: the velocity limits' slow-down on
+  // the same path (never faster than demonstrated).
+  const PathGeometry& g = planner.geometry();
+  double lc = 1.0;
+  for (int j = 0; j < D; ++j) {
+    const double peak = g.dy.col(j).cwiseAbs().maxCoeff();
+    if (peak > 0.0 && std::isfinite(lim.vmax(j))) lc = std::min(lc, lim.vmax(j) / peak);
+  }
+  SpeedProfileFile f;
+  f.dof_names = model.dof_names;
+  f.start = sys.start();
+  f.goal = sys.goal();
+  f.limits = lim;
+  f.profile = p;
+  SaveSpeedProfile(a.output, f);
+
+  std::printf("%s profile of %s from phase z = %.6f: %d grid points, %s\n", ToString(dir).c_str(), a.model.c_str(),
+              std::tanh(x0(0)), p.points(), ToString(p.status).c_str());
+  if (p.status == ProfileStatus::kInexact) std::printf("  warning: %s\n", p.message.c_str());
+  std::printf("  traversal time %.6g s (demonstrated timing lambda = 1: %.6g s)\n", p.traversal_time, p.length);
+  if (lc > 0.0) {
+    std::printf("  constant lambda = %.6g (the velocity limits' slow-down, as tune): %.6g s; time saved %.2f %%%s\n", lc,
+                p.length / lc, 100.0 * (1.0 - p.traversal_time * lc / p.length),
+                lim.amax.size() ? " (the constant lambda ignores the acceleration limits)" : "");
+  }
+  std::printf("  largest |v|/vmax, |a|/amax at the dense check: %.9g (%d tightenings)\n", p.max_violation, p.tightenings);
+  for (int j = 0; j < D; ++j) {
+    int nv = 0, na = 0;
+    const std::string rv = BindingRanges(p, p.velocity_ratio, j, &nv);
+    std::printf("  %s: velocity limit binds at %d points, z in %s\n", model.dof_names[static_cast<size_t>(j)].c_str(), nv,
+                rv.c_str());
+    if (lim.amax.size()) {
+      const std::string ra = BindingRanges(p, p.acceleration_ratio, j, &na);
+      std::printf("  %s: acceleration limit binds at %d points, z in %s\n", model.dof_names[static_cast<size_t>(j)].c_str(),
+                  na, ra.c_str());
+    }
+  }
+  std::printf("  -> %s\n", a.output.c_str());
+  return 0;
+}
+
+}  // namespace
+
+void AddProfileCommand(CLI::App& app, SubcommandHooks* hooks) {
+  auto args = std::make_shared<ProfileArgs>();
+  CLI::App* c = app.add_subcommand("profile", "The fastest speed profile lambda(t) under per-DOF velocity and acceleration limits");
+  c->add_option("model", args->model, "Model file (JSON, rdmp)")->required();
+  c->add_option("-o,--output", args->output, "Profile file to write (JSON; revdmp rollout --speed-profile executes it)")->required();
+  c->add_option("--vmax", args->vmax, "Velocity limit: one value for all DOFs or v1,v2,... (inf = none)")->required();
+  c->add_option("--amax", args->amax, "Acceleration limit: one value or a1,a2,... (default: none)");
+  c->add_option("--direction", args->direction, "forward (lambda >= 0, to the phase's end) or backward (lambda <= 0, to the start)")
+      ->capture_default_str();
+  c->add_option("--from-phase", args->from_phase,
+                "Start at this phase z (the state the nominal forward run reaches there; default: the start forward, "
+                "the goal backward)");
+  c->add_option("--initial-speed", args->initial_speed, "|lambda| at the path's start (default 0: from rest)")->capture_default_str();
+  c->add_option("--goal", args->goal, "New goal, one value per DOF: v1,v2,...");
+  c->add_option("--start", args->start, "New start, one value per DOF: v1,v2,...");
+  c->add_option("--max-speed", args->max_speed, "Largest |lambda| (1 = never faster than demonstrated; default: none)");
+  c->add_option("--intervals", args->intervals, "Grid intervals along the phase")->capture_default_str();
+  c->add_option("--check", args->check, "Check points per interval of the dense limit check (1 = grid only)")->capture_default_str();
+  hooks->commands.emplace_back(c, [args] { return RunProfile(*args); });
+}
+
+}  // namespace revdmp
