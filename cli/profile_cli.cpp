@@ -3,6 +3,7 @@
 
 #include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -25,19 +26,30 @@ struct ProfileArgs {
   int intervals = 1000, check = 16;
 };
 
-// One value for every DOF, or one per DOF; "inf" = no limit.
-Eigen::VectorXd PerDof(const std::string& flag, const std::string& text, int D) {
+// One value for every DOF, or one per DOF; "inf" = no limit; "P%" = P % of
+// that DOF's `peak` (the nominal path's, at lambda = 1).
+Eigen::VectorXd PerDof(const std::string& flag, const std::string& text, int D, const Eigen::VectorXd* peak = nullptr) {
   std::vector<double> v;
   std::stringstream ss(text);
   std::string item;
   while (std::getline(ss, item, ',')) {
+    const bool pct = !item.empty() && item.back() == '%';
+    const std::string num = pct ? item.substr(0, item.size() - 1) : item;
     char* end = nullptr;
-    const double d = std::strtod(item.c_str(), &end);
-    if (item.empty() || end != item.c_str() + item.size() || std::isnan(d))
-      throw InputError(flag + ": '" + item + "' is not a number");
+    const double d = std::strtod(num.c_str(), &end);
+    if (num.empty() || end != num.c_str() + num.size() || std::isnan(d))
+      throw InputError(flag + ": '" + item + "' is not a number (or a percentage P%)");
     if (d < 0.0) throw InputError(flag + ": " + item + " is negative");
-    v.push_back(d);
+    if (pct && !peak) throw InputError(flag + ": a percentage is not allowed here");
+    v.push_back(pct ? -1.0 - d : d);  // resolved below, per DOF
   }
+  auto resolve = [&](double x, int j) { return x < 0.0 ? (-1.0 - x) / 100.0 * (*peak)(j) : x; };
+  if (v.size() == 1) {
+    Eigen::VectorXd r(D);
+    for (int j = 0; j < D; ++j) r(j) = resolve(v[0], j);
+    return r;
+  }
+  for (size_t j = 0; j < v.size() && static_cast<int>(j) < D; ++j) v[j] = resolve(v[j], static_cast<int>(j));
   if (v.size() == 1) return Eigen::VectorXd::Constant(D, v[0]);
   if (static_cast<int>(v.size()) != D)
     throw InputError(flag + " has " + std::to_string(v.size()) + " values; the model has " + std::to_string(D) +
@@ -112,8 +124,23 @@ int RunProfile(const ProfileArgs& a) {
   if (!a.start.empty()) sys.SetStart(Positions("--start", a.start, D));
   if (!a.goal.empty()) sys.SetGoal(Positions("--goal", a.goal, D));
   ProfileLimits lim;
-  lim.vmax = PerDof("--vmax", a.vmax, D);
-  if (!a.amax.empty()) lim.amax = PerDof("--amax", a.amax, D);
+  // The nominal path's peaks (for limits given in %): |ybar'| over the whole
+  // path, |ybar''| over its middle 90 % (the gating's onset makes ybar''
+  // unbounded at the phase's ends).
+  Eigen::VectorXd vpeak(D), apeak(D);
+  {
+    lim.vmax = Eigen::VectorXd::Constant(D, std::numeric_limits<double>::infinity());
+    planner.SetLimits(lim);
+    Eigen::VectorXd xs(1 + D);
+    sys.InitialState(xs);
+    planner.Plan(ProfileDirection::kForward, xs, 0.0);
+    const PathGeometry& g = planner.geometry();
+    const Eigen::Index M = g.dy.rows();
+    vpeak = g.dy.cwiseAbs().colwise().maxCoeff().transpose();
+    apeak = g.ddy.middleRows(M / 20, M - M / 10).cwiseAbs().colwise().maxCoeff().transpose();
+  }
+  lim.vmax = PerDof("--vmax", a.vmax, D, &vpeak);
+  if (!a.amax.empty()) lim.amax = PerDof("--amax", a.amax, D, &apeak);
   planner.SetLimits(lim);
 
   // The state the path starts from: the phase's start (forward) or end
@@ -138,7 +165,9 @@ int RunProfile(const ProfileArgs& a) {
       x0 = tr.state.bottomRows(1).transpose();
     }
   }
+  const auto t_plan = std::chrono::steady_clock::now();
   const SpeedProfile& p = planner.Plan(dir, x0, a.initial_speed);
+  const double plan_ms = 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t_plan).count();
   if (p.status == ProfileStatus::kInfeasible) {
     std::fprintf(stderr, "revdmp: infeasible at phase z = %.6f: %s; no profile written\n", p.failed_phase, p.message.c_str());
     return 5;
@@ -168,6 +197,7 @@ int RunProfile(const ProfileArgs& a) {
                 p.length / lc, 100.0 * (1.0 - p.traversal_time * lc / p.length),
                 lim.amax.size() ? " (the constant lambda ignores the acceleration limits)" : "");
   }
+  std::printf("  planned in %.3f ms (one run, wall clock; bench/bench_profile.cpp measures it)\n", plan_ms);
   std::printf("  largest |v|/vmax, |a|/amax at the dense check: %.9g (%d tightenings)\n", p.max_violation, p.tightenings);
   for (int j = 0; j < D; ++j) {
     int nv = 0, na = 0;
@@ -191,8 +221,8 @@ void AddProfileCommand(CLI::App& app, SubcommandHooks* hooks) {
   CLI::App* c = app.add_subcommand("profile", "The fastest speed profile lambda(t) under per-DOF velocity and acceleration limits");
   c->add_option("model", args->model, "Model file (JSON, rdmp)")->required();
   c->add_option("-o,--output", args->output, "Profile file to write (JSON; revdmp rollout --speed-profile executes it)")->required();
-  c->add_option("--vmax", args->vmax, "Velocity limit: one value for all DOFs or v1,v2,... (inf = none)")->required();
-  c->add_option("--amax", args->amax, "Acceleration limit: one value or a1,a2,... (default: none)");
+  c->add_option("--vmax", args->vmax, "Velocity limit: one value for all DOFs or v1,v2,...; inf = none; P% = P % of the DOF's peak speed on the nominal path")->required();
+  c->add_option("--amax", args->amax, "Acceleration limit: one value or a1,a2,...; P% = of the nominal path's peak over its middle 90 % (default: none)");
   c->add_option("--direction", args->direction, "forward (lambda >= 0, to the phase's end) or backward (lambda <= 0, to the start)")
       ->capture_default_str();
   c->add_option("--from-phase", args->from_phase,
