@@ -58,21 +58,19 @@ Eigen::VectorXd PerDof(const std::string& flag, const std::string& text, int D, 
 }
 
 Eigen::VectorXd Positions(const std::string& flag, const std::string& text, int D) {
-  Eigen::VectorXd v = PerDof(flag + " (positions)", "0", D);
+  std::vector<double> v;
   std::stringstream ss(text);
   std::string item;
-  int k = 0;
   while (std::getline(ss, item, ',')) {
     char* end = nullptr;
     const double d = std::strtod(item.c_str(), &end);
     if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(d))
       throw InputError(flag + ": '" + item + "' is not a finite number");
-    if (k >= D) break;
-    v(k++) = d;
+    v.push_back(d);
   }
-  if (k != D || std::getline(ss, item, ','))
-    throw InputError(flag + ": expected " + std::to_string(D) + " values (one per DOF)");
-  return v;
+  if (static_cast<int>(v.size()) != D)
+    throw InputError(flag + " has " + std::to_string(v.size()) + " values; the model has " + std::to_string(D) + " DOFs");
+  return Eigen::Map<Eigen::VectorXd>(v.data(), D);
 }
 
 // Phase intervals (z) where ratio(i, j) >= 1 - tol, as "[z0, z1]" items.

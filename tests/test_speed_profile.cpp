@@ -35,6 +35,8 @@ std::atomic<bool> g_profile_counting{false};
 std::atomic<long> g_profile_news{0};
 }  // namespace
 #ifndef REVDMP_PROFILE_ASAN  // the sanitizer replaces operator new itself: nothing counted then
+// operator new is malloc here, so delete is free (GCC cannot see the pairing).
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 void* operator new(std::size_t n) {
   if (g_profile_counting.load(std::memory_order_relaxed)) g_profile_news.fetch_add(1);
   if (void* p = std::malloc(n ? n : 1)) return p;
@@ -432,6 +434,13 @@ TEST(SpeedProfile, CliWritesAProfileThatRolloutExecutesAndRefusesInfeasibleLimit
   EXPECT_NE(r.out.find("phase z = "), std::string::npos) << r.out;
   EXPECT_FALSE(testing::Exists(bad));
   r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1,2,3");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1 --goal 1,2,3");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("--goal has 3 values"), std::string::npos) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1 --from-phase 1.5");
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_FALSE(testing::Exists(bad));
   std::system(("rm -rf " + dir).c_str());

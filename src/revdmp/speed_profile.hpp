@@ -123,6 +123,7 @@ struct PathGeometry {
 
 class SpeedProfilePlanner {
  public:
+  /// The model must outlive the planner (it and its system reference it).
   /// Throws InputError for invalid options or a model without option B
   /// (p = f(z): lambda is then no time scale and the path depends on it).
   SpeedProfilePlanner(const RdmpModel& model, const SpeedProfileOptions& options);
