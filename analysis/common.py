@@ -32,6 +32,23 @@ MODEL_COLORS = {
 DATASETS = [("data/", "shipped"), ("lasa/", "LASA"), ("robot3d/", "robot3d")]
 
 
+def load_labels(results_dir):
+    """Adds the strategies' labels from `revdmp models --json` (written by
+    scripts/experiments.sh as RESULTS/models.json), so a registered model or
+    strategy is labelled as its descriptor says; MODEL_LABELS stays the
+    fallback for results directories written before it existed."""
+    import json
+    path = os.path.join(results_dir, "models.json")
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        described = json.load(f)
+    for s in described.get("strategies", []):
+        MODEL_LABELS[s["name"]] = s["label"]
+        if s["name"] not in MODEL_ORDER:
+            MODEL_ORDER.append(s["name"])
+
+
 def label(model):
     return MODEL_LABELS.get(model, model)
 

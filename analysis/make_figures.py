@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import (MODEL_COLORS, MODEL_ORDER, dataset_of, exists, label, median,  # noqa: E402
+from common import (load_labels, MODEL_COLORS, MODEL_ORDER, dataset_of, exists, label, median,  # noqa: E402
                     quantile, read_csv)
 
 plt.rcParams.update({"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7,
@@ -434,6 +434,7 @@ def main():
         print(__doc__)
         sys.exit(2)
     res, out = sys.argv[1], sys.argv[2]
+    load_labels(res)
     for f in (fig_lde, fig_accuracy, fig_reversibility, fig_generalisation, fig_perturbation, fig_speed,
               fig_recovery, fig_sweeps):
         print(f.__name__)

@@ -7,7 +7,7 @@
 // REVDMP_DATA_DIR, the robot3d file 3D_viapoint_1.mat (first demonstration,
 // 3 DOF, glitches repaired; its own samples).
 //
-// Gain tuning (cli/tune_cli.hpp, solvers/ipopt, solvers/nlopt): the
+// Gain tuning (src/revdmp/workflow/tuning.hpp, solvers/revdmp/solvers): the
 // synthetic 2-DOF sums of sines (K = 200), velocity limit 90 % of the
 // default-gain peak speed, free alpha_z, m, alpha_y, lambda, with Ipopt and
 // NLopt's SLSQP (the two fastest of analysis/tune_report.md); the whole
@@ -21,7 +21,7 @@
 
 #include "revdmp/workflow/prepare.hpp"
 #include "bench_common.hpp"
-#include "tune_cli.hpp"
+#include "revdmp/workflow/tuning.hpp"
 #include "revdmp/solvers/ceres_fit.hpp"
 
 namespace revdmp::bench {

@@ -27,6 +27,8 @@
 #include "profile_cli.hpp"
 #include "revdmp/io/demo_io.hpp"
 #include "revdmp/models/model_json.hpp"
+#include "revdmp/experiments/experiment.hpp"
+#include "revdmp/experiments/strategies.hpp"
 #include "revdmp/models/registry.hpp"
 #include "revdmp/error.hpp"
 
@@ -148,7 +150,7 @@ class ModelFlags {
       for (const OptionSpec& o : d->options) {
         auto it = std::find_if(flags_.begin(), flags_.end(), [&](const Flag& f) { return f.name == o.name; });
         if (it == flags_.end()) {
-          flags_.push_back(Flag{o.name, o.Flag(), {}, nullptr, {}});
+          flags_.push_back(Flag{o.name, o.Flag(), {}, nullptr, {}, {}, {}});
           it = std::prev(flags_.end());
         }
         const std::string text = o.help + " (default " + FormatOptionValue(o.default_value) + ", " + o.BoundsText() + ")";
@@ -348,7 +350,9 @@ int RunCli(int argc, char** argv) {
   // models
   CLI::App* models = app.add_subcommand("models", "List the registered models and their options");
   bool models_json = false;
-  models->add_flag("--json", models_json, "As JSON (names, labels, options with defaults, bounds and help)");
+  models->add_flag("--json", models_json,
+                   "As JSON: the models (options with defaults, bounds and help), the strategies experiments "
+                   "compare (with their labels) and the experiment kinds");
 
   SubcommandHooks hooks;
   AddExperimentCommands(app, &hooks);
@@ -448,7 +452,13 @@ int RunCli(int argc, char** argv) {
     }
     if (models->parsed()) {
       if (models_json) {
-        std::printf("%s\n", DescribeModels().dump(1).c_str());
+        nlohmann::json kinds = nlohmann::json::array();
+        for (const ExperimentKind* k : RegisteredExperimentKinds())
+          kinds.push_back({{"name", k->name}, {"description", k->description}});
+        const nlohmann::json all = {{"models", DescribeModels()},
+                                    {"strategies", DescribeStrategies()},
+                                    {"experiment_kinds", kinds}};
+        std::printf("%s\n", all.dump(1).c_str());
         return 0;
       }
       for (const ModelDescriptor* d : RegisteredModels()) {

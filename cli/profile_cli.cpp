@@ -11,7 +11,7 @@
 #include <variant>
 
 #include "revdmp/error.hpp"
-#include "revdmp/io/model_json.hpp"
+#include "revdmp/models/model_json.hpp"
 #include "revdmp/speed_profile.hpp"
 #include "revdmp/workflow/rollout.hpp"
 
@@ -107,9 +107,9 @@ int RunProfile(const ProfileArgs& a) {
     if (access(dir.c_str(), W_OK) != 0) throw InputError("output directory '" + dir + "' does not exist or is not writable");
   }
   const Primitive prim = LoadModel(a.model);
-  if (prim.kind() != ModelKind::kRdmp)
-    throw InputError(a.model + " is a " + ToString(prim.kind()) + " model; speed profiles need a reversible DMP (rdmp)");
-  const RdmpModel& model = std::get<RdmpModel>(prim.model);
+  const RdmpModel* rdmp = prim.As<RdmpModel>();
+  if (!rdmp) throw InputError(a.model + " is a " + prim.kind() + " model; speed profiles need a reversible DMP (rdmp)");
+  const RdmpModel& model = *rdmp;
   const int D = model.dofs();
   ProfileDirection dir;
   if (!FromString(a.direction, &dir)) throw InputError("--direction: '" + a.direction + "' (valid: forward, backward)");

@@ -35,28 +35,28 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
 find_package(ZLIB REQUIRED)
 find_package(Ceres REQUIRED)
+find_package(NLopt REQUIRED)
+pkg_check_modules(IPOPT REQUIRED IMPORTED_TARGET ipopt)
+find_package(mujoco 2.2 REQUIRED)
 
 set(REVDMP_SAN_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
 
-# The project's sources, instrumented for coverage (fuzzer-no-link) and
-# sanitizers: the model core, the I/O parsers, and the rollout driver (for
-# SpeedSchedule) with the CVODE adapter it references, and the experiment
-# config parser (toml++, header-only).
-file(GLOB REVDMP_FUZZ_SOURCES CONFIGURE_DEPENDS
+# The whole library, instrumented for coverage (fuzzer-no-link) and
+# sanitizers: the parsers the targets fuzz reach the model and experiment
+# registries (models/, experiments/kinds.cpp), and through them every part.
+file(GLOB_RECURSE REVDMP_FUZZ_SOURCES CONFIGURE_DEPENDS
      ${REVDMP_ROOT}/src/revdmp/*.cpp
-     ${REVDMP_ROOT}/src/revdmp/io/*.cpp
-     ${REVDMP_ROOT}/src/revdmp/models/*.cpp)
-list(APPEND REVDMP_FUZZ_SOURCES ${REVDMP_ROOT}/solvers/revdmp/solvers/cvode_integrator.cpp
-     ${REVDMP_ROOT}/solvers/revdmp/solvers/ceres_fit.cpp ${REVDMP_ROOT}/solvers/revdmp/solvers/ceres_fit_costs.cpp
-     ${REVDMP_ROOT}/src/revdmp/workflow/rollout.cpp
-     ${REVDMP_ROOT}/experiments/revdmp/experiments/experiment_config.cpp)
+     ${REVDMP_ROOT}/solvers/revdmp/*.cpp
+     ${REVDMP_ROOT}/experiments/revdmp/*.cpp)
+set_source_files_properties(${REVDMP_ROOT}/src/revdmp/simd.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 add_library(revdmp_fuzz_lib STATIC ${REVDMP_FUZZ_SOURCES})
 target_include_directories(revdmp_fuzz_lib PUBLIC ${REVDMP_ROOT}/src ${REVDMP_ROOT}/solvers ${REVDMP_ROOT}/experiments)
 target_compile_options(revdmp_fuzz_lib PUBLIC ${REVDMP_SAN_FLAGS} PRIVATE -fsanitize=fuzzer-no-link)
 target_compile_definitions(revdmp_fuzz_lib PUBLIC _GLIBCXX_ASSERTIONS)
 target_link_options(revdmp_fuzz_lib PUBLIC -fsanitize=address,undefined)
 target_link_libraries(revdmp_fuzz_lib PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
-                                             PkgConfig::MATIO ZLIB::ZLIB SUNDIALS::cvode Ceres::ceres)
+                                             PkgConfig::MATIO ZLIB::ZLIB SUNDIALS::cvode Ceres::ceres
+                                             PkgConfig::IPOPT NLopt::nlopt mujoco::mujoco)
 
 foreach(target csv mat model_json speed_schedule experiment_config)
   add_executable(fuzz_${target} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_${target}.cpp)

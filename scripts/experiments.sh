@@ -75,17 +75,23 @@ fi
 if [ -n "${REVDMP_DATA_DIR:-}" ]; then log "real data: $REVDMP_DATA_DIR"; else log "REVDMP_DATA_DIR not set: shipped data only"; fi
 mkdir -p "$OUT"
 
-# ---- experiments ----
-for name in figures accuracy reversibility generalisation perturbation speed recovery; do
+"$BIN" models --json > "$OUT/models.json.tmp" && mv "$OUT/models.json.tmp" "$OUT/models.json"
+
+# ---- experiments: every config in experiments/configs ----
+# A config with a [sweep] table runs as a sweep; one whose [data] has
+# fixed = true keeps its own data (the other data is not given to it).
+for cfg in "$CONFIGS"/*.toml; do
+  name=$(basename "$cfg" .toml)
+  if grep -q '^\[sweep\]' "$cfg"; then
+    log "sweep $name"
+    rm -rf "$OUT/$name"
+    "$BIN" sweep "$cfg" --out "$OUT/$name" --jobs "$JOBS" > "$OUT/$name.log"
+    continue
+  fi
   extra=()
-  case $name in figures|recovery) ;; *) extra=("${data_args[@]}") ;; esac
+  grep -qE '^fixed *= *true' "$cfg" || extra=("${data_args[@]}")
   log "experiment $name"
-  "$BIN" experiment "$CONFIGS/$name.toml" --out "$OUT/$name" --jobs "$JOBS" "${extra[@]}" > "$OUT/$name.log"
-done
-for name in sweep_rdmp_gains sweep_sd_stiffness; do
-  log "sweep $name"
-  rm -rf "$OUT/$name"
-  "$BIN" sweep "$CONFIGS/$name.toml" --out "$OUT/$name" --jobs "$JOBS" > "$OUT/$name.log"
+  "$BIN" experiment "$cfg" --out "$OUT/$name" --jobs "$JOBS" "${extra[@]}" > "$OUT/$name.log"
 done
 
 # ---- analysis ----

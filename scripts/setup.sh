@@ -9,6 +9,7 @@ PACKAGES=(build-essential cmake pkg-config git
   libeigen3-dev libsundials-dev libmatio-dev zlib1g-dev nlohmann-json3-dev libcli11-dev
   libceres-dev coinor-libipopt-dev libnlopt-cxx-dev libtomlplusplus-dev
   libgtest-dev libbenchmark-dev
+  libmujoco-dev libqhull-dev  # MuJoCo; its CMake target names /usr/include/libqhull_r (libqhull-dev)
   clang-14 libclang-rt-14-dev  # clang-14 + libFuzzer/ASan runtimes: scripts/fuzz.sh
   slurmctld slurmd slurm-client munge)  # the local cluster of scripts/test_slurm.sh
 missing=()

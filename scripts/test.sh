@@ -44,6 +44,7 @@ t_tested=$(date +%s)
 
 echo "test: install stage (examples/cpp against the installed package and by add_subdirectory)"
 bash scripts/test_install.sh
+/usr/bin/python3 scripts/check_readme_cpp.py
 t_installed=$(date +%s)
 
 stages="setup+build $((t_built - t_start)) s, tests $((t_tested - t_built)) s"

@@ -144,7 +144,7 @@ ModelDescriptor LineDescriptor() {
 
 /// End-point error of every selected model, and whether it is within
 /// endpoint.tolerance (a fraction of each DOF's range).
-ExperimentOutput RunEndpoint(const ParamSet& p, const std::vector<DemoItem>& data, int /*jobs*/) {
+ExperimentOutput RunEndpoint(const ParamSet& p, const std::vector<DemoItem>& data, const ExperimentContext&) {
   const double tol = p.Float("endpoint.tolerance");
   if (!(tol > 0.0)) throw InputError("config: endpoint.tolerance must be > 0");
   ExperimentOutput out;

@@ -9,7 +9,8 @@
 #include "model_fixtures.hpp"
 #include "test_util.hpp"
 #include "revdmp/io/demo_io.hpp"
-#include "revdmp/io/model_json.hpp"
+#include "revdmp/models/builtin.hpp"
+#include "revdmp/models/model_json.hpp"
 #include "revdmp/primitive.hpp"
 #include <fstream>
 #include <stdlib.h>
@@ -405,9 +406,7 @@ TEST(SpeedProfile, IpoptTranscriptionAgreesWithReachability) {
 TEST(SpeedProfile, CliWritesAProfileThatRolloutExecutesAndRefusesInfeasibleLimits) {
   char tmpl[] = "/tmp/revdmp_profile_XXXXXX";
   const std::string dir = mkdtemp(tmpl);
-  Primitive prim;
-  prim.model = TwoDofModel();
-  SaveModel(dir + "/m.json", prim);
+  SaveModel(dir + "/m.json", MakePrimitive(TwoDofModel()));
   const std::string m = dir + "/m.json", pf = dir + "/p.json", tr = dir + "/t.csv";
   auto r = testing::RunCli("profile " + m + " -o " + pf + " --vmax 0.8,0.8 --amax 4 --intervals 200");
   ASSERT_EQ(r.code, 0) << r.out;

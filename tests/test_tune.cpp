@@ -17,7 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "revdmp/workflow/prepare.hpp"
-#include "tune_cli.hpp"
+#include "revdmp/workflow/tuning.hpp"
 #include "revdmp/models/builtin.hpp"
 #include "revdmp/models/model_json.hpp"
 #include "revdmp/solvers/gain_problem.hpp"
@@ -359,7 +359,7 @@ TEST_F(TuneCli, WrongNumberOfLimitsIsRejectedWithoutOutput) {
   const std::pair<const char*, const char*> cases[] = {
       {"--vmax 1,1,1", "--vmax has 3 values"},
       {"--vmax 1,1,1", "2 DOFs"},
-      {"--vmax 1,1 --amax 3", "acceleration limit (--amax) has 1 values"},
+      {"--vmax 1,1 --amax 3", "--amax: acceleration limit has 1 values"},
       {"--vmax 1,-1", "v_max[1] = -1"},
       {"--vmax 1,1 --free alpha_z,speed", "unknown gain 'speed'"},
   };

@@ -626,7 +626,10 @@ ExperimentOutput RunExperimentKind(const ParamSet& p, const std::string& config_
   std::vector<std::string> notes;
   std::vector<DemoItem> data;
   if (kind.needs_data) data = LoadExperimentData(p, config_dir, &notes);
-  ExperimentOutput out = kind.run(p, data, jobs);
+  ExperimentContext context;
+  context.jobs = jobs;
+  context.config_dir = config_dir;
+  ExperimentOutput out = kind.run(p, data, context);
   if (!kind.needs_data) return out;
   std::vector<std::string> all = notes;
   all.push_back("demonstrations: " + std::to_string(data.size()));
@@ -771,6 +774,8 @@ int RunExperimentCommand(const std::string& config_path, const std::string& out_
     throw InputError(config_path + " has a [sweep] table (" + std::to_string(cfg.PointCount()) +
                      " points): run it with `revdmp sweep`");
   if (!data_override.empty()) {
+    if (cfg.params.Bool("data.fixed"))
+      throw InputError("--data: " + config_path + " keeps its own data (data.fixed = true)");
     std::vector<std::string> abs;
     char cwd[4096];
     const std::string here = getcwd(cwd, sizeof cwd) ? std::string(cwd) : std::string(".");

@@ -96,13 +96,19 @@ struct DemoItem {
 /// (empty if !needs_data) and returns the metric tables. A kind checks its
 /// parameters in `run` (or `check`, called before the data is loaded) and
 /// throws InputError naming the key. docs/extending.md shows how to add one.
+/// What a kind's run gets besides the config and the data.
+struct ExperimentContext {
+  int jobs = 1;            // threads
+  std::string config_dir;  // relative paths of the config (scenes, files) resolve against it
+};
+
 struct ExperimentKind {
   std::string name;
   std::string description;
   std::vector<ParamSpec> params;  // keys relative to the section, e.g. "push"
   bool needs_data = true;
   std::function<void(const ParamSet&)> check;  // optional
-  std::function<ExperimentOutput(const ParamSet&, const std::vector<DemoItem>&, int jobs)> run;
+  std::function<ExperimentOutput(const ParamSet&, const std::vector<DemoItem>&, const ExperimentContext&)> run;
 };
 
 /// Adds a kind; throws std::invalid_argument if the name is taken, it has

@@ -132,6 +132,7 @@ std::vector<ParamSpec> BuildSchema() {
       F("data.mat_rate", 100.0, "Rate [Hz] of MAT-files without dt (robot3d Cshape)"),
       S("data.glitches", "repair", {"error", "repair", "exclude", "ignore"}, "Glitch policy (see revdmp learn --help)"),
       F("data.glitch_ratio", 20.0, "A glitch departs from its neighbours by more than this many typical steps"),
+      B("data.fixed", false, "data.paths belongs to the experiment (a scene's own demonstration): --data is refused"),
 
     };
   for (const ModelDescriptor* d : RegisteredModels()) AppendModelSection(*d, &schema);

@@ -6,6 +6,7 @@
 
 #include "revdmp/error.hpp"
 #include "revdmp/experiments/experiment_internal.hpp"
+#include "revdmp/experiments/mujoco_sim.hpp"
 
 namespace revdmp {
 
@@ -17,7 +18,7 @@ std::vector<ExperimentKind> BuiltinKinds() {
     ExperimentKind k;
     k.name = "accuracy";
     k.description = "Reproduction of every demonstration forward and of the time-reversed demonstration backward: RMSE, max and end-point error per DOF";
-    k.run = RunAccuracy;
+    k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) { return RunAccuracy(p, d, c.jobs); };
     kinds.push_back(std::move(k));
   }
   {
@@ -30,7 +31,7 @@ std::vector<ExperimentKind> BuiltinKinds() {
     {"amplitude_scales", ParamType::kFloatList, std::vector<double>{0.5, 2.0}, {}, "Goals g' = y0 + s (g - y0)"},
     {"settle", ParamType::kFloat, 0.5, {}, "Run on for this many T after T before the end point is taken"},
     };
-    k.run = RunGeneralisation;
+    k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) { return RunGeneralisation(p, d, c.jobs); };
     kinds.push_back(std::move(k));
   }
   {
@@ -40,7 +41,7 @@ std::vector<ExperimentKind> BuiltinKinds() {
     k.params = {
     {"fractions", ParamType::kFloatList, std::vector<double>{0.25, 0.5, 0.75, 1.0}, {}, "Reverse at these fractions of the forward run"},
     };
-    k.run = RunReversibility;
+    k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) { return RunReversibility(p, d, c.jobs); };
     kinds.push_back(std::move(k));
   }
   {
@@ -53,7 +54,7 @@ std::vector<ExperimentKind> BuiltinKinds() {
     {"threshold", ParamType::kFloat, 0.01, {}, "Recovered once the deviation stays under this fraction of the range"},
     {"window", ParamType::kFloat, 1.5, {}, "Length of each run after its start (T)"},
     };
-    k.run = RunPerturbation;
+    k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) { return RunPerturbation(p, d, c.jobs); };
     kinds.push_back(std::move(k));
   }
   {
@@ -67,7 +68,7 @@ std::vector<ExperimentKind> BuiltinKinds() {
     {"reverse", ParamType::kFloat, 0.15, {}, "Run backwards (lambda = -1) for this many T"},
     {"step", ParamType::kFloat, 0.001, {}, "RK4 step [s]; lambda is updated before every step"},
     };
-    k.run = RunSpeed;
+    k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) { return RunSpeed(p, d, c.jobs); };
     kinds.push_back(std::move(k));
   }
   {
@@ -91,7 +92,40 @@ std::vector<ExperimentKind> BuiltinKinds() {
     {"max_attempts", ParamType::kInt, 10LL, {}, "Attempts per trial"},
     {"time_limit", ParamType::kFloat, 60.0, {}, "Time limit per trial [s]"},
     };
-    k.run = RunRecovery;
+    k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) { return RunRecovery(p, d, c.jobs); };
+    kinds.push_back(std::move(k));
+  }
+  {
+    ExperimentKind k;
+    k.name = "recovery_mujoco";
+    k.description = "Error recovery in a MuJoCo peg-in-hole (mujoco_sim.hpp, docs/mujoco.md): back off along the taught path by a swept retreat, then retry with a spiral search";
+    k.params = {
+        {"scene", ParamType::kString, std::string("../scenes/peg_in_hole.xml"), {}, "MJCF scene (relative paths against the config file)"},
+        {"peg_body", ParamType::kString, std::string("peg"), {}, "The peg's body (one free joint, one box geom, frame at the tip)"},
+        {"hole_body", ParamType::kString, std::string("hole"), {}, "The hole's body (static; geoms bottom, px_wall, nx_wall, py_wall, ny_wall)"},
+        {"trials", ParamType::kInt, 200LL, {}, "Seeded trials per strategy, variant and retreat"},
+        {"rate", ParamType::kFloat, 125.0, {}, "Control rate [Hz]: one RK4 step of the primitive per period"},
+        {"timestep", ParamType::kFloat, 0.0, {}, "MuJoCo timestep [s] (0: the scene's); 1/rate must be a whole number of them"},
+        {"clearance", ParamType::kFloat, 0.0, {}, "Radial clearance [m] (0: the scene's), set by moving the hole's side geoms"},
+        {"z_dof", ParamType::kString, std::string("z"), {}, "Name of the vertical DOF"},
+        {"hole_offset", ParamType::kFloat, 4e-3, {}, "Hole offset from the taught goal: uniform in a disc of this radius [m]"},
+        {"hole_tilt", ParamType::kFloat, 2.0, {}, "Hole tilt: uniform in [0, this] degrees about a random horizontal axis"},
+        {"stiffness", ParamType::kFloat, 2000.0, {}, "Cartesian impedance stiffness [N/m]"},
+        {"rot_stiffness", ParamType::kFloat, 2.0, {}, "Rotational impedance stiffness [N m/rad]"},
+        {"damping_ratio", ParamType::kFloat, 1.0, {}, "Impedance damping ratio (D = 2 zeta sqrt(K m))"},
+        {"filter_hz", ParamType::kFloat, 30.0, {}, "F/T sensor low-pass cut-off [Hz] (first order)"},
+        {"threshold", ParamType::kFloat, 10.0, {}, "Filtered contact force [N] that triggers a back-off"},
+        {"max_force", ParamType::kFloat, 40.0, {}, "Filtered contact force [N] that damages the part (trial stopped)"},
+        {"retreats", ParamType::kStringList, std::vector<std::string>{"3mm", "10mm", "via", "50%", "start"}, {}, "Retreat targets: <x>mm of taught path, via (the via point), <p>% of the path, start"},
+        {"variants", ParamType::kStringList, std::vector<std::string>{"open_loop", "coupled"}, {"open_loop", "coupled"}, "open_loop: the primitive never sees the peg; coupled: its positions set to the measured tip at each switch"},
+        {"spiral_step", ParamType::kFloat, 8e-4, {}, "Retry offsets: Vogel spiral r_k = step sqrt(k) [m]"},
+        {"ramp", ParamType::kFloat, 0.3, {}, "The retry offset is blended in over this time [s]"},
+        {"max_attempts", ParamType::kInt, 8LL, {}, "Attempts per trial"},
+        {"time_limit", ParamType::kFloat, 80.0, {}, "Time limit per trial [s]"},
+    };
+    k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) {
+      return RunMujocoRecovery(p, d, c.jobs, c.config_dir);
+    };
     kinds.push_back(std::move(k));
   }
   {
@@ -105,7 +139,7 @@ std::vector<ExperimentKind> BuiltinKinds() {
     {"starts", ParamType::kFloatList, std::vector<double>{0.5, 1.05, 2.0, 3.0, 4.0, 4.95, 5.5}, {}, "Fig. 1-2: initial values"},
     };
     k.needs_data = false;
-    k.run = [](const ParamSet& p, const std::vector<DemoItem>&, int) { return RunFigures(p); };
+    k.run = [](const ParamSet& p, const std::vector<DemoItem>&, const ExperimentContext&) { return RunFigures(p); };
     kinds.push_back(std::move(k));
   }
   return kinds;

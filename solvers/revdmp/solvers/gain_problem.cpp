@@ -239,11 +239,11 @@ GainProblem::GainProblem(const Demonstration& demo, const RdmpOptions& base, con
   T_ = demo_.duration();
   const std::string dofs = std::to_string(D_) + " DOF" + (D_ == 1 ? "" : "s") + " (" + DofList(demo_.dof_names) + ")";
   if (options_.v_max.size() != D_) {
-    throw InputError("velocity limit (--vmax) has " + std::to_string(options_.v_max.size()) +
+    throw InputError("velocity limit v_max has " + std::to_string(options_.v_max.size()) +
                      " values; the demonstration has " + dofs);
   }
   if (options_.a_max.size() != 0 && options_.a_max.size() != D_) {
-    throw InputError("acceleration limit (--amax) has " + std::to_string(options_.a_max.size()) +
+    throw InputError("acceleration limit a_max has " + std::to_string(options_.a_max.size()) +
                      " values; the demonstration has " + dofs);
   }
   for (size_t i = 0; i < options_.goals.size(); ++i) {
