@@ -15,6 +15,23 @@ endif()
 option(REVDMP_BUILD_TESTS "Build the unit tests" ${PROJECT_IS_TOP_LEVEL})
 option(REVDMP_BUILD_BENCH "Build the Google Benchmark suite" ${PROJECT_IS_TOP_LEVEL})
 option(REVDMP_SANITIZE "Build with AddressSanitizer + UBSan" OFF)
+# The Python package (python/, docs/python.md): on by default when top level
+# and pybind11 is installed.
+# and pybind11 is installed. The interpreter is Debian's /usr/bin/python3
+# (its numpy, matplotlib, pandas) unless -DPython_EXECUTABLE=... says otherwise.
+if(PROJECT_IS_TOP_LEVEL)
+  if(NOT DEFINED Python_EXECUTABLE AND EXISTS /usr/bin/python3)
+    set(Python_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "Python interpreter of the revdmp package")
+  endif()
+  set(PYBIND11_FINDPYTHON ON)
+  find_package(pybind11 2.10 CONFIG QUIET)
+endif()
+if(PROJECT_IS_TOP_LEVEL AND pybind11_FOUND)
+  set(REVDMP_PYTHON_DEFAULT ON)
+else()
+  set(REVDMP_PYTHON_DEFAULT OFF)
+endif()
+option(REVDMP_BUILD_PYTHON "Build the Python package revdmp (pybind11)" ${REVDMP_PYTHON_DEFAULT})
 
 if(REVDMP_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
@@ -149,6 +166,10 @@ if(REVDMP_BUILD_TESTS)
     set(REVDMP_TEST_TIMEOUT 600)
   endif()
   gtest_discover_tests(revdmp_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT ${REVDMP_TEST_TIMEOUT})
+endif()
+
+if(REVDMP_BUILD_PYTHON)
+  add_subdirectory(python)
 endif()
 
 if(REVDMP_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)

@@ -29,7 +29,7 @@ log() { printf '== sanitize: %s\n' "$*"; }
 # reports; without -DNDEBUG, so Eigen's and the project's assertions are on
 # too (index checks that the Release build compiles out).
 log "configuring $BUILD (REVDMP_SANITIZE=ON, -O1 -g1, assertions on)"
-cmake -S "$ROOT" -B "$BUILD" -DREVDMP_SANITIZE=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+cmake -S "$ROOT" -B "$BUILD" -DREVDMP_SANITIZE=ON -DREVDMP_BUILD_PYTHON=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" \
   -DREVDMP_BUILD_BENCH=OFF -DREVDMP_BUILD_TESTS=ON \
   ${REVDMP_ASAN_CXX:+-DCMAKE_CXX_COMPILER="$REVDMP_ASAN_CXX"} >/dev/null

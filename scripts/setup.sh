@@ -9,6 +9,8 @@ PACKAGES=(build-essential cmake pkg-config git
   libeigen3-dev libsundials-dev libmatio-dev zlib1g-dev nlohmann-json3-dev libcli11-dev
   libceres-dev coinor-libipopt-dev libnlopt-cxx-dev libtomlplusplus-dev
   libgtest-dev libbenchmark-dev
+  python3 python3-dev python3-venv python3-numpy python3-matplotlib python3-pandas python3-pytest
+  pybind11-dev python3-pybind11  # the Python package (python/, docs/python.md)
   clang-14 libclang-rt-14-dev)  # clang-14 + libFuzzer/ASan runtimes: scripts/fuzz.sh
 missing=()
 for p in "${PACKAGES[@]}"; do
@@ -24,3 +26,13 @@ fi
 BUILD_TYPE="${BUILD_TYPE:-Release}"
 cmake -S . -B build -DCMAKE_BUILD_TYPE="$BUILD_TYPE" ${CMAKE_EXTRA_ARGS:-} >/dev/null
 cmake --build build -j"$(nproc)"
+
+# The Python package: .venv/ on Debian's interpreter, seeing its numpy,
+# matplotlib and pandas (--system-site-packages), with revdmp installed into
+# its site-packages by CMake (docs/python.md).
+if [ ! -x .venv/bin/python ]; then
+  /usr/bin/python3 -m venv --system-site-packages .venv
+fi
+site=$(.venv/bin/python -c "import sysconfig; print(sysconfig.get_paths()['platlib'])")
+cmake --install build --component python --prefix "$site" >/dev/null
+.venv/bin/python -c "import revdmp" || { echo "setup: .venv/bin/python cannot import revdmp"; exit 1; }
