@@ -28,6 +28,7 @@ from ._revdmp import (  # noqa: F401  (re-exported)
     load_model,
     model_from_json,
     retain_freed_memory,
+    write_trajectory_csv,
 )
 from .results import Results, load_results  # noqa: F401
 
@@ -36,7 +37,7 @@ __all__ = [
     "Error", "InputError", "NumericalError", "InfeasibleError",
     "load_demonstration", "count_demonstrations", "learn", "learn_options", "load_model", "model_from_json",
     "rollout", "rollout_trajectory", "tune", "TuneSummary",
-    "run_experiment", "run_sweep", "merge_sweeps", "load_results", "retain_freed_memory",
+    "run_experiment", "run_sweep", "merge_sweeps", "load_results", "retain_freed_memory", "write_trajectory_csv",
 ]
 
 

@@ -513,6 +513,19 @@ refreshed in place: copy it (np.array(sys.position)) to keep a value.)doc")
       .def_property_readonly("dofs", &SteppingSystem::dofs)
       .def_property_readonly("integrator", &SteppingSystem::integrator);
 
+  m.def("write_trajectory_csv", [](const std::string& path, const std::vector<std::string>& names, py::handle t_in,
+                                   py::handle y_in) {
+          auto t = AsFloatArray(t_in, "t");
+          auto y = AsFloatArray(y_in, "Y");
+          if (t.ndim() != 1 || y.ndim() != 2 || y.shape(0) != t.shape(0) || y.shape(1) != static_cast<py::ssize_t>(names.size()))
+            throw InputError("write_trajectory_csv: expected t (K,), Y (K, D) and D names");
+          using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+          const Eigen::VectorXd tv = Eigen::Map<const Eigen::VectorXd>(t.data(), t.shape(0));
+          const Eigen::MatrixXd ym = Eigen::Map<const RowMajor>(y.data(), y.shape(0), y.shape(1));
+          WriteTrajectoryCsv(path, names, tv, ym);
+        }, py::arg("path"), py::arg("names"), py::arg("t"), py::arg("Y"),
+        "Writes a trajectory CSV as `revdmp rollout -o` does (header t,<names>; %.10g; atomically).");
+
   m.def("retain_freed_memory", &RetainFreedMemory,
         "Sets the allocator policy of revdmp's programs (glibc keeps freed memory; workflow/memory_policy.hpp) for "
         "this process. Off by default: it is the program's choice. Returns whether it was applied.");

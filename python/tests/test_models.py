@@ -1,0 +1,117 @@
+"""learn() for every model and fit method of the CLI, option handling, and
+model files both ways between the CLI and Python."""
+
+import json
+
+import numpy as np
+import pytest
+
+import revdmp
+from conftest import cli_error, read_csv, run_cli, synthetic_demo
+
+CERES_QUICK = dict(fit_iterations=3)
+
+
+def comparable(j):
+    """A model file's JSON without the wall-clock times of its fit."""
+    j.get("fit", {}).pop("time_seconds", None)
+    for s in j.get("fit", {}).get("stages", []):
+        s.pop("time_seconds", None)
+    return j
+
+
+@pytest.mark.parametrize("model, fit", [("rdmp", "ls"), ("rdmp", "lwr"), ("rdmp", "ceres-target"),
+                                        ("rdmp", "ceres-trajectory"), ("dmp", "ls"), ("dmp", "lwr"),
+                                        ("dmp", "ceres-target")])
+def test_learn_equals_cli(cli, tmp_path, model, fit):
+    demo = synthetic_demo()
+    csv = tmp_path / "demo.csv"
+    revdmp.write_trajectory_csv(str(csv), demo.dof_names, demo.t, demo.Y)
+    opts = dict(CERES_QUICK) if fit.startswith("ceres") else {}
+    flags = ["--fit-iterations", "3"] if fit.startswith("ceres") else []
+    m = revdmp.learn(revdmp.load_demonstration(str(csv)), model=model, basis=20, fit=fit, **opts)
+    run_cli(cli, "learn", csv, "-o", tmp_path / "cli.json", "--model", model, "--basis", 20, "--fit", fit, *flags)
+    assert comparable(json.loads(m.to_json())) == comparable(json.load(open(tmp_path / "cli.json")))
+    assert m.kind == model and m.dof_names == ["x", "y"] and m.duration == pytest.approx(2.0, abs=0)
+
+
+def test_dmp_refuses_ceres_trajectory():
+    with pytest.raises(revdmp.InputError, match="ceres-trajectory"):
+        revdmp.learn(synthetic_demo(), model="dmp", fit="ceres-trajectory")
+
+
+def test_options_as_cli_flags(cli, tmp_path):
+    demo = synthetic_demo()
+    csv = tmp_path / "demo.csv"
+    revdmp.write_trajectory_csv(str(csv), demo.dof_names, demo.t, demo.Y)
+    m = revdmp.learn(revdmp.load_demonstration(str(csv)), basis=30, alpha_y_T=6.0, gating_m=2, epsilon=0.02,
+                     forcing_terms="single", speed_scaling=False, min_scale=0.2)
+    run_cli(cli, "learn", csv, "-o", tmp_path / "cli.json", "--basis", 30, "--alpha-y-T", 6, "--gating-m", 2,
+            "--epsilon", 0.02, "--forcing-terms", "single", "--no-speed-scaling", "--min-scale", 0.2)
+    assert comparable(json.loads(m.to_json())) == comparable(json.load(open(tmp_path / "cli.json")))
+    assert m.options["gating_m"] == 2.0 and m.options["forcing_terms"] == "single"
+    assert m.options["speed_scales_forcing"] is False
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(foo=1), "unknown option 'foo'"),
+    (dict(beta_y=3.0), "applies to model=\"dmp\""),
+    (dict(model="dmp", gating_m=2.0), "applies to model=\"rdmp\""),
+    (dict(fit_iterations=3), "applies to the Ceres methods only"),
+    (dict(model="spline"), "model: unknown value 'spline'"),
+    (dict(fit="magic"), "fit: unknown value 'magic'"),
+    (dict(gating_m="three"), "takes a number"),
+    (dict(forcing_terms="three"), "forcing_terms: unknown value"),
+    (dict(speed_scaling=1.0), "takes True or False"),
+    (dict(basis=-3), "basis = -3"),
+    (dict(basis=2.5), "basis: an int"),
+    (dict(fit="ceres-target", threads=0), "num_threads"),
+    (dict(gating_m=[1, 2]), "is not a bool, int, float or str"),
+])
+def test_bad_options_raise(kwargs, match):
+    with pytest.raises(revdmp.InputError, match=match.replace("(", r"\(").replace(")", r"\)")):
+        revdmp.learn(synthetic_demo(), **kwargs)
+
+
+def test_bad_demo_argument():
+    with pytest.raises(revdmp.InputError, match="expected a revdmp.Demonstration"):
+        revdmp.learn(np.zeros((10, 2)))
+    with pytest.raises(revdmp.InputError, match="empty list"):
+        revdmp.learn([])
+
+
+def test_several_demonstrations(angle_path):
+    demos = [revdmp.load_demonstration(angle_path, index=i) for i in range(3)]
+    m = revdmp.learn(demos)
+    assert m.info["fit"]["demonstrations"] == 3
+    with pytest.raises(revdmp.InputError, match="reversible DMP only"):
+        revdmp.learn(demos, model="dmp")
+
+
+def test_model_files_both_ways(cli, tmp_path, angle_path):
+    # CLI -> Python
+    run_cli(cli, "learn", angle_path, "-o", tmp_path / "cli.json")
+    m = revdmp.load_model(str(tmp_path / "cli.json"))
+    assert json.loads(m.to_json()) == json.load(open(tmp_path / "cli.json"))
+    # Python -> CLI: a rollout of the saved model by the CLI equals the Python rollout's CSV
+    p = revdmp.learn(revdmp.load_demonstration(angle_path), model="dmp")
+    p.save(str(tmp_path / "py.json"))
+    run_cli(cli, "rollout", tmp_path / "py.json", "-o", tmp_path / "cli.csv", "--dt", 0.01)
+    t, Y = revdmp.rollout(revdmp.load_model(str(tmp_path / "py.json")), 0.01)
+    revdmp.write_trajectory_csv(str(tmp_path / "py.csv"), p.dof_names, t, Y)
+    assert open(tmp_path / "py.csv").read() == open(tmp_path / "cli.csv").read()
+
+
+def test_model_file_errors_carry_the_cli_message(cli, tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "revdmp-model", "version": 99}')
+    msg = cli_error(cli, "rollout", bad, "-o", tmp_path / "x.csv")
+    with pytest.raises(revdmp.InputError) as e:
+        revdmp.load_model(str(bad))
+    assert str(e.value) == msg
+    assert not (tmp_path / "x.csv").exists()
+    with pytest.raises(revdmp.InputError):
+        revdmp.load_model(str(tmp_path / "missing.json"))
+    with pytest.raises(revdmp.InputError):
+        synthetic_demo()  # fine
+        revdmp.learn(synthetic_demo()).save(str(tmp_path / "no" / "such" / "dir.json"))
