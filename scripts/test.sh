@@ -4,6 +4,8 @@
 #   sanitize  the whole gtest suite built with ASan + UBSan (scripts/sanitize.sh,
 #             build-asan/, -O1), with the real data, failing on any report, failed
 #             or skipped test (about 25 min on 2 cores, most of it the build)
+#   python    the Python package's pytest suite (python/tests) with .venv/bin/python,
+#             failing on any failed or skipped test (docs/python.md)
 #   fuzz      every libFuzzer target for REVDMP_FUZZ_SECONDS (default 45) from
 #             its seed corpus, after replaying the kept regression inputs
 #             (scripts/fuzz.sh), failing on any crash, leak, hang or broken
@@ -36,7 +38,21 @@ if [ "${REVDMP_REQUIRE_DATA:-0}" = "1" ] && grep -q "Skipped" "$log"; then
 fi
 t_tested=$(date +%s)
 
-stages="setup+build $((t_built - t_start)) s, tests $((t_tested - t_built)) s"
+echo "test: Python stage (.venv/bin/python -m pytest python/tests)"
+pylog=$(mktemp)
+trap 'rm -f "$log" "$pylog"' EXIT
+set +e
+.venv/bin/python -m pytest python/tests -q -rs -p no:cacheprovider 2>&1 | tee "$pylog"
+status=${PIPESTATUS[0]}
+set -e
+if [ "$status" -ne 0 ]; then echo "test: FAILED: Python suite (pytest exit $status)"; exit 1; fi
+if grep -qE "[0-9]+ skipped" "$pylog"; then
+  echo "test: FAILED: Python tests were skipped (REVDMP_DATA_DIR=${REVDMP_DATA_DIR:-unset})"
+  exit 1
+fi
+t_python=$(date +%s)
+
+stages="setup+build $((t_built - t_start)) s, tests $((t_tested - t_built)) s, python $((t_python - t_tested)) s"
 if [ "${REVDMP_SKIP_SANITIZE:-0}" = 1 ]; then
   echo "test: sanitizer stage SKIPPED (REVDMP_SKIP_SANITIZE=1)"
   stages="$stages, sanitize skipped"
@@ -44,7 +60,7 @@ else
   echo "test: sanitizer stage (ASan + UBSan, whole suite)"
   bash scripts/sanitize.sh
   t_san=$(date +%s)
-  stages="$stages, sanitize $((t_san - t_tested)) s"
+  stages="$stages, sanitize $((t_san - t_python)) s"
 fi
 t_fuzz0=$(date +%s)
 if [ "${REVDMP_SKIP_FUZZ:-0}" = 1 ]; then

@@ -388,7 +388,7 @@ fewer than 3 samples) exactly as the CLI does for a file.)doc")
              if (d.demo.yd.size() == 0) return py::none();
              return ColumnsToNumpy(d.demo.yd);
            }, "(K, D) supplied velocities [units/s], or None")
-      .def_property_readonly("dof_names", [](const PyDemonstration& d) { return d.demo.dof_names; })
+      .def_property_readonly("dof_names", [](const PyDemonstration& d) { return d.demo.dof_names; }, "D DOF names")
       .def_property_readonly("source", [](const PyDemonstration& d) { return d.demo.source; },
                              "where it came from (\"file.mat#0\", or \"<array>\")")
       .def_property_readonly("notes", [](const PyDemonstration& d) { return d.notes; },
@@ -422,8 +422,8 @@ Returns a Demonstration (its .notes list the glitches handled).)doc");
 A learned movement primitive (reversible DMP "rdmp" or classic DMP "dmp"),
 immutable; the model files of `revdmp learn` (load_model / save).)doc")
       .def_property_readonly("kind", [](const Primitive& p) { return ToString(p.kind()); }, "\"rdmp\" or \"dmp\"")
-      .def_property_readonly("dof_names", &Primitive::dof_names)
-      .def_property_readonly("dofs", [](const Primitive& p) { return p.dof_names().size(); })
+      .def_property_readonly("dof_names", &Primitive::dof_names, "D DOF names")
+      .def_property_readonly("dofs", [](const Primitive& p) { return p.dof_names().size(); }, "D, the number of DOFs")
       .def_property_readonly("duration", &Primitive::duration, "demonstrated duration T [s] (phase end at speed 1)")
       .def_property_readonly("options", [](const Primitive& p) {
              const py::object j = JsonToPython(ModelToJson(p));
@@ -459,10 +459,10 @@ immutable; the model files of `revdmp learn` (load_model / save).)doc")
       .def_property_readonly("speed", [](const Trajectory& tr) { Eigen::VectorXd v = tr.lambda; return ToNumpy(std::move(v)); },
                              "(K,) speed lambda in force at each output")
       .def_property_readonly("state", [](const Trajectory& tr) { return ColumnsToNumpy(tr.state); }, "(K, state size) full states")
-      .def_property_readonly("dof_names", [](const Trajectory& tr) { return tr.dof_names; })
-      .def_property_readonly("integrator", [](const Trajectory& tr) { return tr.integrator; })
+      .def_property_readonly("dof_names", [](const Trajectory& tr) { return tr.dof_names; }, "D DOF names")
+      .def_property_readonly("integrator", [](const Trajectory& tr) { return tr.integrator; }, "the integrator used (\"cvode-bdf\", \"rk4\", ...)")
       .def_property_readonly("steps", [](const Trajectory& tr) { return tr.stats.steps; }, "integrator steps taken")
-      .def_property_readonly("rhs_evaluations", [](const Trajectory& tr) { return tr.stats.rhs_evaluations; });
+      .def_property_readonly("rhs_evaluations", [](const Trajectory& tr) { return tr.stats.rhs_evaluations; }, "right-hand side evaluations");
 
   m.def("_rollout", [](const ModelPtr& model, double dt, py::object duration, py::object goal, py::object start,
                        py::object speed, const std::string& speed_interpolation, py::object output_times,
@@ -509,9 +509,9 @@ refreshed in place: copy it (np.array(sys.position)) to keep a value.)doc")
       .def_property("goal", &SteppingSystem::Goal, &SteppingSystem::SetGoal, "(D,) goal; settable between steps")
       .def_property_readonly("start", &SteppingSystem::Start, "(D,) start of the movement")
       .def_property_readonly("state", &SteppingSystem::StateCopy, "full state (model-specific layout; a copy)")
-      .def_property_readonly("model", &SteppingSystem::model)
-      .def_property_readonly("dofs", &SteppingSystem::dofs)
-      .def_property_readonly("integrator", &SteppingSystem::integrator);
+      .def_property_readonly("model", &SteppingSystem::model, "the Model executed (kept alive by the system)")
+      .def_property_readonly("dofs", &SteppingSystem::dofs, "D, the number of DOFs")
+      .def_property_readonly("integrator", &SteppingSystem::integrator, "\"rk4\", \"euler\" or \"cvode\"");
 
   m.def("write_trajectory_csv", [](const std::string& path, const std::vector<std::string>& names, py::handle t_in,
                                    py::handle y_in) {
