@@ -195,8 +195,9 @@ void BindLearn(py::module_& m) {
           const OptionMap opts = ToOptions(kwargs);
           int n = 0;
           if (!basis.is_none()) {
-            if (PyBool_Check(basis.ptr()) || !PyLong_Check(basis.ptr())) throw InputError("basis: an int (number of basis functions)");
-            const long long b = basis.cast<long long>();
+            // any integer (Python's or numpy's, via operator.index), not a bool or a float
+            if (PyBool_Check(basis.ptr()) || !PyIndex_Check(basis.ptr())) throw InputError("basis: an int (number of basis functions)");
+            const long long b = py::reinterpret_steal<py::int_>(PyNumber_Index(basis.ptr())).cast<long long>();
             if (b < 1 || b > 100000) throw InputError("basis = " + std::to_string(b) + " must be >= 1 (None = default)");
             n = static_cast<int>(b);
           }

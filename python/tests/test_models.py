@@ -73,6 +73,12 @@ def test_bad_options_raise(kwargs, match):
         revdmp.learn(synthetic_demo(), **kwargs)
 
 
+def test_numpy_scalars_are_accepted():
+    a = revdmp.learn(synthetic_demo(), basis=np.int64(20), gating_m=np.float64(2.5), speed_scaling=np.bool_(True))
+    b = revdmp.learn(synthetic_demo(), basis=20, gating_m=2.5, speed_scaling=True)
+    assert comparable(json.loads(a.to_json())) == comparable(json.loads(b.to_json()))
+
+
 def test_bad_demo_argument():
     with pytest.raises(revdmp.InputError, match="expected a revdmp.Demonstration"):
         revdmp.learn(np.zeros((10, 2)))
