@@ -35,7 +35,7 @@ from .results import Results, load_results  # noqa: F401
 __all__ = [
     "Demonstration", "Model", "System", "Trajectory", "Results",
     "Error", "InputError", "NumericalError", "InfeasibleError",
-    "load_demonstration", "count_demonstrations", "learn", "learn_options", "load_model", "model_from_json",
+    "load_demonstration", "count_demonstrations", "learn", "learn_options", "models", "fit_options", "load_model", "model_from_json",
     "rollout", "rollout_trajectory", "tune", "TuneSummary",
     "run_experiment", "run_sweep", "merge_sweeps", "load_results", "retain_freed_memory", "write_trajectory_csv",
 ]
@@ -67,30 +67,52 @@ SpeedLike = Union[float, str, Sequence[Tuple[float, float]]]
 
 
 def learn(demo, model: str = "rdmp", basis: Optional[int] = None, fit: str = "ls", **options) -> Model:
-    """Learns a model from a demonstration, as ``revdmp learn`` does.
+    """Learns a model from a demonstration, as ``revdmp learn`` does (through
+    the model registry: the same descriptors, checks and messages).
 
     Parameters
     ----------
     demo : Demonstration or list of Demonstration
-        One demonstration, or several of one skill (model "rdmp", fit "ls" or
-        a Ceres method: one model for all of them).
-    model : "rdmp" (reversible DMP) or "dmp" (classic DMP)
-    basis : number of basis functions (None: 15 per second of demonstration, 10..100)
-    fit : "ls", "lwr", "ceres-target" or "ceres-trajectory" (rdmp only)
+        One demonstration, or several of one skill for a model that learns
+        from several (rdmp: one model for all of them).
+    model : a registered model: "rdmp" (reversible DMP), "dmp" (classic DMP),
+        "sd" (Sidiropoulos & Doulgeri); :func:`models` lists them
+    basis : number of basis functions (the option basis_count; None: the
+        model's default, 15 per second of demonstration, 10..100)
+    fit : "ls", "lwr", "ceres-target" or "ceres-trajectory" (the model's
+        fit_methods)
     **options
-        The CLI's flags without the dashes (``--alpha-y-T 4`` -> ``alpha_y_T=4``,
-        ``--no-speed-scaling`` -> ``speed_scaling=False``, ``--smooth`` ->
-        ``smooth``); :func:`learn_options` lists them. An unknown option, or
-        one of the other model, raises InputError.
+        The model's options by their descriptor names (the CLI's flags
+        without the dashes, e.g. ``alpha_y_times_duration=6``,
+        ``speed_scales_forcing=False``, ``gating_m=2``; units and bounds in
+        :func:`models`), and for the Ceres methods the fit options
+        ``fit_iterations``, ``fit_free``, ... (:func:`fit_options`). An
+        unknown option, an option of another model, a value outside its
+        bounds or a Ceres option with ls / lwr raises InputError.
 
     The GIL is released while learning.
     """
     return _revdmp._learn(demo, model=model, basis=basis, fit=fit, **options)
 
 
+def models() -> list:
+    """The registered models' descriptors: name, label, description,
+    reversible, multi_demo, fit_methods, and options (name, type, default,
+    bounds, choices, help with units) -- what ``revdmp models --json`` prints."""
+    return _revdmp._models()
+
+
+def fit_options() -> list:
+    """The Ceres fit options :func:`learn` accepts with fit="ceres-target" or
+    "ceres-trajectory" (``revdmp learn``'s --fit-* flags and --threads)."""
+    return _revdmp._fit_options()
+
+
 def learn_options() -> dict:
-    """The option names :func:`learn` accepts: common, per model, and Ceres-only."""
-    return _revdmp._learn_options()
+    """{model name: [its option names]} plus "fit": the Ceres fit options."""
+    out = {d["name"]: [o["name"] for o in d["options"]] for d in models()}
+    out["fit"] = fit_options()
+    return out
 
 
 def rollout(model: Model, dt: float, duration: Optional[float] = None, goal=None, start=None,

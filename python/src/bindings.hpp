@@ -14,6 +14,7 @@
 #include <variant>
 
 #include "revdmp/demonstration.hpp"
+#include "revdmp/options.hpp"
 #include "revdmp/primitive.hpp"
 
 namespace revdmp::python {
@@ -24,8 +25,7 @@ namespace py = pybind11;
 /// and rollouts on other threads keep it alive.
 using ModelPtr = std::shared_ptr<const Primitive>;
 
-/// An option value as Python passes it (bool, int, float or str).
-using OptionValue = std::variant<bool, long long, double, std::string>;
+/// Option values as Python passes them (bool, int, float or str).
 using OptionMap = std::map<std::string, OptionValue>;
 
 /// Keyword arguments to OptionMap. A value of another type is an InputError
@@ -66,6 +66,9 @@ std::vector<Demonstration> DemosOf(py::handle h, std::vector<std::string>* notes
 
 /// A JSON text as the Python object json.loads gives.
 py::object JsonToPython(const std::string& text);
+
+/// The options a model was learned with (the descriptor's names), as a dict.
+py::dict OptionsToPython(const Primitive& p);
 
 void BindLearn(py::module_& m);
 void BindTune(py::module_& m);

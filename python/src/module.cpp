@@ -8,7 +8,7 @@
 #include "bindings.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/io/demo_io.hpp"
-#include "revdmp/io/model_json.hpp"
+#include "revdmp/models/model_json.hpp"
 #include "revdmp/solvers/cvode_integrator.hpp"
 #include "revdmp/workflow/memory_policy.hpp"
 #include "revdmp/workflow/prepare.hpp"
@@ -421,14 +421,12 @@ Returns a Demonstration (its .notes list the glitches handled).)doc");
   py::class_<Primitive, std::shared_ptr<Primitive>>(m, "Model", R"doc(
 A learned movement primitive (reversible DMP "rdmp" or classic DMP "dmp"),
 immutable; the model files of `revdmp learn` (load_model / save).)doc")
-      .def_property_readonly("kind", [](const Primitive& p) { return ToString(p.kind()); }, "\"rdmp\" or \"dmp\"")
+      .def_property_readonly("kind", [](const Primitive& p) { return p.kind(); }, "the model's kind: \"rdmp\", \"dmp\", \"sd\", ... (models())")
       .def_property_readonly("dof_names", &Primitive::dof_names, "D DOF names")
       .def_property_readonly("dofs", [](const Primitive& p) { return p.dof_names().size(); }, "D, the number of DOFs")
       .def_property_readonly("duration", &Primitive::duration, "demonstrated duration T [s] (phase end at speed 1)")
-      .def_property_readonly("options", [](const Primitive& p) {
-             const py::object j = JsonToPython(ModelToJson(p));
-             return py::object(j["options"]);
-           }, "the resolved learning options, as stored in the model file (dict)")
+      .def_property_readonly("options", &OptionsToPython,
+                             "the options it was learned with, every option of its model's descriptor (dict)")
       .def_property_readonly("info", [](const Primitive& p) {
              const py::object j = JsonToPython(ModelToJson(p));
              py::dict info = j["learn_info"];
@@ -440,7 +438,7 @@ immutable; the model files of `revdmp learn` (load_model / save).)doc")
            "Writes the model file (JSON, atomically), as `revdmp learn -o`.")
       .def("__repr__", [](const Primitive& p) {
         std::ostringstream s;
-        s << "Model(" << ToString(p.kind()) << ", " << p.dof_names().size() << " DOFs, T = " << p.duration() << " s, from "
+        s << "Model(" << p.kind() << ", " << p.dof_names().size() << " DOFs, T = " << p.duration() << " s, from "
           << p.info().source << ")";
         return s.str();
       });

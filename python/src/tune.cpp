@@ -5,6 +5,7 @@
 
 #include "bindings.hpp"
 #include "revdmp/error.hpp"
+#include "revdmp/models/builtin.hpp"
 #include "tune_cli.hpp"
 
 namespace revdmp::python {
@@ -23,7 +24,8 @@ E Choice(const std::string& name, const std::string& s, std::initializer_list<E>
 py::dict Tune(py::handle demo_in, py::handle vmax, py::object amax, const std::string& solver, py::object free,
               py::object goals, py::object bounds, bool reverse, bool allow_slowdown, py::object ipopt_options,
               py::kwargs kwargs) {
-  const std::vector<Demonstration> demos = DemosOf(demo_in);
+  std::vector<std::string> notes;
+  const std::vector<Demonstration> demos = DemosOf(demo_in, &notes);
   if (demos.size() != 1) throw InputError("tune: one demonstration");
   const Demonstration& demo = demos.front();
   const long D = demo.dofs();
@@ -111,9 +113,8 @@ py::dict Tune(py::handle demo_in, py::handle vmax, py::object amax, const std::s
   Eigen::VectorXd smallest = s.smallest_feasible_vmax;
   out["smallest_feasible_vmax"] = ToNumpy(std::move(smallest));
   if (s.status == TuneStatus::kFeasible || s.status == TuneStatus::kFeasibleSlowed) {
-    auto p = std::make_shared<Primitive>();
-    p->model = std::move(model);
-    out["model"] = p;
+    model.info.notes.insert(model.info.notes.begin(), notes.begin(), notes.end());  // as the CLI
+    out["model"] = std::make_shared<Primitive>(MakePrimitive(model));
   } else {
     out["model"] = py::none();
   }

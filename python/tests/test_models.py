@@ -2,6 +2,7 @@
 model files both ways between the CLI and Python."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -44,38 +45,57 @@ def test_options_as_cli_flags(cli, tmp_path):
     demo = synthetic_demo()
     csv = tmp_path / "demo.csv"
     revdmp.write_trajectory_csv(str(csv), demo.dof_names, demo.t, demo.Y)
-    m = revdmp.learn(revdmp.load_demonstration(str(csv)), basis=30, alpha_y_T=6.0, gating_m=2, epsilon=0.02,
-                     forcing_terms="single", speed_scaling=False, min_scale=0.2)
-    run_cli(cli, "learn", csv, "-o", tmp_path / "cli.json", "--basis", 30, "--alpha-y-T", 6, "--gating-m", 2,
-            "--epsilon", 0.02, "--forcing-terms", "single", "--no-speed-scaling", "--min-scale", 0.2)
+    m = revdmp.learn(revdmp.load_demonstration(str(csv)), basis=30, alpha_y_times_duration=6.0, gating_m=2,
+                     epsilon=0.02, forcing_terms="single", speed_scales_forcing=False, min_scale=0.2)
+    run_cli(cli, "learn", csv, "-o", tmp_path / "cli.json", "--basis", 30, "--alpha-y-times-duration", 6,
+            "--gating-m", 2, "--epsilon", 0.02, "--forcing-terms", "single", "--no-speed-scaling", "--min-scale", 0.2)
     assert comparable(json.loads(m.to_json())) == comparable(json.load(open(tmp_path / "cli.json")))
     assert m.options["gating_m"] == 2.0 and m.options["forcing_terms"] == "single"
-    assert m.options["speed_scales_forcing"] is False
+    assert m.options["speed_scales_forcing"] is False and m.options["basis_count"] == 30
+
+
+def test_every_registered_model_learns_and_round_trips(cli, tmp_path):
+    demo = synthetic_demo()
+    csv = tmp_path / "demo.csv"
+    revdmp.write_trajectory_csv(str(csv), demo.dof_names, demo.t, demo.Y)
+    names = [d["name"] for d in revdmp.models()]
+    assert {"rdmp", "dmp", "sd"} <= set(names)
+    for d in revdmp.models():
+        m = revdmp.learn(revdmp.load_demonstration(str(csv)), model=d["name"])
+        assert m.kind == d["name"] and set(m.options) == {o["name"] for o in d["options"]}
+        m.save(str(tmp_path / "py.json"))
+        run_cli(cli, "rollout", tmp_path / "py.json", "-o", tmp_path / "cli.csv", "--dt", 0.01)
+        t, Y = revdmp.rollout(m, 0.01)
+        revdmp.write_trajectory_csv(str(tmp_path / "py.csv"), m.dof_names, t, Y)
+        assert open(tmp_path / "py.csv").read() == open(tmp_path / "cli.csv").read(), d["name"]
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(foo=1), "unknown option 'foo'"),
-    (dict(beta_y=3.0), "applies to model=\"dmp\""),
-    (dict(model="dmp", gating_m=2.0), "applies to model=\"rdmp\""),
+    (dict(foo=1), "model 'rdmp': unknown option 'foo' (valid: basis_count, "),
+    (dict(beta_y=3.0), "model 'rdmp': unknown option 'beta_y'"),
+    (dict(model="dmp", gating_m=2.0), "model 'dmp': unknown option 'gating_m'"),
+    (dict(epsilon=1.5), "epsilon = 1.5"),
+    (dict(basis=5, basis_count=5), "exclude each other"),
     (dict(fit_iterations=3), "applies to the Ceres methods only"),
-    (dict(model="spline"), "model: unknown value 'spline'"),
+    (dict(model="spline"), "spline"),
     (dict(fit="magic"), "fit: unknown value 'magic'"),
-    (dict(gating_m="three"), "takes a number"),
-    (dict(forcing_terms="three"), "forcing_terms: unknown value"),
-    (dict(speed_scaling=1.0), "takes True or False"),
+    (dict(gating_m="three"), "gating_m"),
+    (dict(forcing_terms="three"), "forcing_terms = three: unknown value (valid: two|single)"),
+    (dict(speed_scales_forcing=1.5), "speed_scales_forcing"),
     (dict(basis=-3), "basis = -3"),
+    (dict(model="sd", fit="ceres-trajectory"), "ceres-trajectory"),
     (dict(basis=2.5), "basis: an int"),
     (dict(fit="ceres-target", threads=0), "num_threads"),
     (dict(gating_m=[1, 2]), "is not a bool, int, float or str"),
 ])
 def test_bad_options_raise(kwargs, match):
-    with pytest.raises(revdmp.InputError, match=match.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(revdmp.InputError, match=re.escape(match)):
         revdmp.learn(synthetic_demo(), **kwargs)
 
 
 def test_numpy_scalars_are_accepted():
-    a = revdmp.learn(synthetic_demo(), basis=np.int64(20), gating_m=np.float64(2.5), speed_scaling=np.bool_(True))
-    b = revdmp.learn(synthetic_demo(), basis=20, gating_m=2.5, speed_scaling=True)
+    a = revdmp.learn(synthetic_demo(), basis=np.int64(20), gating_m=np.float64(2.5), speed_scales_forcing=np.bool_(True))
+    b = revdmp.learn(synthetic_demo(), basis=20, gating_m=2.5, speed_scales_forcing=True)
     assert comparable(json.loads(a.to_json())) == comparable(json.loads(b.to_json()))
 
 
@@ -90,7 +110,7 @@ def test_several_demonstrations(angle_path):
     demos = [revdmp.load_demonstration(angle_path, index=i) for i in range(3)]
     m = revdmp.learn(demos)
     assert m.info["fit"]["demonstrations"] == 3
-    with pytest.raises(revdmp.InputError, match="reversible DMP only"):
+    with pytest.raises(revdmp.InputError, match="learns from one demonstration"):
         revdmp.learn(demos, model="dmp")
 
 
