@@ -36,7 +36,7 @@ def readme_block(repo):
     return m.group(1)
 
 
-def test_readme_example_file_runs(repo, data_dir):
+def test_readme_example_file_runs(repo):
     # run as the README block runs (python -c from the root): running the
     # file by path would put python/, the package's sources, first on sys.path
     code = open(os.path.join(repo, "python", "README_example.py")).read()
@@ -44,7 +44,7 @@ def test_readme_example_file_runs(repo, data_dir):
     assert r.returncode == 0, r.stderr
 
 
-def test_readme_block_is_the_example_and_runs(repo, data_dir, tmp_path):
+def test_readme_block_is_the_example_and_runs(repo):
     block = readme_block(repo)
     assert block.strip() == open(os.path.join(repo, "python", "README_example.py")).read().strip()
     r = subprocess.run([sys.executable, "-c", block], capture_output=True, text=True, cwd=repo)
