@@ -16,7 +16,6 @@ option(REVDMP_BUILD_TESTS "Build the unit tests" ${PROJECT_IS_TOP_LEVEL})
 option(REVDMP_BUILD_BENCH "Build the Google Benchmark suite" ${PROJECT_IS_TOP_LEVEL})
 option(REVDMP_SANITIZE "Build with AddressSanitizer + UBSan" OFF)
 # The Python package (python/, docs/python.md): on by default when top level
-# and pybind11 is installed.
 # and pybind11 is installed. The interpreter is Debian's /usr/bin/python3
 # (its numpy, matplotlib, pandas) unless -DPython_EXECUTABLE=... says otherwise.
 if(PROJECT_IS_TOP_LEVEL)
