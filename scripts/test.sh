@@ -9,6 +9,8 @@
 #   sanitize  the whole gtest suite built with ASan + UBSan (scripts/sanitize.sh,
 #             build-asan/, -O1), with the real data, failing on any report, failed
 #             or skipped test (about 25 min on 2 cores, most of it the build)
+#   python    the Python package's pytest suite (python/tests) with .venv/bin/python,
+#             failing on any failed or skipped test (docs/python.md)
 #   fuzz      every libFuzzer target for REVDMP_FUZZ_SECONDS (default 45) from
 #             its seed corpus, after replaying the kept regression inputs
 #             (scripts/fuzz.sh), failing on any crash, leak, hang or broken
@@ -42,13 +44,28 @@ if [ "${REVDMP_REQUIRE_DATA:-0}" = "1" ] && grep -q "Skipped" "$log"; then
 fi
 t_tested=$(date +%s)
 
+echo "test: Python stage (.venv/bin/python -m pytest python/tests)"
+pylog=$(mktemp)
+trap 'rm -f "$log" "$pylog"' EXIT
+set +e
+.venv/bin/python -m pytest python/tests -q -rs -p no:cacheprovider 2>&1 | tee "$pylog"
+status=${PIPESTATUS[0]}
+set -e
+if [ "$status" -ne 0 ]; then echo "test: FAILED: Python suite (pytest exit $status)"; exit 1; fi
+if grep -qE "[0-9]+ skipped" "$pylog"; then
+  echo "test: FAILED: Python tests were skipped (REVDMP_DATA_DIR=${REVDMP_DATA_DIR:-unset})"
+  exit 1
+fi
+t_python=$(date +%s)
+
+
 echo "test: install stage (examples/cpp against the installed package and by add_subdirectory)"
 bash scripts/test_install.sh
 /usr/bin/python3 scripts/check_readme_cpp.py
 t_installed=$(date +%s)
 
-stages="setup+build $((t_built - t_start)) s, tests $((t_tested - t_built)) s"
-stages="$stages, install $((t_installed - t_tested)) s"
+stages="setup+build $((t_built - t_start)) s, tests $((t_tested - t_built)) s, python $((t_python - t_tested)) s"
+stages="$stages, install $((t_installed - t_python)) s"
 if [ "${REVDMP_SKIP_SLURM:-0}" = 1 ]; then
   echo "test: Slurm stage SKIPPED (REVDMP_SKIP_SLURM=1)"
   stages="$stages, slurm skipped"
