@@ -15,6 +15,8 @@
 #include "revdmp/dmp.hpp"
 #include "revdmp/fixed_step.hpp"
 #include "revdmp/rdmp.hpp"
+#include "revdmp/orientation_dmp.hpp"
+#include "revdmp/pose.hpp"
 
 #if defined(__SANITIZE_ADDRESS__)
 #define REVDMP_ASAN 1
@@ -139,6 +141,39 @@ TEST(Allocation, JacobianAndRootsAreAllocationFree) {
   sys.Jacobian(0.0, x, J);
   sys.Roots(0.0, x, g);
   EXPECT_EQ(c.count(), 0);
+}
+
+// The pose systems (positions + one orientation): the insertion positions and
+// a rotation-vector orientation turning through pi.
+Demonstration PoseInsertionDemo() {
+  Demonstration d = testing::InsertionDemo();
+  const int K = d.samples();
+  d.y.conservativeResize(K, 6);
+  for (int k = 0; k < K; ++k) {
+    const double a = 2.9 + 0.4 * testing::MinJerk(d.t(k) / d.duration());
+    d.y.row(k).tail<3>() = QuatLog(QuatExp(a * Eigen::Vector3d(0.0, 0.6, 0.8))).transpose();
+  }
+  for (const char* n : {"rx", "ry", "rz"}) d.dof_names.push_back(n);
+  return d;
+}
+
+TEST(Allocation, PoseStepIsAllocationFree) {
+  for (OrientationForm f : {OrientationForm::kLogComponents, OrientationForm::kAngularVelocity}) {
+    PoseOptions o;
+    o.form = f;
+    const PoseModel m = LearnPose(PoseInsertionDemo(), o);
+    StepWithChangingInputs<PoseSystem>(m, FixedStepMethod::kRk4);
+    StepWithChangingInputs<PoseSystem>(m, FixedStepMethod::kEuler);
+    PoseSystem sys(m);
+    Eigen::VectorXd x(sys.state_size()), g(sys.num_roots()), y(sys.dofs());
+    sys.InitialState(x);
+    CountAllocations c;
+    sys.Roots(0.0, x, g);
+    sys.PositionsOf(x, y);
+    EXPECT_EQ(c.count(), 0);
+  }
+  const QuaternionDmpModel q = LearnQuaternionDmp(PoseInsertionDemo(), {});
+  StepWithChangingInputs<QuaternionDmpSystem>(q, FixedStepMethod::kRk4);
 }
 
 }  // namespace
