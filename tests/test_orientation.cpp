@@ -368,10 +368,15 @@ TEST(OrientationRealData, TaskUpFlipsAreHandled) {
     EXPECT_GE(pd.flips, 1) << file;
     total += pd.flips;
     double raw = 0.0, cont = 0.0;
+    int jumps = 0;  // steps of the raw numbers beyond pi: each is a flip (README: 1-2 per file)
     for (int k = 1; k < demo.samples(); ++k) {
-      raw = std::max(raw, (demo.y.row(k).tail<3>() - demo.y.row(k - 1).tail<3>()).norm());
+      const double step = (demo.y.row(k).tail<3>() - demo.y.row(k - 1).tail<3>()).norm();
+      raw = std::max(raw, step);
+      jumps += step > M_PI;
       cont = std::max(cont, (pd.r.row(k) - pd.r.row(k - 1)).norm());
     }
+    EXPECT_EQ(pd.flips, jumps) << file;
+    EXPECT_NE(notes.at(0).find(std::to_string(jumps) + " rotation-vector flip(s)"), std::string::npos) << notes[0];
     EXPECT_GT(raw, 5.0) << file << ": the raw file should flip";
     EXPECT_LT(cont, 0.1) << file << ": flip left in the learned sequence";
     // Learning the raw numbers as independent DOFs would not reproduce the
@@ -389,7 +394,7 @@ TEST(OrientationRealData, TaskUpFlipsAreHandled) {
     EXPECT_GT(raw_max / kDeg, 10.0 * kOrientMaxDeg) << file << ": raw rotation vectors reproduced the rotation?";
     std::printf("%s: %d flip(s); raw per-component RDMP max error %.1f deg\n", file, pd.flips, raw_max / kDeg);
   }
-  EXPECT_GE(total, 5);
+  EXPECT_EQ(total, 9);  // 2 + 1 + 2 + 2 + 2 in the five files
 }
 
 Demonstration UrOrSynthetic(const char* file) {
@@ -517,6 +522,47 @@ TEST(Orientation, NewGoalsNinetyAndOneSeventyNineDegrees) {
                   ToString(f).c_str(), gi == 0 ? "10" : gi == 1 ? "90" : "179", worst[gi][0], worst[gi][1],
                   worst[gi][2], worst[gi][3]);
   }
+}
+
+// An orientation that turns by 40 deg and comes back to where it started
+// (xi_gd = 0: the goal map translates, R = I): reproduced, retraced, and a
+// new goal rotated by 90 deg reached (the displacement carried along the
+// phase), for the default form.
+TEST(Orientation, RotationEndingWhereItStarted) {
+  Demonstration d = testing::InsertionDemo(3.0, 601);
+  const int K = d.samples();
+  d.y.conservativeResize(K, 7);
+  const Quat q0 = QuatExp(Eigen::Vector3d(0.3, -1.2, 2.6));
+  for (int k = 0; k < K; ++k) {
+    const double u = d.t(k) / 3.0;
+    const Quat q = QuatMultiply(q0, QuatExp(40.0 * kDeg * std::pow(std::sin(M_PI * u), 2) * Eigen::Vector3d(0, 0.6, 0.8)));
+    d.y.row(k).tail<4>() = q.transpose();
+  }
+  for (const char* n : {"qw", "qx", "qy", "qz"}) d.dof_names.push_back(n);
+  d.source = "synthetic return";
+  const Accuracy a = Measure(d, OrientationForm::kLogComponents);
+  EXPECT_LE(a.rmse_deg, kOrientRmseDeg);
+  EXPECT_LE(a.max_deg, kOrientMaxDeg);
+  EXPECT_LE(a.retrace_deg, kRetraceDeg);
+  EXPECT_LE(a.norm, kUnitNorm);
+  const PoseModel m = LearnPose(d, {});
+  EXPECT_LT(m.log_goal.norm(), 1e-12);
+  PoseSystem sys(m);
+  Eigen::VectorXd g = sys.goal();
+  const Quat qg = QuatMultiply(m.qg, QuatExp(90.0 * kDeg * Eigen::Vector3d(1, 0, 0)));
+  g.tail<4>() = qg;
+  sys.SetGoal(g);
+  Eigen::VectorXd x0(sys.state_size());
+  sys.InitialState(x0);
+  const PoseRun r = Integrate(sys, x0, Eigen::VectorXd::LinSpaced(3, 0.0, 2.0 * m.rdmp.duration), 1.0);
+  EXPECT_LE(QuatAngle(r.q[1], qg) / kDeg, 0.5 * m.rdmp.options.epsilon * 90.0 + kOrientMaxDeg);
+  // With g = y0 in the demonstration frame the LDE is quadratic at the goal
+  // (-alpha kappa (ybar - y0)^2), so the reproduction's endpoint error is not
+  // pulled out after T: at 2 T the bound is the reproduction bound (measured 0.42 deg).
+  EXPECT_LE(QuatAngle(r.q[2], qg) / kDeg, kOrientMaxDeg);
+  EXPECT_LE(MaxNormError(r), kUnitNorm);
+  // The output is a quaternion on the input's side (w of the input's sign).
+  EXPECT_GT(r.y.row(0).tail<4>().dot(d.y.row(0).tail<4>()), 0.999);
 }
 
 // The classic quaternion DMP baseline reproduces forward; its naive reversal
