@@ -19,6 +19,7 @@
 #include "revdmp/rdmp.hpp"
 #include "revdmp/workflow/metrics.hpp"
 #include "revdmp/workflow/rollout.hpp"
+#include "revdmp/workflow/synth.hpp"
 #include "test_util.hpp"
 
 namespace revdmp {
@@ -325,6 +326,38 @@ TEST(Orientation, RolloutOutputKeepsInputRepresentationContinuous) {
       << "the raw input's last rotation vector is on the other side of the ball";
 }
 
+// A ur_pose file, or the synthetic pose without data.
+Demonstration UrOrSynthetic(const char* file) {
+  if (testing::DataDir().empty()) return PoseDemo(false);
+  return LoadCsv(testing::DataDir() + "/ur_pose/" + file + ".csv");
+}
+
+// The generic rollout driver with its default integrator (CVODE BDF, rtol
+// 1e-8, the pose systems' roots at the kinks) agrees with RK4 at 1 ms: both
+// approximate the same solution, RK4's error at 1 ms being O(1e-10) rad here.
+TEST(Orientation, CvodeRolloutAgreesWithRk4) {
+  const Demonstration demo = UrOrSynthetic("task_up_18");
+  for (OrientationForm f : {OrientationForm::kLogComponents, OrientationForm::kAngularVelocity}) {
+    const PoseModel m = LearnPose(demo, Form(f));
+    PoseSystem sys(m);
+    RolloutOptions ro;
+    ro.output_times = demo.t.array() - demo.t(0);
+    for (const double lambda : {1.0, -1.0}) {
+      ro.schedule = SpeedSchedule({{0.0, lambda}});
+      Eigen::VectorXd x0(sys.state_size());
+      if (lambda > 0) sys.InitialState(x0); else sys.FinalState(x0);
+      ro.initial_state = x0;
+      const Trajectory tr = Rollout(sys, ro);
+      const PoseRun rk = Integrate(sys, x0, ro.output_times, lambda);
+      double worst = 0.0;
+      for (Eigen::Index k = 0; k < tr.t.size(); ++k)
+        worst = std::max(worst, QuatAngle(sys.OrientationOf(tr.state.row(k).transpose()), rk.q[static_cast<size_t>(k)]));
+      // rtol 1e-8 on states of size ~1 rad over a few seconds: 1e-5 rad leaves margin for accumulation.
+      EXPECT_LE(worst, 1e-5) << ToString(f) << " lambda " << lambda;
+    }
+  }
+}
+
 // On every ur_pose demonstration, both orientation forms: positions within
 // the robot bound of the position tests, orientation RMSE <= 0.5 deg, max <=
 // 2 deg, retrace <= 0.5 deg, unit norm.
@@ -395,11 +428,6 @@ TEST(OrientationRealData, TaskUpFlipsAreHandled) {
     std::printf("%s: %d flip(s); raw per-component RDMP max error %.1f deg\n", file, pd.flips, raw_max / kDeg);
   }
   EXPECT_EQ(total, 9);  // 2 + 1 + 2 + 2 + 2 in the five files
-}
-
-Demonstration UrOrSynthetic(const char* file) {
-  if (testing::DataDir().empty()) return PoseDemo(false);
-  return LoadCsv(testing::DataDir() + "/ur_pose/" + file + ".csv");
 }
 
 // Time scaling: lambda = 2 at t/2 equals lambda = 1 at t (option B makes the
@@ -510,7 +538,9 @@ TEST(Orientation, NewGoalsNinetyAndOneSeventyNineDegrees) {
           sys.FinalState(xg);
           const PoseRun b = Integrate(sys, xg, Eigen::VectorXd::LinSpaced(2, 0.0, T), -1.0);
           const double eb = QuatAngle(b.q.back(), m.q0) / kDeg;
-          if (log) EXPECT_LE(eb, at_T * deg + kOrientMaxDeg) << what << " backward";
+          if (log) {
+            EXPECT_LE(eb, at_T * deg + kOrientMaxDeg) << what << " backward";
+          }
           EXPECT_LE(MaxNormError(b), kUnitNorm) << what;
           for (int i = 0; i < 3; ++i) worst[gi][i] = std::max(worst[gi][i], e[i]);
           worst[gi][3] = std::max(worst[gi][3], eb);
@@ -563,6 +593,36 @@ TEST(Orientation, RotationEndingWhereItStarted) {
   EXPECT_LE(MaxNormError(r), kUnitNorm);
   // The output is a quaternion on the input's side (w of the input's sign).
   EXPECT_GT(r.y.row(0).tail<4>().dot(d.y.row(0).tail<4>()), 0.999);
+}
+
+// The project's synthetic pose demonstrations (workflow/synth.hpp): a UR-style
+// log whose rotation crosses pi (with noise, so the logged vector may flip
+// more than once), and a quaternion log that ends where it started with
+// every 10th sample's sign inverted. Flips and sign changes are counted as
+// the raw data has them, and both are reproduced and retraced within the
+// real-data bounds by both forms.
+TEST(Orientation, SyntheticGeneratorPoses) {
+  const Demonstration flip = SynthPoseCrossingPi(1), ret = SynthPoseReturn(1);
+  int jumps = 0, signs = 0;
+  for (int k = 1; k < flip.samples(); ++k)
+    jumps += (flip.y.row(k).tail<3>() - flip.y.row(k - 1).tail<3>()).norm() > M_PI;
+  for (int k = 1; k < ret.samples(); ++k) signs += ret.y.row(k).tail<4>().dot(ret.y.row(k - 1).tail<4>()) < 0.0;
+  ASSERT_GE(jumps, 1) << "the generator's rotation must cross pi";
+  EXPECT_EQ(signs, 60);  // samples 5, 15, ..., 295 negated: two changes each
+  EXPECT_EQ(SplitPose(flip, {}, nullptr).flips, jumps);
+  EXPECT_EQ(SplitPose(ret, {}, nullptr).flips, signs);
+  for (const Demonstration* d : {&flip, &ret}) {
+    for (OrientationForm f : {OrientationForm::kLogComponents, OrientationForm::kAngularVelocity}) {
+      const Accuracy a = Measure(*d, f);
+      EXPECT_LE(a.pos_rmse_pct, kRobotRmsePct) << d->source << " " << ToString(f);
+      EXPECT_LE(a.rmse_deg, kOrientRmseDeg) << d->source << " " << ToString(f);
+      EXPECT_LE(a.max_deg, kOrientMaxDeg) << d->source << " " << ToString(f);
+      EXPECT_LE(a.retrace_deg, kRetraceDeg) << d->source << " " << ToString(f);
+      EXPECT_LE(a.norm, kUnitNorm) << d->source << " " << ToString(f);
+      std::printf("%s %s: pos RMSE %.3f%%, orient RMSE %.4f deg, max %.4f deg, retrace %.4f deg\n",
+                  d->source.c_str(), ToString(f).c_str(), a.pos_rmse_pct, a.rmse_deg, a.max_deg, a.retrace_deg);
+    }
+  }
 }
 
 // The classic quaternion DMP baseline reproduces forward; its naive reversal

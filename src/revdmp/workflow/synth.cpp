@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "revdmp/io/demo_io.hpp"
+#include "revdmp/quaternion.hpp"
 
 namespace revdmp {
 
@@ -82,6 +83,51 @@ Demonstration SynthPickPlace(std::uint64_t seed, double noise_m) {
     d.y(k, 0) = -0.20 + 0.35 * MinJerk(u) + noise_m * noise();
     d.y(k, 1) = 0.05 + 0.12 * std::sin(M_PI * MinJerk(u)) + 0.005 * MinJerk(u) + noise_m * noise();
   }
+  return d;
+}
+
+Demonstration SynthPoseCrossingPi(std::uint64_t seed, double noise_m, double noise_rad) {
+  Demonstration d = SynthInsertion(seed, noise_m);
+  Normal noise(seed ^ 0x243f6a8885a308d3ULL);
+  const int K = d.samples();
+  const double T = d.duration();
+  const Eigen::Vector3d u = Eigen::Vector3d(0.2, 0.9, 0.3).normalized();
+  const Eigen::Vector3d v = Eigen::Vector3d(1.0, 0.0, -0.3).normalized();
+  d.y.conservativeResize(K, 6);
+  for (int k = 0; k < K; ++k) {
+    const double s = MinJerk(d.t(k) / T);
+    const Eigen::Vector3d n(noise(), noise(), noise());
+    const Quat q = QuatMultiply(QuatMultiply(QuatExp((2.95 + 0.4 * s) * u), QuatExp(0.3 * std::sin(M_PI * s) * v)),
+                                QuatExp(noise_rad * n));
+    d.y.row(k).tail<3>() = QuatLog(q).transpose();  // the shortest vector: flips at pi
+  }
+  d.dof_names = {"x", "y", "z", "rx", "ry", "rz"};
+  d.source = "synthetic pose crossing pi";
+  return d;
+}
+
+Demonstration SynthPoseReturn(std::uint64_t seed, double noise_m, double noise_rad) {
+  const Demonstration pp = SynthPickPlace(seed, noise_m);
+  Normal noise(seed ^ 0x13198a2e03707344ULL);
+  const int K = pp.samples();
+  const double T = 3.0;
+  Demonstration d;
+  d.t = pp.t;
+  d.y.resize(K, 7);
+  const Quat q0 = QuatExp(Eigen::Vector3d(0.4, -1.1, 2.5));
+  const Eigen::Vector3d axis = Eigen::Vector3d(0.0, 0.6, 0.8);
+  for (int k = 0; k < K; ++k) {
+    const double u = d.t(k) / T;
+    d.y(k, 0) = pp.y(k, 0);
+    d.y(k, 1) = pp.y(k, 1);
+    d.y(k, 2) = 0.25 - 0.05 * MinJerk(u) + noise_m * noise();
+    const Eigen::Vector3d n(noise(), noise(), noise());
+    const double a = 40.0 * M_PI / 180.0 * std::pow(std::sin(M_PI * MinJerk(u)), 2);
+    const Quat q = QuatMultiply(QuatMultiply(q0, QuatExp(a * axis)), QuatExp(noise_rad * n));
+    d.y.row(k).tail<4>() = (k % 10 == 5 ? -q : q).transpose();
+  }
+  d.dof_names = {"x", "y", "z", "qw", "qx", "qy", "qz"};
+  d.source = "synthetic pose return";
   return d;
 }
 

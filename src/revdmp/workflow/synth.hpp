@@ -21,6 +21,20 @@ Demonstration SynthInsertion(std::uint64_t seed, double noise_m = 2e-4);
 /// about 100 Hz for 3 s: y rises and falls back 5 mm above where it started.
 Demonstration SynthPickPlace(std::uint64_t seed, double noise_m = 1e-4);
 
+/// A 6-DOF tool pose logged as a UR controller does (columns t,x,y,z,rx,ry,rz),
+/// 4 s at 125 Hz: the insertion motion's positions and an orientation whose
+/// angle about a fixed axis goes 2.95 -> 3.35 rad (minimum-jerk) with a
+/// 0.3 rad side swing, so it crosses pi and the logged (shortest) rotation
+/// vector flips to the other side of the ball; noise sigma = noise_m on the
+/// positions and noise_rad on the rotation (applied before taking the log).
+Demonstration SynthPoseCrossingPi(std::uint64_t seed, double noise_m = 2e-4, double noise_rad = 1e-3);
+
+/// A pose with quaternion columns (t,x,y,z,qw,qx,qy,qz), 3 s at 100 Hz: the
+/// pick-and-place positions plus a z, and an orientation that turns by 40 deg
+/// and back, ending where it started; every 10th sample's quaternion is
+/// logged with the opposite sign (as some loggers do).
+Demonstration SynthPoseReturn(std::uint64_t seed, double noise_m = 1e-4, double noise_rad = 5e-4);
+
 /// Writes the synthetic data set into `dir`: insertion_125hz.csv (no `t`
 /// column: learn it with --rate 125), pick_place.csv (with `t`), README.md.
 void WriteSynthData(const std::string& dir, std::uint64_t seed);
