@@ -484,18 +484,17 @@ TEST(Orientation, SpeedThroughZeroKeepsUnitNorm) {
 // one, about three axes, on every ur_pose demonstration (the synthetic pose
 // without data), with unit norm throughout.
 // - log-components (the default) carries the new displacement along the
-//   phase, xi = R xibar + Delta sigma(z): at the end of the phase (T) sigma =
-//   1 - epsilon/2, so the goal is reached at T within epsilon/2 |Delta| plus
-//   the reproduction bound kOrientMaxDeg, and by 2 T (sigma within 1e-7 of 1)
-//   within kSettledDeg (what remains is the RDMP's own pull in the
-//   demonstration frame; measured 0.13 deg). Backward from the new goal at
-//   rest it returns to the start within the same bound as at T.
+//   phase, xi = R xibar + Delta sigma(s), sigma exactly 0 at t = 0 and 1 at T:
+//   at T the goal is missed only by the RDMP's endpoint error in the
+//   demonstration frame, rotated, not magnified (measured 0.011 deg worst);
+//   required within kGoalDeg at T and 2 T, and backward from the new goal at
+//   rest back to the start within kGoalDeg (measured 0.030 deg).
 // - angular-velocity: for 10 deg within kSettledDeg by 4 T; its far goals
 //   are measured (docs/orientation.md), not required: the demonstrated
 //   angular velocity scaled by D / D_d magnifies the off-geodesic parts, and
 //   the goal-relative log switches side near pi.
 TEST(Orientation, NewGoalsNinetyAndOneSeventyNineDegrees) {
-  constexpr double kSettledDeg = 0.2;
+  constexpr double kGoalDeg = 0.1, kSettledDeg = 0.2;
   std::vector<Demonstration> demos;
   if (testing::DataDir().empty()) {
     demos.push_back(PoseDemo(false));
@@ -507,7 +506,6 @@ TEST(Orientation, NewGoalsNinetyAndOneSeventyNineDegrees) {
     double worst[3][4] = {};  // per goal angle: at T, 2 T, 4 T, backward
     for (const Demonstration& demo : demos) {
       const PoseModel m = LearnPose(demo, Form(f));
-      const double at_T = 0.5 * m.rdmp.options.epsilon;  // 1 - sigma at T
       for (int gi = 0; gi < 3; ++gi) {
         const double deg = gi == 0 ? 10.0 : gi == 1 ? 90.0 : 179.0;
         for (const Eigen::Vector3d& axis : {Eigen::Vector3d(1, 0, 0), Eigen::Vector3d(0, 1, 0),
@@ -527,8 +525,8 @@ TEST(Orientation, NewGoalsNinetyAndOneSeventyNineDegrees) {
           const double e[3] = {QuatAngle(r.q[1], qg) / kDeg, QuatAngle(r.q[2], qg) / kDeg, QuatAngle(r.q[4], qg) / kDeg};
           const std::string what = demo.source + " " + ToString(f) + " " + std::to_string(deg) + " deg";
           if (log) {
-            EXPECT_LE(e[0], at_T * deg + kOrientMaxDeg) << what;
-            EXPECT_LE(e[1], kSettledDeg) << what;
+            EXPECT_LE(e[0], kGoalDeg) << what;
+            EXPECT_LE(e[1], kGoalDeg) << what;
           } else if (gi == 0) {
             EXPECT_LE(e[2], kSettledDeg) << what;
           }
@@ -539,7 +537,7 @@ TEST(Orientation, NewGoalsNinetyAndOneSeventyNineDegrees) {
           const PoseRun b = Integrate(sys, xg, Eigen::VectorXd::LinSpaced(2, 0.0, T), -1.0);
           const double eb = QuatAngle(b.q.back(), m.q0) / kDeg;
           if (log) {
-            EXPECT_LE(eb, at_T * deg + kOrientMaxDeg) << what << " backward";
+            EXPECT_LE(eb, kGoalDeg) << what << " backward";
           }
           EXPECT_LE(MaxNormError(b), kUnitNorm) << what;
           for (int i = 0; i < 3; ++i) worst[gi][i] = std::max(worst[gi][i], e[i]);
@@ -585,10 +583,11 @@ TEST(Orientation, RotationEndingWhereItStarted) {
   Eigen::VectorXd x0(sys.state_size());
   sys.InitialState(x0);
   const PoseRun r = Integrate(sys, x0, Eigen::VectorXd::LinSpaced(3, 0.0, 2.0 * m.rdmp.duration), 1.0);
-  EXPECT_LE(QuatAngle(r.q[1], qg) / kDeg, 0.5 * m.rdmp.options.epsilon * 90.0 + kOrientMaxDeg);
-  // With g = y0 in the demonstration frame the LDE is quadratic at the goal
-  // (-alpha kappa (ybar - y0)^2), so the reproduction's endpoint error is not
-  // pulled out after T: at 2 T the bound is the reproduction bound (measured 0.42 deg).
+  // At T and after it the goal is missed by the reproduction's endpoint
+  // error only (with g = y0 in the demonstration frame the LDE is quadratic
+  // at the goal, -alpha kappa (ybar - y0)^2, and does not pull it out): the
+  // reproduction bound.
+  EXPECT_LE(QuatAngle(r.q[1], qg) / kDeg, kOrientMaxDeg);
   EXPECT_LE(QuatAngle(r.q[2], qg) / kDeg, kOrientMaxDeg);
   EXPECT_LE(MaxNormError(r), kUnitNorm);
   // The output is a quaternion on the input's side (w of the input's sign).
@@ -622,6 +621,50 @@ TEST(Orientation, SyntheticGeneratorPoses) {
       std::printf("%s %s: pos RMSE %.3f%%, orient RMSE %.4f deg, max %.4f deg, retrace %.4f deg\n",
                   d->source.c_str(), ToString(f).c_str(), a.pos_rmse_pct, a.rmse_deg, a.max_deg, a.retrace_deg);
     }
+  }
+}
+
+// An orientation that never turns: no division by zero, no NaN, the
+// orientation held during the reproduction, and a new goal 30 deg away still
+// reached (carried along the phase); bad inputs refused with clear errors.
+TEST(Orientation, ConstantOrientationAndBadInputs) {
+  Demonstration d = testing::InsertionDemo(3.0, 301);
+  const int K = d.samples();
+  d.y.conservativeResize(K, 7);
+  const Quat q0 = QuatExp(Eigen::Vector3d(0.1, 2.0, -0.5));
+  for (int k = 0; k < K; ++k) d.y.row(k).tail<4>() = q0.transpose();
+  for (const char* n : {"qw", "qx", "qy", "qz"}) d.dof_names.push_back(n);
+  d.source = "constant orientation";
+  for (OrientationForm f : {OrientationForm::kLogComponents, OrientationForm::kAngularVelocity}) {
+    const PoseModel m = LearnPose(d, Form(f));
+    const Accuracy a = Measure(d, f);
+    EXPECT_LE(a.max_deg, 1e-9) << ToString(f);
+    EXPECT_LE(a.retrace_deg, 1e-9) << ToString(f);
+    if (f != OrientationForm::kLogComponents) continue;
+    PoseSystem sys(m);
+    Eigen::VectorXd g = sys.goal();
+    const Quat qg = QuatMultiply(q0, QuatExp(30.0 * kDeg * Eigen::Vector3d(0, 0, 1)));
+    g.tail<4>() = qg;
+    sys.SetGoal(g);
+    Eigen::VectorXd x0(sys.state_size());
+    sys.InitialState(x0);
+    const PoseRun r = Integrate(sys, x0, Eigen::VectorXd::LinSpaced(3, 0.0, 2.0 * m.rdmp.duration), 1.0);
+    EXPECT_LE(QuatAngle(r.q[2], qg) / kDeg, 1e-6);
+    EXPECT_TRUE(r.state.allFinite());
+    // Bad inputs: a goal of the wrong size, a non-unit goal quaternion, a non-finite value.
+    EXPECT_THROW(sys.SetGoal(g.head(6)), InputError);
+    Eigen::VectorXd bad = g;
+    bad.tail<4>() *= 1.1;
+    try {
+      sys.SetGoal(bad);
+      ADD_FAILURE() << "a goal quaternion of norm 1.1 was accepted";
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("goal orientation: quaternion norm"), std::string::npos) << e.what();
+    }
+    bad = g;
+    bad(0) = std::nan("");
+    EXPECT_THROW(sys.SetStart(bad), InputError);
+    EXPECT_LE(QuatAngle(sys.goal_orientation(), qg), 1e-15) << "a refused goal must leave the goal unchanged";
   }
 }
 

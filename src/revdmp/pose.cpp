@@ -271,10 +271,22 @@ void PoseSystem::Update() {
   rdmp_.SetGoal(rdmp_goal_);
 }
 
+double PoseSystem::Transition(double s, double* dsigma_ds) const {
+  const double s0 = model_.rdmp.s_start, span = -2.0 * s0;
+  const double tau = (s - s0) / span;
+  if (!(tau > 0.0) || !(tau < 1.0)) {
+    *dsigma_ds = 0.0;
+    return tau >= 1.0 ? 1.0 : 0.0;
+  }
+  const double c = tau * (1.0 - tau);
+  *dsigma_ds = 30.0 * c * c / span;
+  return tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
+}
+
 void PoseSystem::ToDemoFrame(const ConstVecRef& x, VecRef xbar) const {
   xbar.head(1 + P_) = x.head(1 + P_);
-  const double sigma = 0.5 * (1.0 + std::tanh(x(0)));
-  xbar.tail<3>() = Minv_ * (x.tail<3>() - delta_ * sigma);
+  double ds;
+  xbar.tail<3>() = Minv_ * (x.tail<3>() - delta_ * Transition(x(0), &ds));
 }
 
 void PoseSystem::InitialState(VecRef x) const {
@@ -300,13 +312,13 @@ void PoseSystem::PositionsOf(const ConstVecRef& x, VecRef y) const {
 
 void PoseSystem::Derivatives(double t, const ConstVecRef& x, VecRef xdot) {
   if (model_.options.form == OrientationForm::kLogComponents) {
-    // The RDMP in the demonstration frame; xi = M xibar + Delta sigma(z).
+    // The RDMP in the demonstration frame; xi = M xibar + Delta sigma(s).
     ToDemoFrame(x, xbar_);
     rdmp_.Derivatives(t, xbar_, xbar_dot_);
     xdot.head(1 + P_) = xbar_dot_.head(1 + P_);
-    double z, w;
-    PhaseOfState(x(0), &z, &w);
-    xdot.tail<3>() = M_ * xbar_dot_.tail<3>() + delta_ * (0.5 * w * xbar_dot_(0));  // dsigma/dt = w/2 ds/dt
+    double dsigma_ds;
+    Transition(x(0), &dsigma_ds);
+    xdot.tail<3>() = M_ * xbar_dot_.tail<3>() + delta_ * (dsigma_ds * xbar_dot_(0));
     return;
   }
   rdmp_.Derivatives(t, x.head(1 + P_), xdot.head(1 + P_));

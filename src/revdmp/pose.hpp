@@ -14,7 +14,10 @@
 // holds for xi, and so for q. A new start/goal maps the demonstration frame
 // xibar (where the RDMP runs with its demonstrated start and goal) to the
 // executed xi by one map of the whole vector (not per component):
-//   xi = M xibar + Delta sigma(z),  sigma = (1 + z) / 2,  xi_g = log(q_s^-1 q_g)
+//   xi = M xibar + Delta sigma(s),  xi_g = log(q_s^-1 q_g)
+//   sigma: minimum-jerk in the phase state s from 0 at t = 0 to 1 at t = T
+//   (s is linear in time), constant outside: the new displacement is carried
+//   exactly within the demonstrated duration, with no kink at either end
 //   kRotateTranslate (default): M = R, Delta = xi_g - R xi_gd
 //   kScaleRotate:               M = (|xi_g| / |xi_gd|) R, Delta = 0
 // R the smallest rotation taking xi_gd onto xi_g's direction (I if |xi_gd| <
@@ -144,6 +147,8 @@ class PoseSystem final : public MovementSystem {
   Eigen::Vector3d delta_ = Eigen::Vector3d::Zero();
   VectorXd xbar_, xbar_dot_;     // scratch: the inner state in the demonstration frame
   void ToDemoFrame(const ConstVecRef& x, VecRef xbar) const;
+  /// sigma(s) and dsigma/ds (kLogComponents).
+  double Transition(double s, double* dsigma_ds) const;
   // kAngularVelocity: execution constants.
   double D_ = 0.0, A_ = 1.0, S_ = 1.0;
   Eigen::Matrix3d SR_ = Eigen::Matrix3d::Identity();  // S R
