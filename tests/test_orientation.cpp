@@ -10,6 +10,8 @@
 
 #include "model_fixtures.hpp"
 #include "revdmp/error.hpp"
+#include "revdmp/models/model_json.hpp"
+#include "revdmp/models/registry.hpp"
 #include "revdmp/fixed_step.hpp"
 #include "revdmp/io/demo_io.hpp"
 #include "revdmp/orientation.hpp"
@@ -666,6 +668,61 @@ TEST(Orientation, ConstantOrientationAndBadInputs) {
     EXPECT_THROW(sys.SetStart(bad), InputError);
     EXPECT_LE(QuatAngle(sys.goal_orientation(), qg), 1e-15) << "a refused goal must leave the goal unchanged";
   }
+}
+
+// Model files: every pose model kind written and read back executes
+// identically (bit for bit: the same numbers in the same order), through the
+// registry; and the command line learns, rolls out with a pose --goal and
+// evaluates a UR log whose rotation vector flips (the flips no glitch).
+TEST(Orientation, ModelFileRoundTripAndCli) {
+  const Demonstration demo = PoseDemo(false);
+  const std::string dir = ::testing::TempDir();
+  for (const char* kind : {"pose", "quaternion-dmp"}) {
+    for (const char* form : {"log-components", "angular-velocity"}) {
+      if (std::string(kind) == "quaternion-dmp" && std::string(form) != "log-components") continue;
+      OptionValues opts;
+      if (std::string(kind) == "pose") opts.Set("orientation_form", std::string(form));
+      const Primitive p = Learn(kind, {demo}, opts);
+      const std::string path = dir + "/pose_model_" + kind + "_" + form + ".json";
+      SaveModel(path, p);
+      const Primitive q = LoadModel(path);
+      EXPECT_EQ(q.kind(), kind);
+      EXPECT_EQ(q.dof_names(), p.dof_names());
+      auto a = p.MakeSystem(), b = q.MakeSystem();
+      Eigen::VectorXd xa(a->state_size()), xb(b->state_size());
+      a->InitialState(xa);
+      b->InitialState(xb);
+      FixedStepIntegrator ia(FixedStepMethod::kRk4, 0.01), ib(FixedStepMethod::kRk4, 0.01);
+      ia.Reset(*a, 0.0, xa);
+      ib.Reset(*b, 0.0, xb);
+      for (int k = 0; k < 300; ++k) {
+        ASSERT_TRUE(ia.Step(0.01));
+        ASSERT_TRUE(ib.Step(0.01));
+      }
+      EXPECT_TRUE((ia.state() - ib.state()).isZero(0.0)) << kind << " " << form;
+      std::remove(path.c_str());
+    }
+  }
+  if (testing::DataDir().empty()) return;
+  const std::string csv = testing::DataDir() + "/ur_pose/task_up_3.csv";
+  const std::string model = dir + "/pose_cli_model.json", out = dir + "/pose_cli_out.csv";
+  testing::CliResult r = testing::RunCli("learn " + csv + " --model pose -o " + model);
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("2 rotation-vector flip(s) at pi removed"), std::string::npos) << r.out;
+  r = testing::RunCli("rollout " + model + " -o " + out + " --goal -0.2,-0.18,0.40,1.9,2.3,0.1");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const Demonstration tr = LoadCsv(out);
+  EXPECT_EQ(tr.dof_names, (std::vector<std::string>{"x", "y", "z", "rx", "ry", "rz"}));
+  const Eigen::Index last = tr.samples() - 1;
+  EXPECT_LE(QuatAngle(QuatExp(tr.y.row(last).tail<3>().transpose()), QuatExp(Eigen::Vector3d(1.9, 2.3, 0.1))) / kDeg, 0.1);
+  r = testing::RunCli("rollout " + model + " -o " + out + " --goal 1,2,3");
+  EXPECT_NE(r.code, 0);
+  EXPECT_NE(r.out.find("--goal has 3 values; the model has 6 DOFs"), std::string::npos) << r.out;
+  r = testing::RunCli("evaluate " + model + " " + csv);
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("rz"), std::string::npos) << r.out;
+  std::remove(model.c_str());
+  std::remove(out.c_str());
 }
 
 // The classic quaternion DMP baseline reproduces forward; its naive reversal

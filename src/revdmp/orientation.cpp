@@ -105,7 +105,7 @@ PoseDemonstration SplitPose(const Demonstration& demo, const OrientationColumns&
     for (int k = 0; k < K; ++k) out.r.row(k) = QuatLog(out.q.row(k).transpose()).transpose();
     MakeRotationVectorsContinuous(out.r);
   }
-  if (notes) {
+  if (notes && (out.flips > 0 || out.normalised > 0)) {
     std::ostringstream os;
     os << demo.source << ": orientation '" << chosen[0] << ".." << chosen.back() << "' ("
        << ToString(out.representation) << "): " << out.flips
@@ -116,6 +116,17 @@ PoseDemonstration SplitPose(const Demonstration& demo, const OrientationColumns&
     notes->push_back(os.str());
   }
   return out;
+}
+
+Demonstration WithContinuousOrientation(Demonstration demo, std::vector<std::string>* notes) {
+  const std::vector<std::string>& names = demo.dof_names;
+  const bool q = HasAll(names, kQuatNames), r = HasAll(names, kRotvecNames);
+  if (q == r) return demo;  // none, or both (ambiguous: left to the model, which asks for names)
+  const PoseDemonstration pd = SplitPose(demo, {}, notes);
+  const std::vector<std::string>& cols = q ? kQuatNames : kRotvecNames;
+  for (size_t c = 0; c < cols.size(); ++c)
+    demo.y.col(IndexOf(names, cols[c])) = q ? pd.q.col(static_cast<Eigen::Index>(c)) : pd.r.col(static_cast<Eigen::Index>(c));
+  return demo;
 }
 
 void EncodeOrientation(OrientationRepresentation rep, const Quat& q, const Quat& q_ref, const Eigen::Vector3d& r_ref,

@@ -49,9 +49,18 @@ struct PoseDemonstration {
 
 /// Splits `demo`. Throws InputError naming the source (and the sample and
 /// column) if the orientation columns are missing, ambiguous, or a
-/// quaternion's norm is off. Appends a note on the flips and normalisations.
+/// quaternion's norm is off. Appends a note on the flips and normalisations
+/// (if there were any).
 PoseDemonstration SplitPose(const Demonstration& demo, const OrientationColumns& columns,
                             std::vector<std::string>* notes);
+
+/// `demo` with its orientation columns made continuous in place of the raw
+/// ones (rotation vectors without flips; quaternions normalised, signs
+/// consistent), if it has exactly one set recognised by name (qw,qx,qy,qz or
+/// rx,ry,rz); otherwise unchanged. Appends SplitPose's note. Applied by
+/// PrepareDemonstration before glitch detection, which would otherwise take a
+/// flip at pi for a jump in the recording.
+Demonstration WithContinuousOrientation(Demonstration demo, std::vector<std::string>* notes);
 
 /// Writes q in a representation: 4 values (w >= 0 side nearest `q_ref`, a
 /// sign-consistent quaternion) or 3 (the rotation vector nearest `r_ref`).

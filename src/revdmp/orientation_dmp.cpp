@@ -23,7 +23,7 @@ void QuaternionDmpModel::Validate() const {
 QuaternionDmpModel LearnQuaternionDmp(const Demonstration& demo, const QuaternionDmpOptions& options) {
   QuaternionDmpModel m;
   m.options = options;
-  PoseDemonstration pd = SplitPose(demo, options.columns, &m.notes);
+  PoseDemonstration pd = SplitPose(demo, options.columns, &m.info.notes);
   const int K = demo.samples();
   if (pd.positions.dofs() == 0)
     throw InputError(demo.source + ": the quaternion DMP baseline needs at least one position column");
@@ -68,7 +68,11 @@ QuaternionDmpModel LearnQuaternionDmp(const Demonstration& demo, const Quaternio
   const Eigen::MatrixXd W = reg.FitMany(Eigen::VectorXd::Ones(3), target,
                                         {demo.source + " omega_0", demo.source + " omega_1", demo.source + " omega_2"});
   m.w = W.transpose();
-  m.notes.insert(m.notes.end(), m.dmp.info.notes.begin(), m.dmp.info.notes.end());
+  std::vector<std::string> notes = std::move(m.info.notes);
+  m.info = m.dmp.info;
+  m.info.source = demo.source;
+  m.info.notes.insert(m.info.notes.begin(), notes.begin(), notes.end());
+  m.duration = m.dmp.duration;
   m.Validate();
   return m;
 }

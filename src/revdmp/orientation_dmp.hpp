@@ -39,7 +39,10 @@ struct QuaternionDmpModel {
   Eigen::Vector3d eta0 = Eigen::Vector3d::Zero();  // demonstrated tau omega at t = 0
   Quat q0 = QuatIdentity(), qg = QuatIdentity();
   Eigen::Vector3d r0 = Eigen::Vector3d::Zero();
-  std::vector<std::string> notes;
+  double duration = 0.0;  // T [s]
+  /// The inner model's learning record; notes: the orientation's (flips,
+  /// normalisations) first.
+  LearnInfo info;
   int flips = 0;
   int positions() const { return static_cast<int>(position_names.size()); }
   int dofs() const { return static_cast<int>(dof_names.size()); }
@@ -48,7 +51,7 @@ struct QuaternionDmpModel {
 
 QuaternionDmpModel LearnQuaternionDmp(const Demonstration& demo, const QuaternionDmpOptions& options);
 
-class QuaternionDmpSystem final : public MovementSystem {
+class QuaternionDmpSystem : public MovementSystem {
  public:
   explicit QuaternionDmpSystem(const QuaternionDmpModel& model);
   int state_size() const override { return 1 + 2 * P_ + 6; }

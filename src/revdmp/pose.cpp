@@ -67,7 +67,7 @@ Eigen::MatrixXd RelativeRotationVectors(const Eigen::MatrixXd& q, const Quat& q0
 PoseModel LearnPose(const Demonstration& demo, const PoseOptions& options) {
   PoseModel m;
   m.options = options;
-  PoseDemonstration pd = SplitPose(demo, options.columns, &m.notes);
+  PoseDemonstration pd = SplitPose(demo, options.columns, &m.info.notes);
   const int K = demo.samples();
   const int P = pd.positions.dofs();
   m.representation = pd.representation;
@@ -147,7 +147,11 @@ PoseModel LearnPose(const Demonstration& demo, const PoseOptions& options) {
     m.w_fwd = W.leftCols(3).transpose();
     m.w_rev = two ? Eigen::MatrixXd(W.rightCols(3).transpose()) : m.w_fwd;
   }
-  m.notes.insert(m.notes.end(), m.rdmp.info.notes.begin(), m.rdmp.info.notes.end());
+  std::vector<std::string> notes = std::move(m.info.notes);
+  m.info = m.rdmp.info;
+  m.info.source = demo.source;
+  m.info.notes.insert(m.info.notes.begin(), notes.begin(), notes.end());
+  m.duration = m.rdmp.duration;
   m.Validate();
   return m;
 }

@@ -84,7 +84,10 @@ struct PoseModel {
   double angle_range = 1.0;      // r_d [rad]
   double angle_amplitude = 1.0;  // A_d
   Eigen::Vector3d start_axis = Eigen::Vector3d::Zero();  // log(qg^-1 q0)
-  std::vector<std::string> notes;
+  double duration = 0.0;  // T [s]
+  /// The inner model's learning record; notes: the orientation's (flips,
+  /// normalisations) first.
+  LearnInfo info;
   int flips = 0;
 
   int positions() const { return static_cast<int>(position_names.size()); }
@@ -100,7 +103,7 @@ PoseModel LearnPose(const Demonstration& demo, const PoseOptions& options);
 /// MovementSystem interface (start, goal, PositionsOf) are the output columns:
 /// positions then the orientation in the model's representation. Derivatives(),
 /// Roots() and the setters never allocate.
-class PoseSystem final : public MovementSystem {
+class PoseSystem : public MovementSystem {
  public:
   explicit PoseSystem(const PoseModel& model);
 

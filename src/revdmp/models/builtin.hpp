@@ -9,14 +9,22 @@
 
 namespace revdmp {
 
+struct PoseModel;
+struct QuaternionDmpModel;
+
 ModelDescriptor DmpDescriptor();
 ModelDescriptor RdmpDescriptor();
 ModelDescriptor SdDescriptor();
+// The pose models (pose_descriptor.cpp; docs/orientation.md).
+ModelDescriptor PoseDescriptor();
+ModelDescriptor QuaternionDmpDescriptor();
 
 /// A primitive of the built-in kind that executes the model.
 Primitive MakePrimitive(DmpModel m);
 Primitive MakePrimitive(RdmpModel m);
 Primitive MakePrimitive(SdDmpModel m);
+Primitive MakePrimitive(PoseModel m);
+Primitive MakePrimitive(QuaternionDmpModel m);
 
 const OptionTable<DmpOptions>& DmpOptionTable();
 const OptionTable<RdmpOptions>& RdmpOptionTable();

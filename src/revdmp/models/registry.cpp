@@ -19,7 +19,8 @@ struct Registry {
 Registry& TheRegistry() {
   static Registry* r = [] {
     auto* reg = new Registry;  // never destroyed: descriptors outlive static destructors
-    for (ModelDescriptor d : {DmpDescriptor(), RdmpDescriptor(), SdDescriptor()})
+    for (ModelDescriptor d : {DmpDescriptor(), RdmpDescriptor(), SdDescriptor(), PoseDescriptor(),
+                              QuaternionDmpDescriptor()})
       reg->models.push_back(std::make_unique<const ModelDescriptor>(std::move(d)));
     return reg;
   }();

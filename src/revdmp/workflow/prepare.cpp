@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "revdmp/error.hpp"
+#include "revdmp/orientation.hpp"
 
 namespace revdmp {
 
@@ -152,7 +153,8 @@ Demonstration ApplyGlitchPolicy(const Demonstration& demo, const PrepareOptions&
 
 Demonstration PrepareDemonstration(const std::string& path, const PrepareOptions& options,
                                    std::vector<std::string>* notes) {
-  return ApplyGlitchPolicy(LoadDemonstration(path, options.load), options, notes);
+  // Orientation columns made continuous first: a flip at pi is no glitch (orientation.hpp).
+  return ApplyGlitchPolicy(WithContinuousOrientation(LoadDemonstration(path, options.load), notes), options, notes);
 }
 
 }  // namespace revdmp
