@@ -5,6 +5,7 @@
 
 #include "revdmp/models/builtin.hpp"
 #include "revdmp/models/model_json.hpp"
+#include "revdmp/workflow/synth.hpp"
 #include "model_fixtures.hpp"
 #include "revdmp/error.hpp"
 
@@ -34,7 +35,9 @@ TEST(ModelJson, RoundTripsEveryRegisteredModelExactly) {
   for (const ModelDescriptor* d : RegisteredModels()) {
     const std::string kind = d->name;
     SCOPED_TRACE(kind);
-    const Primitive p = Learn(kind, {testing::InsertionDemo()});
+    // The pose models need an orientation: the synthetic UR-style pose.
+    const bool pose = kind == "pose" || kind == "quaternion-dmp";
+    const Primitive p = Learn(kind, {pose ? SynthPoseCrossingPi(1) : testing::InsertionDemo()});
     const std::string text = ModelToJson(p);
     const Primitive q = ModelFromJson(text, "mem");
     EXPECT_EQ(q.kind(), kind);
