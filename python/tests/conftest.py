@@ -69,3 +69,15 @@ def synthetic_demo(K=401, T=2.0):
     s = 10 * (t / T) ** 3 - 15 * (t / T) ** 4 + 6 * (t / T) ** 5
     Y = np.column_stack([s, 0.3 * np.sin(np.pi * s)])
     return revdmp.Demonstration(t, Y, names=["x", "y"])
+
+
+def synthetic_pose_demo(K=401, T=2.0):
+    """The same reach with a rotation of 1 rad about a tilted axis (a
+    rotation vector rx, ry, rz), for the models with an orientation."""
+    import revdmp
+
+    d = synthetic_demo(K, T)
+    s = d.Y[:, 0]
+    axis = np.array([0.3, 0.5, 0.81]) / np.linalg.norm([0.3, 0.5, 0.81])
+    R = np.outer(0.2 + 1.0 * s, axis)
+    return revdmp.Demonstration(d.t, np.column_stack([d.Y, R]), names=["x", "y", "rx", "ry", "rz"])

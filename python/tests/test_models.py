@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import revdmp
-from conftest import cli_error, read_csv, run_cli, synthetic_demo
+from conftest import cli_error, read_csv, run_cli, synthetic_demo, synthetic_pose_demo
 
 CERES_QUICK = dict(fit_iterations=3)
 
@@ -55,12 +55,13 @@ def test_options_as_cli_flags(cli, tmp_path):
 
 
 def test_every_registered_model_learns_and_round_trips(cli, tmp_path):
-    demo = synthetic_demo()
-    csv = tmp_path / "demo.csv"
-    revdmp.write_trajectory_csv(str(csv), demo.dof_names, demo.t, demo.Y)
     names = [d["name"] for d in revdmp.models()]
     assert {"rdmp", "dmp", "sd"} <= set(names)
     for d in revdmp.models():
+        # The models with an orientation learn from a demonstration that has one.
+        demo = synthetic_pose_demo() if d["name"] in ("pose", "quaternion-dmp") else synthetic_demo()
+        csv = tmp_path / "demo.csv"
+        revdmp.write_trajectory_csv(str(csv), demo.dof_names, demo.t, demo.Y)
         m = revdmp.learn(revdmp.load_demonstration(str(csv)), model=d["name"])
         assert m.kind == d["name"] and set(m.options) == {o["name"] for o in d["options"]}
         m.save(str(tmp_path / "py.json"))

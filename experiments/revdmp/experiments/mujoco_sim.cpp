@@ -687,7 +687,7 @@ ExperimentOutput RunMujocoRecovery(const ParamSet& p, const std::vector<DemoItem
     usable.push_back(&item);
     z_of.push_back(z);
   }
-  if (usable.empty()) throw InputError("config: recovery_mujoco: no demonstration with 3 DOFs and one named '" + z_name + "' (mujoco.z_dof)");
+  if (usable.empty()) throw InputError("config: recovery_mujoco: no demonstration with 3 DOFs and one named '" + z_name + "' (recovery_mujoco.z_dof)");
   out.notes.push_back("recovery_mujoco: " + MujocoVersion() + ", scene " + p.Str("recovery_mujoco.scene") + ", timestep " +
                       Num(scene.timestep()) + " s, control " + Num(o.rate) + " Hz, radial clearance " +
                       Num(scene.clearance()) + " m, depth " + Num(scene.depth()) + " m");
