@@ -52,7 +52,7 @@ json ToJson(const Primitive& p) {
   // existed) means false, so every file reads back exactly as written.
   if (o.forcing_ends_at_T) j["options"]["forcing_ends_at_T"] = true;
   model_options::WriteOtherOptions(DmpOptionTable(), o, kStored, &j);
-  j["basis"] = {{"centres", VecToJson(d.basis.centres())}, {"widths", VecToJson(d.basis.widths())}};
+  j["basis"] = BasisToJson(d.basis);
   j["dofs"] = DofsToJson(d.amplitude);
   j["weights"] = MatToJson(d.w);
   j["initial_velocity"] = VecToJson(d.initial_velocity);
@@ -63,12 +63,10 @@ json ToJson(const Primitive& p) {
 
 Primitive FromJson(const JsonReader& root) {
   DmpModel m;
-  m.dof_names = root.At("dof_names").Strings();
-  if (m.dof_names.empty()) root.At("dof_names").Fail("must name at least one DOF");
+  m.dof_names = ReadDofNames(root);
   const long D = static_cast<long>(m.dof_names.size());
   const JsonReader opt = root.At("options");
-  const int N = opt.At("basis_count").Int();
-  if (N < 1 || N > 100000) opt.At("basis_count").Fail("must be between 1 and 100000");
+  const int N = ReadBasisCount(opt);
   m.duration = root.At("duration").Number();
   m.alpha_x = root.At("alpha_x").Number();
   DmpOptions& o = m.options;

@@ -160,4 +160,20 @@ GaussianBasis ReadBasis(const JsonReader& r, int n) {
   return GaussianBasis(c, w);
 }
 
+nlohmann::json BasisToJson(const GaussianBasis& b) {
+  return {{"centres", VecToJson(b.centres())}, {"widths", VecToJson(b.widths())}};
+}
+
+std::vector<std::string> ReadDofNames(const JsonReader& root) {
+  std::vector<std::string> names = root.At("dof_names").Strings();
+  if (names.empty()) root.At("dof_names").Fail("must name at least one DOF");
+  return names;
+}
+
+int ReadBasisCount(const JsonReader& options) {
+  const int n = options.At("basis_count").Int();
+  if (n < 1 || n > 100000) options.At("basis_count").Fail("must be between 1 and 100000");
+  return n;
+}
+
 }  // namespace revdmp

@@ -109,5 +109,11 @@ LearnInfo ReadInfo(const JsonReader& r);
 FitInfo ReadFit(const JsonReader& r);
 std::vector<DofAmplitude> ReadDofs(const JsonReader& r, size_t expected);
 GaussianBasis ReadBasis(const JsonReader& r, int n);
+/// The basis as written by every basis model: {"centres", "widths"}.
+nlohmann::json BasisToJson(const GaussianBasis& b);
+/// "dof_names" (at least one).
+std::vector<std::string> ReadDofNames(const JsonReader& root);
+/// "basis_count" of an "options" object (1 .. 100000).
+int ReadBasisCount(const JsonReader& options);
 
 }  // namespace revdmp

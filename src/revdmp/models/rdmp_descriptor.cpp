@@ -81,7 +81,7 @@ json ToJson(const Primitive& p) {
                   {"regression", RegressionToJson(o.regression, o.velocities, o.smoothing)},
                   {"escape_bound", o.escape_bound}};
   model_options::WriteOtherOptions(RdmpOptionTable(), o, kStored, &j);
-  j["basis"] = {{"centres", VecToJson(m.basis.centres())}, {"widths", VecToJson(m.basis.widths())}};
+  j["basis"] = BasisToJson(m.basis);
   j["dofs"] = DofsToJson(m.amplitude);
   j["weights_fwd"] = MatToJson(m.w_fwd);
   j["weights_rev"] = MatToJson(m.w_rev);
@@ -92,12 +92,10 @@ json ToJson(const Primitive& p) {
 
 Primitive FromJson(const JsonReader& root) {
   RdmpModel m;
-  m.dof_names = root.At("dof_names").Strings();
-  if (m.dof_names.empty()) root.At("dof_names").Fail("must name at least one DOF");
+  m.dof_names = ReadDofNames(root);
   const long D = static_cast<long>(m.dof_names.size());
   const JsonReader opt = root.At("options");
-  const int N = opt.At("basis_count").Int();
-  if (N < 1 || N > 100000) opt.At("basis_count").Fail("must be between 1 and 100000");
+  const int N = ReadBasisCount(opt);
   m.duration = root.At("duration").Number();
   m.s_start = root.At("phase_start").Number();
   RdmpOptions& o = m.options;

@@ -39,7 +39,7 @@ json ToJson(const Primitive& p) {
   j["options"] = json::object();
   model_options::WriteOtherOptions(SdOptionTable(), m.options, {}, &j);
   j["options"]["regression"] = ToString(m.options.regression.method);
-  j["basis"] = {{"centres", VecToJson(m.basis.centres())}, {"widths", VecToJson(m.basis.widths())}};
+  j["basis"] = BasisToJson(m.basis);
   j["dofs"] = DofsToJson(m.amplitude);
   j["weights"] = MatToJson(m.w);
   j["learn_info"] = InfoToJson(m.info);
@@ -49,12 +49,10 @@ json ToJson(const Primitive& p) {
 
 Primitive FromJson(const JsonReader& root) {
   SdDmpModel m;
-  m.dof_names = root.At("dof_names").Strings();
-  if (m.dof_names.empty()) root.At("dof_names").Fail("must name at least one DOF");
+  m.dof_names = ReadDofNames(root);
   const long D = static_cast<long>(m.dof_names.size());
   const JsonReader opt = root.At("options");
-  const int N = opt.At("basis_count").Int();
-  if (N < 1 || N > 100000) opt.At("basis_count").Fail("must be between 1 and 100000");
+  const int N = ReadBasisCount(opt);
   m.duration = root.At("duration").Number();
   model_options::ReadOtherOptions(SdOptionTable(), opt, {}, "sd", &m.options);
   m.options.regression.method = opt.At("regression").Enum<RegressionMethod>();
