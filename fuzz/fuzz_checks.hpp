@@ -229,7 +229,8 @@ inline Outcome CheckMat(const uint8_t* data, size_t size) {
 // ------------------------------------------------------------ model JSON ---
 
 /// Every member of `out` (what ModelToJson wrote) equals the member of the
-/// same name in `in` (the accepted input): loading loses or alters nothing.
+/// same name in `in` (the accepted input), arrays element by element:
+/// loading loses or alters nothing (members it does not read may be extra).
 inline void CheckSubset(const nlohmann::json& out, const nlohmann::json& in, const std::string& path) {
   if (out.is_object()) {
     Require(in.is_object(), "model round trip: '" + path + "' is an object in the output only");
@@ -239,6 +240,10 @@ inline void CheckSubset(const nlohmann::json& out, const nlohmann::json& in, con
       Require(f != in.end(), "model round trip: output field '" + p + "' missing from the accepted input");
       CheckSubset(*it, *f, p);
     }
+    return;
+  }
+  if (out.is_array() && in.is_array() && out.size() == in.size()) {  // element by element: entries are objects too
+    for (size_t i = 0; i < out.size(); ++i) CheckSubset(out[i], in[i], path + "[" + std::to_string(i) + "]");
     return;
   }
   Require(out == in, "model round trip: field '" + path + "' is " + out.dump() + " in the output but " +
