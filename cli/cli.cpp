@@ -17,6 +17,7 @@
 #include "experiment_cli.hpp"
 #include "fit_flags.hpp"
 #include "fit_report.hpp"
+#include "parse.hpp"
 #include "revdmp/workflow/metrics.hpp"
 #include "revdmp/workflow/prepare.hpp"
 #include "revdmp/speed_profile.hpp"
@@ -43,21 +44,6 @@ E ParseEnum(const std::string& flag, const std::string& value, std::initializer_
   std::string valid;
   for (E v : all) valid += (valid.empty() ? "" : ", ") + ToString(v);
   throw InputError(flag + ": unknown value '" + value + "' (valid: " + valid + ")");
-}
-
-Eigen::VectorXd ParseVector(const std::string& flag, const std::string& text) {
-  std::vector<double> v;
-  std::stringstream ss(text);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    char* end = nullptr;
-    const double d = std::strtod(item.c_str(), &end);
-    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(d))
-      throw InputError(flag + ": '" + item + "' is not a finite number");
-    v.push_back(d);
-  }
-  if (v.empty()) throw InputError(flag + ": no values given");
-  return Eigen::Map<Eigen::VectorXd>(v.data(), static_cast<Eigen::Index>(v.size()));
 }
 
 /// Free space an output directory must have before work starts.

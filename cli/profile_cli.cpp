@@ -1,5 +1,6 @@
 // `revdmp profile`. See profile_cli.hpp.
 #include "profile_cli.hpp"
+#include "parse.hpp"
 
 #include <unistd.h>
 
@@ -58,19 +59,10 @@ Eigen::VectorXd PerDof(const std::string& flag, const std::string& text, int D, 
 }
 
 Eigen::VectorXd Positions(const std::string& flag, const std::string& text, int D) {
-  std::vector<double> v;
-  std::stringstream ss(text);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    char* end = nullptr;
-    const double d = std::strtod(item.c_str(), &end);
-    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(d))
-      throw InputError(flag + ": '" + item + "' is not a finite number");
-    v.push_back(d);
-  }
-  if (static_cast<int>(v.size()) != D)
+  const Eigen::VectorXd v = ParseVector(flag, text);
+  if (v.size() != D)
     throw InputError(flag + " has " + std::to_string(v.size()) + " values; the model has " + std::to_string(D) + " DOFs");
-  return Eigen::Map<Eigen::VectorXd>(v.data(), D);
+  return v;
 }
 
 // Phase intervals (z) where ratio(i, j) >= 1 - tol, as "[z0, z1]" items.

@@ -1,0 +1,31 @@
+// Parsing helpers shared by the subcommands.
+#pragma once
+
+#include <Eigen/Core>
+#include <cmath>
+#include <cstdlib>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "revdmp/error.hpp"
+
+namespace revdmp {
+
+/// "v1,v2,...": finite numbers; an InputError names `flag` and the item.
+inline Eigen::VectorXd ParseVector(const std::string& flag, const std::string& text) {
+  std::vector<double> v;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    char* end = nullptr;
+    const double d = std::strtod(item.c_str(), &end);
+    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(d))
+      throw InputError(flag + ": '" + item + "' is not a finite number");
+    v.push_back(d);
+  }
+  if (v.empty()) throw InputError(flag + ": no values given");
+  return Eigen::Map<Eigen::VectorXd>(v.data(), static_cast<Eigen::Index>(v.size()));
+}
+
+}  // namespace revdmp
