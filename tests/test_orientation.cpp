@@ -492,7 +492,7 @@ TEST(Orientation, SpeedThroughZeroKeepsUnitNorm) {
 //   required within kGoalDeg at T and 2 T, and backward from the new goal at
 //   rest back to the start within kGoalDeg (measured 0.030 deg).
 // - angular-velocity: for 10 deg within kSettledDeg by 4 T; its far goals
-//   are measured (docs/orientation.md), not required: the demonstrated
+//   are measured (docs/formulation.md §11.5), not required: the demonstrated
 //   angular velocity scaled by D / D_d magnifies the off-geodesic parts, and
 //   the goal-relative log switches side near pi.
 TEST(Orientation, NewGoalsNinetyAndOneSeventyNineDegrees) {

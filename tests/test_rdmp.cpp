@@ -228,7 +228,7 @@ TEST(RdmpStabilisation, FullModelPushedBeyondGoalConverges) {
 
 TEST(RdmpRawLde, ReportsFiniteEscape) {
   // The printed LDE dy/dt = (5 - y)(y - 1) (y0 = 1, g = 5) from y = 0.5
-  // blows up at t = ln(9)/4 = 0.549 s (FORMULATION.md).
+  // blows up at t = ln(9)/4 = 0.549 s (docs/formulation.md §3.1).
   RdmpOptions o;
   o.stabilisation = Stabilisation::kRaw;
   o.lde_form = LdeForm::kPrinted;

@@ -1,4 +1,4 @@
-// Time-optimal speed profiles (speed_profile.hpp, docs/profile.md).
+// Time-optimal speed profiles (speed_profile.hpp, docs/formulation.md §12).
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -174,7 +174,7 @@ TEST(SpeedProfile, VelocityLimitedProfileIsTheDemonstratedTimingCapped) {
 // 1e-6 at every output sample, inside [y0, g] and on a path that crosses the
 // stabilised LDE's kinks (LeavingDemo leaves [y0, g]; ybar'' jumps there).
 // With 4 check points the parabolic estimates missed up to 2e-3 near the
-// phase's ends, where the gating's onset varies fastest (docs/profile.md).
+// phase's ends, where the gating's onset varies fastest (docs/formulation.md §12).
 
 void ExpectDenseLimits(const RdmpModel& model, double tolerance) {
   for (ProfileDirection dir : {ProfileDirection::kForward, ProfileDirection::kBackward}) {

@@ -1,5 +1,5 @@
 // Classic discrete DMP (Ijspeert et al., Neural Computation 2013), eqs. (1)-(5):
-// the baseline.
+// the baseline (docs/formulation.md §2).
 //
 //   tau dv/dt = lambda [alpha_y (beta_y (g - y) - v) + f(x)]      (1), v = tau dy/dt
 //   tau dy/dt = lambda v
@@ -15,11 +15,9 @@
 // A = S * A_d, the per-DOF amplitude of amplitude.hpp (with amplitude mode
 // "displacement" A = g - y0 exactly as in (3)). State x = [x, y_1..y_D, v_1..v_D].
 //
-// After T (x < x_end) the normalised basis no longer decays: it extrapolates
-// the last kernel, whose weight absorbs the end of the demonstration and can be
-// large, and (3) keeps pushing while x decays only slowly (LASA "Sine": 36 % of
-// the range of overshoot within 1.3 s after T). With forcing_ends_at_T (the
-// default) f = 0 for x < x_end, so after T the system is the critically damped
+// After T (x < x_end) the normalised basis no longer decays and (3) keeps
+// pushing (docs/formulation.md §2.3). With forcing_ends_at_T (the default)
+// f = 0 for x < x_end, so after T the system is the critically damped
 // spring-damper towards g; the switch is a root of the system (x = x_end), so
 // CVODE restarts there. false restores (3) unchanged.
 #pragma once

@@ -1,5 +1,5 @@
 // Reversible pose model: position DOFs and one orientation, one shared phase
-// (docs/orientation.md has the formulation, the two candidates and their
+// (docs/formulation.md §11 has the formulation, the two candidates and their
 // measurements).
 //
 // Positions are the reversible DMP of rdmp.hpp. The orientation is a unit

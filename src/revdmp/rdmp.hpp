@@ -1,5 +1,5 @@
 // Reversible DMP (Iturrate et al., IROS 2019), eqs. (8)-(22), with the open
-// choices A-F of FORMULATION.md as options.
+// choices A-F as options (docs/formulation.md §3 and §6).
 //
 // Per DOF, in the demonstration's frame (ybar; see amplitude.hpp for the map
 // to the executed position y):

@@ -1,5 +1,5 @@
 // The reversible DMP of Sidiropoulos & Doulgeri, "A Reversible Dynamic
-// Movement Primitive formulation", ICRA 2021 (FORMULATION.md, last note):
+// Movement Primitive formulation", ICRA 2021 (docs/formulation.md §4):
 // the second reversible design, implemented as a model of its own so that the
 // two reversible designs can be compared on the same data.
 //
@@ -61,11 +61,8 @@ struct SdDmpOptions {
   int basis_count = 0;
   /// Kernel overlap: each Gaussian's value half-way to its neighbouring
   /// centre, in (0, 1): h_i = -4 ln(overlap) / d_i^2 for centre spacing d_i
-  /// (0.8 gives h_i ~ 0.89 / d_i^2). Positions are fitted directly here, so a
-  /// narrow kernel leaves a ripple between the centres that the velocity-level
-  /// fits of the other models integrate away: with 0.5 (GaussianBasis::
-  /// FromCentres, the other models' width) a minimum-jerk demonstration was
-  /// reproduced to 0.19 % RMSE of its range, with 0.8 to 0.0004 %.
+  /// (0.8 gives h_i ~ 0.89 / d_i^2). Wider than the other models' 0.5: the
+  /// positions are fitted directly here (docs/formulation.md §6.13).
   double kernel_overlap = 0.8;
   /// Tracking stiffness K [1/s^2], > 0.
   double stiffness = 100.0;

@@ -1,5 +1,5 @@
 // Time-optimal speed profiles by reachability analysis. See speed_profile.hpp
-// and docs/profile.md (derivation of the constraints).
+// and docs/formulation.md §12 (derivation of the constraints).
 #include "revdmp/speed_profile.hpp"
 
 #include <algorithm>

@@ -1,5 +1,5 @@
 // The fastest speed profile lambda(t) of a reversible DMP along its own path
-// under per-DOF velocity and acceleration limits (docs/profile.md).
+// under per-DOF velocity and acceleration limits (docs/formulation.md §12).
 //
 // With option B (p = lambda f(z)) the right-hand side is homogeneous in
 // lambda: xdot = |lambda| F(x; sign lambda). A run at any |lambda(t)| > 0 in

@@ -1,7 +1,7 @@
 // The speed-profile problem of speed_profile.hpp as a direct transcription
 // solved by Ipopt: a second, independent method on the same grid and the
 // same constraints, for comparison with reachability analysis
-// (docs/profile.md).
+// (docs/formulation.md §12).
 //
 // Variables lambda_i >= 0 at the n + 1 grid points (u = lambda^2 linear in
 // phase time on each interval, x_i = (lambda_{i+1}^2 - lambda_i^2) / 2h);
