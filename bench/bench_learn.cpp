@@ -125,8 +125,9 @@ void BM_LearnStageFitWeights(benchmark::State& state) {
     const double s = m.s_start + m.options.alpha_z * m.duration * u;
     m.basis.Evaluate(std::tanh(s), row);
     phi.row(k) = row.transpose();
-    double v, dv;
-    PhaseGating(m.options, s, -m.s_start, &v, &dv);
+    double z, w;
+    PhaseOfState(s, &z, &w);
+    const double v = FastGating(m.options, -m.s_start).Value(s, z, w);
     mult(k) = 1.3 * v;
     target(k) = std::sin(5.0 * u) * v;
   }

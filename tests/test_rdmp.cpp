@@ -8,6 +8,7 @@
 #include <random>
 
 #include "revdmp/workflow/rollout.hpp"
+#include "jacobian_check.hpp"
 #include "model_fixtures.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/rdmp.hpp"
@@ -311,35 +312,38 @@ TEST(RdmpGoal, SpatialScalingIsExact) {
 }
 
 TEST(RdmpSystem, AnalyticJacobianMatchesFiniteDifferences) {
-  const RdmpModel m = LearnRdmp(LeavingDemo(), {});
-  RdmpSystem sys(m);
-  Eigen::VectorXd g(2);
-  g << m.amplitude[0].g + 0.3, m.amplitude[1].g - 0.2;  // exercise the goal map
-  sys.SetGoal(g);
-  const int n = sys.state_size();
-  Eigen::MatrixXd J(n, n), Jfd(n, n);
-  Eigen::VectorXd f0(n), f1(n), f2(n);
-  for (double lambda : {1.0, -1.0, 0.4}) {
-    sys.SetSpeed(lambda);
-    for (double s : {-2.0, -0.3, 0.0, 0.9, 2.2}) {
-      Eigen::VectorXd x(n);
-      x << s, 0.35, 1.2;
-      sys.Jacobian(0.0, x, J);
-      for (int c = 0; c < n; ++c) {
-        const double h = 1e-6;
-        Eigen::VectorXd xp = x, xm = x;
-        xp(c) += h;
-        xm(c) -= h;
-        sys.Derivatives(0.0, xp, f1);
-        sys.Derivatives(0.0, xm, f2);
-        Jfd.col(c) = (f1 - f2) / (2.0 * h);
+  // Both gating supports, an integer m (the base's finite sum) and a
+  // non-integer one (expm1/log1p), m = 1 (zeta^(2m-2) = 1).
+  int checked = 0;
+  for (const GatingSupport support : {GatingSupport::kPhaseEnd, GatingSupport::kAsymptotic})
+    for (const double gm : {3.0, 2.5, 1.0}) {
+      RdmpOptions opt;
+      opt.gating_support = support;
+      opt.gating_m = gm;
+      const RdmpModel m = LearnRdmp(LeavingDemo(), opt);
+      RdmpSystem sys(m);
+      Eigen::VectorXd g(2);
+      g << m.amplitude[0].g + 0.3, m.amplitude[1].g - 0.2;  // exercise the goal map
+      sys.SetGoal(g);
+      const int n = sys.state_size();
+      Eigen::MatrixXd J(n, n);
+      for (double lambda : {1.0, -1.0, 0.4}) {
+        sys.SetSpeed(lambda);
+        for (double s : {-2.0, -0.3, 0.0, 0.9, 2.2}) {
+          Eigen::VectorXd x(n);
+          x << s, 0.35, 1.2;
+          sys.Jacobian(0.0, x, J);
+          const Eigen::MatrixXd Jfd = testing::CentralDifferenceJacobian(sys, x, 1e-6);
+          // Central differences: error O(h^2 f''') ~ 1e-9 relative; 1e-5 absolute
+          // leaves room for the larger second derivatives near the phase ends.
+          EXPECT_LT((J - Jfd).cwiseAbs().maxCoeff(), 1e-5 * (1.0 + J.cwiseAbs().maxCoeff()))
+              << ToString(support) << " m " << gm << " lambda " << lambda << " s " << s << "\nJ\n" << J
+              << "\nJfd\n" << Jfd;
+          ++checked;
+        }
       }
-      // Central differences: error O(h^2 f''') ~ 1e-9 relative; 1e-5 absolute
-      // leaves room for the larger second derivatives near the phase ends.
-      EXPECT_LT((J - Jfd).cwiseAbs().maxCoeff(), 1e-5 * (1.0 + J.cwiseAbs().maxCoeff()))
-          << "lambda " << lambda << " s " << s << "\nJ\n" << J << "\nJfd\n" << Jfd;
     }
-  }
+  EXPECT_EQ(checked, 2 * 3 * 3 * 5);
 }
 
 TEST(RdmpOptions, InvalidOptionsAreNamed) {
@@ -576,6 +580,36 @@ TEST(RdmpSpeed, ReversingThroughZeroIsContinuous) {
     worst = std::max(worst, (a.y.row(k) - 2.0 * a.y.row(k - 1) + a.y.row(k - 2)).cwiseAbs().maxCoeff());
   }
   EXPECT_LT(worst, 1e-4);  // |yddot| < 100 /s^2 * (1 ms)^2 for ranges ~1
+}
+
+}  // namespace
+}  // namespace revdmp
+
+namespace revdmp {
+namespace {
+
+TEST(RdmpKernel, GatingArgumentKeepsItsRelativeAccuracyAtThePhaseEnd) {
+  // w_z = 1 - tanh^2 s / tanh^2 s_end, against long double, from the middle
+  // to 1e-9 (relative) before the end. (z_end - |z|) has an absolute error of
+  // ~2e-16, relative 2e-16 / w_z: 2e-12 at the switch to the sinh form
+  // (kGatingArgumentSinhBelow = 1e-4), below which the sinh form keeps a few
+  // ulps. Without it the error would reach 1e-5 at s_end (1 - 1e-9).
+  constexpr double kRelative = 2e-16 / rdmp_kernel::kGatingArgumentSinhBelow;
+  const double s_end = std::atanh(1.0 - 0.01);
+  const GatingEnd e = MakeGatingEnd(GatingSupport::kPhaseEnd, s_end);
+  for (double sign : {1.0, -1.0})
+    for (int k = 0; k <= 90; ++k) {
+      const double s = sign * s_end * (1.0 - std::pow(10.0, -k / 10.0));
+      double z, w, wz;
+      PhaseOfState(s, &z, &w);
+      ASSERT_TRUE(rdmp_kernel::GatingArgument(e, s, z, w, &wz)) << s;
+      // 1 - tanh^2 s / tanh^2 se = sinh(se - s) sinh(se + s) / (sinh^2 se cosh^2 s), in long double
+      const long double ref = std::sinh(static_cast<long double>(s_end) - std::fabs(static_cast<long double>(s))) *
+                              std::sinh(static_cast<long double>(s_end) + std::fabs(static_cast<long double>(s))) /
+                              (std::sinh(static_cast<long double>(s_end)) * std::sinh(static_cast<long double>(s_end)) *
+                               std::cosh(static_cast<long double>(s)) * std::cosh(static_cast<long double>(s)));
+      EXPECT_LT(std::abs(static_cast<double>((wz - ref) / ref)), kRelative) << "s = " << s << " w_z = " << wz;
+    }
 }
 
 }  // namespace

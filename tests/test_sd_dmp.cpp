@@ -8,6 +8,7 @@
 
 #include "revdmp/workflow/metrics.hpp"
 #include "revdmp/workflow/rollout.hpp"
+#include "jacobian_check.hpp"
 #include "model_fixtures.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/sd_dmp.hpp"
@@ -61,8 +62,8 @@ TEST(SdDmpSystem, AnalyticJacobianMatchesFiniteDifferences) {
   g(1) += 0.01;  // the degenerate DOF gets a goal offset: Delta != 0
   sys.SetGoal(g);
   const int n = sys.state_size();
-  Eigen::VectorXd x(n), f0(n), f1(n);
-  Eigen::MatrixXd J(n, n), Jfd(n, n);
+  Eigen::VectorXd x(n);
+  Eigen::MatrixXd J(n, n);
   for (double lambda : {1.0, -1.0, 0.5}) {
     sys.SetSpeed(lambda);
     for (double phase : {0.2, 0.55, 0.9}) {
@@ -71,15 +72,7 @@ TEST(SdDmpSystem, AnalyticJacobianMatchesFiniteDifferences) {
       x.segment(1, 3) += Eigen::Vector3d(0.003, -0.002, 0.001);
       x.tail(3) += Eigen::Vector3d(0.01, 0.02, -0.01);
       sys.Jacobian(0.0, x, J);
-      for (int c = 0; c < n; ++c) {
-        const double h = 1e-6;
-        Eigen::VectorXd xp = x, xm = x;
-        xp(c) += h;
-        xm(c) -= h;
-        sys.Derivatives(0.0, xp, f1);
-        sys.Derivatives(0.0, xm, f0);
-        Jfd.col(c) = (f1 - f0) / (2 * h);
-      }
+      const Eigen::MatrixXd Jfd = testing::CentralDifferenceJacobian(sys, x, 1e-6);
       // Relative to the largest entry: central differences at h = 1e-6.
       EXPECT_LT((J - Jfd).cwiseAbs().maxCoeff(), 1e-6 * (1.0 + Jfd.cwiseAbs().maxCoeff()))
           << "lambda " << lambda << " phase " << phase << "\nJ=\n" << J << "\nJfd=\n" << Jfd;

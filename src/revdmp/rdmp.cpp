@@ -69,45 +69,6 @@ bool RdmpOptions::IsValid(std::string* error) const {
   return true;
 }
 
-void Gating(double z, double w, double m, double* v, double* dv_times_w) {
-  // q = 1 - |z|^(2m) = 1 - (1 - w)^m, computed as -expm1(m log1p(-w)).
-  if (!(w > 0.0)) {
-    *v = 0.0;
-    *dv_times_w = 0.0;
-    return;
-  }
-  if (w > 1.0) w = 1.0;  // rounding; 1 - z^2 <= 1
-  const double q = -std::expm1(m * std::log1p(-w));
-  *v = std::pow(q, 1.0 / (2.0 * m));
-  // v'(z) = -sign(z) |z|^(2m-1) q^(1/(2m) - 1)  =>  v' w = -sign(z)|z|^(2m-1) v (w/q)
-  const double az = std::abs(z);
-  const double zp = az > 0.0 ? std::pow(az, 2.0 * m - 1.0) : (2.0 * m - 1.0 > 0.0 ? 0.0 : 1.0);
-  *dv_times_w = -(z < 0.0 ? -1.0 : 1.0) * zp * (*v) * (w / q);
-}
-
-void PhaseGating(const RdmpOptions& o, double s, double s_end, double* v, double* dv_ds) {
-  const double z = std::tanh(s);
-  const double c = std::cosh(s);
-  const double w = 1.0 / (c * c);  // 1 - z^2 without cancellation
-  if (o.gating_support == GatingSupport::kAsymptotic) {
-    Gating(z, w, o.gating_m, v, dv_ds);  // v'(z) dz/ds = v'(z) (1 - z^2)
-    return;
-  }
-  // zeta = z / z1, z1 = tanh(s_end); 1 - zeta^2 = sinh(s_end - s) sinh(s_end + s) / (sinh^2 s_end cosh^2 s).
-  if (!(std::abs(s) < s_end * (1.0 - kPhaseEndTolerance))) {  // see rdmp.hpp
-    *v = 0.0;
-    *dv_ds = 0.0;
-    return;
-  }
-  const double z1 = std::tanh(s_end);
-  const double sh = std::sinh(s_end);
-  const double wz = std::min(1.0, std::sinh(s_end - s) * std::sinh(s_end + s) / (sh * sh * c * c));
-  double dVw;
-  Gating(z / z1, wz, o.gating_m, v, &dVw);
-  // dv/ds = V'(zeta) dzeta/ds = [V'(zeta) wz] * (1 - z^2) / (z1 wz)
-  *dv_ds = wz > 0.0 ? dVw * w / (z1 * wz) : 0.0;
-}
-
 void RdmpModel::Validate() const {
   std::string err;
   if (!options.IsValid(&err)) throw InputError("model options: " + err);
@@ -219,7 +180,7 @@ RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options) {
     double* target_rev = two ? targets.col(per_dof * j + 1).data() : nullptr;
     for (int k = 0; k < K; ++k) {
       const double y = demo.y(k, j);
-      const double L = o.alpha_y * kappa * (a.g - y) * (y - a.y0);
+      const double L = rdmp_kernel::Lde(o.alpha_y * kappa, a, y);
       const double F_fwd = Flip(o.stabilisation, 1.0, y, a.y0, a.g, a.amplitude) * L;  // lambda = +1
       target_fwd[k] = yd(k, j) - F_fwd;
       if (two) {
@@ -324,47 +285,33 @@ void RdmpSystem::FinalState(VecRef x) const {
 double RdmpSystem::PhaseOf(const ConstVecRef& x) const { return std::tanh(x(0)); }
 
 double RdmpSystem::DemoFrame(int j, const ConstVecRef& x) const {
-  const DofMap& m = maps_[static_cast<size_t>(j)];
-  const double z = std::tanh(x(0));
-  const double sigma = 0.5 * (1.0 + z);
-  return model_.amplitude[static_cast<size_t>(j)].y0 + (x(1 + j) - m.y0 - m.delta * sigma) / m.S;
+  double z, w;
+  PhaseOfState(x(0), &z, &w);
+  return rdmp_kernel::DemoFrame(model_.amplitude[static_cast<size_t>(j)], maps_[static_cast<size_t>(j)],
+                                fast_[static_cast<size_t>(j)].inv_S, x(1 + j), 0.5 * (1.0 + z));
 }
 
 FastGating::FastGating(const RdmpOptions& o, double s_end)
-    : asymptotic_(o.gating_support == GatingSupport::kAsymptotic),
-      s_end_(s_end),
-      z_end_(std::tanh(s_end)),
-      inv_z_end_sq_(1.0 / (std::tanh(s_end) * std::tanh(s_end))),
+    : end_(MakeGatingEnd(o.gating_support, s_end)),
       m_(o.gating_m),
       inv_2m_(1.0 / (2.0 * o.gating_m)),
-      integer_m_(o.gating_m >= 1.0 && o.gating_m <= 16.0 && o.gating_m == std::round(o.gating_m)
-                     ? static_cast<int>(o.gating_m)
-                     : 0) {}
+      integer_m_(rdmp_kernel::IntegerExponent(o.gating_m)) {}
 
 double FastGating::Base(double s, double z, double w) const {
   double wz;
-  if (asymptotic_) {
-    wz = w;
-  } else if (std::abs(s) < s_end_ * (1.0 - kPhaseEndTolerance)) {  // as the template (rdmp.hpp)
-    const double az = std::abs(z);
-    wz = (z_end_ - az) * (z_end_ + az) * inv_z_end_sq_;
-  } else {
-    return 0.0;
-  }
-  if (!(wz > 0.0)) return 0.0;
-  const double wc = wz > 1.0 ? 1.0 : wz;
-  if (integer_m_ > 0) {
-    const double u = 1.0 - wc;
-    double sum = 1.0;
-    for (int k = 1; k < integer_m_; ++k) sum = 1.0 + u * sum;
-    return wc * sum;
-  }
-  return -std::expm1(m_ * std::log1p(-wc));
+  if (!rdmp_kernel::GatingArgument(end_, s, z, w, &wz)) return 0.0;
+  return rdmp_kernel::GatingBase(wz, m_, integer_m_);
 }
 
 double FastGating::Value(double s, double z, double w) const {
   const double q = Base(s, z, w);
-  return q > 0.0 ? std::pow(q, inv_2m_) : 0.0;
+  return q > 0.0 ? std::pow(q, inv_2m_) : 0.0;  // rdmp_kernel::GatingFromBase with 1/(2m) kept
+}
+
+void FastGating::ValueAndDerivative(double s, double z, double w, double* v, double* dv_ds) const {
+  const double q = Base(s, z, w);
+  *v = q > 0.0 ? std::pow(q, inv_2m_) : 0.0;
+  *dv_ds = rdmp_kernel::GatingDerivative(*v, q, z, w, m_, end_.inv_z_end_sq);
 }
 
 void FastGating::Values(const double* s, int n, double* z, double* v) const {
@@ -468,21 +415,19 @@ void RdmpSystem::Derivatives(double /*t*/, const ConstVecRef& x, VecRef xdot) {
     const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
     const DofMap& m = maps_[static_cast<size_t>(j)];
     const FastDof& fd = fast_[static_cast<size_t>(j)];
-    const double ybar = a.y0 + (x(1 + j) - m.y0 - m.delta * sigma) * fd.inv_S;
-    const double L = fd.kappa_alpha * (a.g - ybar) * (ybar - a.y0);
-    const double F = lambda_ * Flip(o.stabilisation, lambda_, ybar, a.y0, a.g, a.amplitude) * L;
-    xdot(1 + j) = m.S * (F + f[j] * gate * fd.amplitude) + m.delta * offset_rate;
+    xdot(1 + j) = rdmp_kernel::DofRate(o.stabilisation, lambda_, a, m, fd.inv_S, fd.kappa_alpha, x(1 + j), sigma,
+                                       f[j] * gate * fd.amplitude, offset_rate);
   }
 }
 
+// The derivatives of Derivatives()'s equations (rdmp_kernel.hpp), analytic;
+// tested against central differences (test_rdmp.cpp).
 void RdmpSystem::Jacobian(double /*t*/, const ConstVecRef& x, MatRef J) {
   const RdmpOptions& o = model_.options;
   const double s = x(0);
-  const double z = std::tanh(s);
-  const double c = std::cosh(s);
-  const double w = 1.0 / (c * c);
-  double v, dv_ds;
-  PhaseGating(o, s, -model_.s_start, &v, &dv_ds);
+  double z, w, v, dv_ds;
+  PhaseOfState(s, &z, &w);
+  gating_.ValueAndDerivative(s, z, w, &v, &dv_ds);
   model_.basis.EvaluateWithDerivative(z, phi_, dphi_);
   const bool fwd = lambda_ >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
   const Eigen::MatrixXd& W = fwd ? model_.w_fwd : model_.w_rev;
@@ -494,13 +439,14 @@ void RdmpSystem::Jacobian(double /*t*/, const ConstVecRef& x, MatRef J) {
   for (int j = 0; j < dofs_; ++j) {
     const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
     const DofMap& m = maps_[static_cast<size_t>(j)];
-    const double ybar = a.y0 + (x(1 + j) - m.y0 - m.delta * sigma) / m.S;
+    const FastDof& fd = fast_[static_cast<size_t>(j)];
+    const double ybar = rdmp_kernel::DemoFrame(a, m, fd.inv_S, x(1 + j), sigma);
     const double flip = Flip(o.stabilisation, lambda_, ybar, a.y0, a.g, a.amplitude);
-    const double dF_dybar = lambda_ * flip * o.alpha_y * Kappa(o.lde_form, a.amplitude, m.S) * (a.g + a.y0 - 2.0 * ybar);
+    const double dF_dybar = lambda_ * flip * rdmp_kernel::LdeSlope(fd.kappa_alpha, a, ybar);
     // d/dy: ybar' = 1/S, times the outer S.
     J(1 + j, 1 + j) = dF_dybar;
-    // d/ds: through ybar (goal offset), the forcing, and the offset term.
-    const double dybar_ds = -m.delta * 0.5 * w / m.S;
+    // d/ds: through ybar (goal offset; dsigma/ds = w/2), the forcing, and the offset rate (dw/ds = -2 z w).
+    const double dybar_ds = -m.delta * 0.5 * w * fd.inv_S;
     const double dp_ds = cl * a.amplitude * (df_(j) * v * w + f_(j) * dv_ds);
     J(1 + j, 0) = m.S * (dF_dybar * dybar_ds + dp_ds) + m.delta * lambda_ * o.alpha_z * (-z * w);
   }

@@ -153,22 +153,42 @@ struct RdmpModel {
 /// supplied). Throws InputError / NumericalError with a clear message.
 RdmpModel LearnRdmp(const Demonstration& demo, const RdmpOptions& options);
 
-/// The phase of state s: z = tanh s and w = 1 - z^2 = 1 / cosh^2 s, from one
-/// expm1 (e = exp(-2|s|): z = (1 - e) / (1 + e), w = 4 e / (1 + e)^2, no
-/// cancellation anywhere). PhaseFromExpm1 takes em = e - 1 computed
-/// elsewhere (learning's batched expm1).
-inline void PhaseFromExpm1(double s, double em, double* z, double* w) {
-  const double den = 2.0 + em;  // 1 + e
-  *z = s < 0.0 ? em / den : -em / den;
-  *w = 4.0 * (1.0 + em) / (den * den);
+/// The phase (18) of state s: z = tanh s and w = 1 - z^2 = 1 / cosh^2 s, from
+/// em = e - 1 = expm1(-2|s|): z = (1 - e) / (1 + e), w = 4 e / (1 + e)^2, no
+/// cancellation anywhere. The one definition of the phase: execution,
+/// learning (em from a batched expm1) and, templated, the AD kernel
+/// (rdmp_kernel.hpp) use it. |s| is taken by branch so that a Jet's derivative
+/// is right at s = -0 as well.
+template <typename T>
+void PhaseFromExpm1(const T& s, const T& em, T* z, T* w) {
+  const T den = T(2.0) + em;  // 1 + e
+  *z = s < T(0.0) ? em / den : -em / den;
+  *w = T(4.0) * (T(1.0) + em) / (den * den);
 }
-inline void PhaseOfState(double s, double* z, double* w) { PhaseFromExpm1(s, std::expm1(-2.0 * std::abs(s)), z, w); }
+template <typename T>
+void PhaseOfState(const T& s, T* z, T* w) {
+  using std::expm1;
+  PhaseFromExpm1(s, expm1(T(-2.0) * (s < T(0.0) ? -s : s)), z, w);
+}
 
-/// The gating (20) for the options' support, for double (execution and
-/// learning; rdmp_kernel::PhaseGatingValue is the template it equals to
-/// round-off, tested): w_z = 1 - (z / z_end)^2 for the phase-end support (w
-/// for the asymptotic one), 1 - (1 - w_z)^m = w_z sum_k (1 - w_z)^k for an
-/// integer m (no cancellation, no logarithm), then one pow.
+/// The gating's support: where it ends (z_end = 1 for the asymptotic support).
+struct GatingEnd {
+  bool asymptotic = true;
+  double s_end = 1.0, z_end = 1.0, inv_z_end_sq = 1.0, inv_sinh_end_sq = 1.0;
+};
+inline GatingEnd MakeGatingEnd(GatingSupport support, double s_end) {
+  GatingEnd e;
+  e.asymptotic = support == GatingSupport::kAsymptotic;
+  e.s_end = s_end;
+  e.z_end = e.asymptotic ? 1.0 : std::tanh(s_end);
+  e.inv_z_end_sq = 1.0 / (e.z_end * e.z_end);
+  e.inv_sinh_end_sq = 1.0 / (std::sinh(s_end) * std::sinh(s_end));
+  return e;
+}
+
+/// The gating (20) of a model for double: its constants (support, phase end,
+/// m) and the evaluation through rdmp_kernel's one definition of the gating
+/// (GatingArgument, GatingBase; rdmp.cpp).
 class FastGating {
  public:
   FastGating() = default;
@@ -176,6 +196,8 @@ class FastGating {
   FastGating(const RdmpOptions& o, double s_end);
   /// v at phase state s, with z and w from PhaseOfState(s).
   double Value(double s, double z, double w) const;
+  /// v and dv/ds at phase state s (z, w as for Value).
+  void ValueAndDerivative(double s, double z, double w, double* v, double* dv_ds) const;
   /// z = tanh s and v at n phase states at once (learning): the same
   /// formulas with the exponential and the power 4 at a time
   /// (simd::Expm1NonPositive, simd::PowPositive), so within a few ulps of
@@ -183,12 +205,11 @@ class FastGating {
   void Values(const double* s, int n, double* z, double* v) const;
 
  private:
-  /// 1 - (1 - w_z)^m (v = that^(1/2m)), or 0 where the gating is 0.
   double Base(double s, double z, double w) const;
 
-  bool asymptotic_ = false;
-  double s_end_ = 1.0, z_end_ = 1.0, inv_z_end_sq_ = 1.0, m_ = 1.0, inv_2m_ = 0.5;
-  int integer_m_ = 0;  // m if it is an integer in [1, 16], else 0
+  GatingEnd end_;
+  double m_ = 1.0, inv_2m_ = 0.5;
+  int integer_m_ = 0;  // m if it is an integer in [1, 16] (the base is a finite sum), else 0
 };
 
 /// Executes an RdmpModel. Holds the execution inputs and all scratch; one per
@@ -257,21 +278,11 @@ class RdmpSystem : public MovementSystem {
   VectorXd forcing_;  // forcing sums at the cached s: forward (D), reverse (D)
 };
 
-/// Gating v(z) = (1 - |z|^(2m))^(1/(2m)) computed from w = 1 - z^2 without
-/// cancellation; also returns v'(z) * (1 - z^2) (finite at z = +-1).
-void Gating(double z, double w, double m, double* v, double* dv_times_w);
-
 /// The phase-end support ends at |s| = s_end (1 - kPhaseEndTolerance), not at
-/// s_end itself. Near the end v ~ (s_end - |s|)^(1/(2m)), so a phase that is
+/// s_end itself: near the end v ~ (s_end - |s|)^(1/(2m)), so a phase that is
 /// s_end in exact arithmetic but an ulp inside after rounding (the last
-/// demonstrated sample, s_start + alpha_z T; an RK4 stage at t = T) got a gating
-/// of 0.003-0.2 instead of 0: the learned weights moved by up to 5e-4 (relative,
-/// LASA GShape) with the rounding of alpha_z T. Phases within 1e-10 (relative)
-/// of the end, where v < 0.03 (m = 3), now count as outside.
+/// demonstrated sample; an RK4 stage at t = T) would get a gating of
+/// 0.003-0.2 instead of 0 (docs/formulation.md §3.4).
 constexpr double kPhaseEndTolerance = 1e-10;
-
-/// The gating as a function of the phase state s = atanh z for the options'
-/// support: v and dv/ds. `s_end` = atanh(1 - epsilon).
-void PhaseGating(const RdmpOptions& o, double s, double s_end, double* v, double* dv_ds);
 
 }  // namespace revdmp
