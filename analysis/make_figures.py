@@ -4,9 +4,12 @@
     /usr/bin/python3 analysis/make_figures.py RESULTS_DIR OUT_DIR
 
 RESULTS_DIR holds one directory per experiment (figures, accuracy,
-reversibility, generalisation, perturbation, speed, recovery) and the sweep
-directories (sweep_rdmp_gains, sweep_sd_stiffness), as scripts/experiments.sh
-writes them. Missing experiments are skipped with a message.
+reversibility, generalisation, perturbation, speed, recovery, recovery_mujoco)
+and the sweep directories (sweep_rdmp_gains, sweep_sd_stiffness,
+sweep_rdmp_stiffness_*), as scripts/experiments.sh writes them, and
+optionally the larger runs of docs/mujoco.md (recovery_mujoco_large,
+sweep_rdmp_stiffness_insertion_large: *_large figures). Missing experiments
+are skipped with a message.
 """
 import math
 import os
@@ -429,6 +432,167 @@ def fig_sweeps(res, out):
         save(fig, out, "fig_sweep_sd_stiffness")
 
 
+# ---- the MuJoCo peg-in-hole (recovery_mujoco) ----
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+VARIANTS = (("open_loop", "open loop"), ("coupled", "coupled (state set to the measured tip)"))
+
+
+def taught_path(res, exp):
+    """The demonstration the experiment ran on (x, y, z columns), from its resolved config."""
+    import re
+    cfg = open(os.path.join(res, exp, "config.toml")).read()
+    m = re.search(r'paths = \["([^"]+)"', cfg)
+    for p in ([m.group(1)] if m else []) + [os.path.join(ROOT, "data", "insertion_125hz.csv")]:
+        for cand in (p, os.path.join(ROOT, "experiments", "configs", p)):
+            if os.path.isfile(cand):
+                return np.loadtxt(cand, delimiter=",", comments="#", skiprows=2)
+    return None
+
+
+def fig_recovery_mujoco(res, out):
+    for exp, suffix in (("recovery_mujoco", ""), ("recovery_mujoco_large", "_large")):
+        d = os.path.join(res, exp)
+        if not exists(d, "metrics", "recovery_mujoco.csv"):
+            print("  %s: no results, skipped" % exp)
+            continue
+        rows = read_csv(os.path.join(d, "metrics", "recovery_mujoco.csv"))
+        retreats = list(dict.fromkeys(str(r["retreat"]) for r in rows))
+        models = [m for m in MODEL_ORDER if any(r["model"] == m for r in rows)]
+        cell = group(rows, "variant", "retreat", "model")
+        n = len(next(iter(cell.values())))
+        # Success rate against retreat distance, with the binomial standard error.
+        fig, axes = plt.subplots(1, 2, figsize=(6.8, 2.6), sharey=True)
+        for ax, (v, vname) in zip(axes, VARIANTS):
+            for k, m in enumerate(models):
+                rate = np.array([np.mean([r["success"] for r in cell.get((v, x, m), [])] or [np.nan]) for x in retreats])
+                se = np.sqrt(rate * (1 - rate) / n)
+                xs = np.arange(len(retreats)) + (k - (len(models) - 1) / 2) * 0.06
+                ax.errorbar(xs, rate, yerr=se, marker="o", ms=3, capsize=2, color=color(m), label=label(m))
+            ax.set_xticks(range(len(retreats)))
+            ax.set_xticklabels(retreats)
+            ax.set_xlabel("retreat (taught-path arc length, via point, % of the path, start)")
+            ax.set_ylim(-0.05, 1.05)
+            ax.set_title(vname, fontsize=7)
+        axes[0].set_ylabel("success rate")
+        axes[1].legend(fontsize=6, loc="lower right")
+        fig.suptitle("MuJoCo peg-in-hole: %d trials per strategy and retreat (bars: binomial s.e.)" % n, fontsize=8)
+        fig.tight_layout()
+        save(fig, out, "fig_mujoco_success" + suffix)
+        if suffix:
+            continue
+        files = trajectory_files(res, exp, "recovery_mujoco_")
+        if not files:
+            continue
+        tr = read_csv(files[0])
+        # Force and height during one trial with a back-off, per strategy (retreat to the via point).
+        for v, _ in reversed(VARIANTS):  # coupled first: where the strategies differ
+            pick = [r for r in tr if r["variant"] == v and str(r["retreat"]) == "via"]
+            if pick:
+                break
+        fig, axes = plt.subplots(2, 1, figsize=(6.6, 3.6), sharex=True)
+        t_end = 0.0
+        for m in models:
+            rr = [r for r in pick if r["model"] == m]
+            if not rr:
+                continue
+            t = np.array([r["t"] for r in rr])
+            t_end = max(t_end, min(t[-1], 20.0))
+            axes[0].plot(t, [r["force_N"] for r in rr], color=color(m), label="%s (trial %d)" % (label(m), rr[0]["trial"]))
+            axes[1].plot(t, 1e3 * np.array([r["tip_z"] for r in rr]), color=color(m))
+        cfg = open(os.path.join(d, "config.toml")).read()
+        thr = [ln.split("=")[1].strip() for ln in cfg.splitlines() if ln.startswith("threshold")]
+        axes[0].axhline(float(thr[0]) if thr else 10.0, color="0.5", ls=":", lw=0.8)
+        axes[0].set_ylabel("filtered |F| [N]")
+        axes[0].set_title("%s, retreat to the via point: contact force (threshold dotted) and tip height, "
+                          "first trial with a back-off" % pick[0]["variant"].replace("_", " "), fontsize=7)
+        axes[0].legend(fontsize=6, ncol=3)
+        axes[1].set_ylabel("tip z [mm]")
+        axes[1].set_xlabel("t [s]")
+        axes[1].set_xlim(0, t_end)
+        save(fig, out, "fig_mujoco_trial")
+        # The retreat paths (reference while backing off) against the taught path, x-z plane.
+        demo = taught_path(res, exp)
+        fig, axes = plt.subplots(2, 2, figsize=(6.8, 5.0), sharex=True, sharey=True)
+        for col, (v, vname) in enumerate(VARIANTS):
+            for row, x in enumerate(("via", "start")):
+                ax = axes[row, col]
+                if demo is not None:
+                    ax.plot(1e3 * demo[:, 0], 1e3 * demo[:, 2], color="k", lw=2.2, alpha=0.35, label="taught path")
+                for m in models:
+                    rr = [r for r in tr if r["variant"] == v and str(r["retreat"]) == x and r["model"] == m]
+                    # Every back-off of the trial, each drawn separately.
+                    seg = []
+                    for r in rr + [None]:
+                        if r is not None and r["direction"] < 0:
+                            seg.append((r["ref_x"], r["ref_z"]))
+                        elif seg:
+                            a = 1e3 * np.array(seg)
+                            ax.plot(a[:, 0], a[:, 1], color=color(m), lw=0.8,
+                                    label=label(m) if not ax.get_legend_handles_labels()[1].count(label(m)) else None)
+                            seg = []
+                ax.set_title("%s, retreat to %s" % (vname, x), fontsize=7)
+                if row == 1:
+                    ax.set_xlabel("x [mm]")
+                if col == 0:
+                    ax.set_ylabel("z [mm]")
+        axes[0, 0].legend(fontsize=6)
+        fig.suptitle("Retreat paths (the primitive's reference while backing off) against the taught path", fontsize=8)
+        fig.tight_layout()
+        save(fig, out, "fig_mujoco_paths")
+
+
+def fig_sweep_rdmp_stiffness(res, out):
+    """alpha_y T against forward accuracy, push recovery and insertion success."""
+    def rows_of(name):
+        p = os.path.join(res, name, "sweep.csv")
+        return read_csv(p) if os.path.exists(p) else None
+    acc, per = rows_of("sweep_rdmp_stiffness_accuracy"), rows_of("sweep_rdmp_stiffness_perturbation")
+    ins = rows_of("sweep_rdmp_stiffness_insertion_large") or rows_of("sweep_rdmp_stiffness_insertion")
+    if not (acc or per or ins):
+        print("  sweep_rdmp_stiffness_*: no results, skipped")
+        return
+    a_key = "rdmp.alpha_y_times_duration"
+    fig, axes = plt.subplots(1, 3, figsize=(7.0, 2.4))
+    for m, ls in (("rdmp_single", "--"), ("rdmp_two", "-")):
+        if acc:
+            rr = sorted((r for r in acc if r["model"] == m and r["direction"] == "forward"), key=lambda r: r[a_key])
+            axes[0].plot([r[a_key] for r in rr], [r["rmse_pct_median"] for r in rr], ls, marker="o", ms=3,
+                         color=color(m), label=label(m) + " median")
+            axes[0].plot([r[a_key] for r in rr], [r["rmse_pct_p90"] for r in rr], ls, marker="^", ms=3,
+                         color=color(m), alpha=0.5, label=label(m) + " p90")
+        if per:
+            for ph, mk in (("forward", "o"), ("backward", "s")):
+                rr = sorted((r for r in per if r["model"] == m and r["phase"] == ph), key=lambda r: r[a_key])
+                axes[1].plot([r[a_key] for r in rr], [r["not_recovered"] / r["runs"] for r in rr], ls, marker=mk, ms=3,
+                             color=color(m), label="%s, %s" % (label(m), ph))
+        if ins:
+            for v, mk in (("open_loop", "o"), ("coupled", "s")):
+                al = sorted({r[a_key] for r in ins})
+                rate = []
+                for a in al:
+                    c = [r for r in ins if r["model"] == m and r["variant"] == v and r[a_key] == a]
+                    rate.append(sum(r["success_rate"] * r["trials"] for r in c) / max(1, sum(r["trials"] for r in c)))
+                axes[2].plot(al, rate, ls, marker=mk, ms=3, color=color(m), label="%s, %s" % (label(m), v.replace("_", " ")))
+    for ax in axes:
+        ax.set_xscale("log", base=2)
+        ax.set_xticks([1, 2, 4, 8, 16, 32])
+        ax.set_xticklabels(["1", "2", "4", "8", "16", "32"])
+        ax.set_xlabel(r"$\alpha_y T$")
+        ax.legend(fontsize=5)
+    axes[0].set_yscale("log")
+    axes[0].set_title("forward RMSE [% range]")
+    axes[1].set_title("pushed runs not recovered")
+    if ins:
+        n = ins[0]["trials"]
+        axes[2].set_title("insertion success (%d trials x %d retreats)" % (
+            n, len({r["retreat"] for r in ins})))
+    axes[1].set_ylim(-0.03, 1.03)
+    axes[2].set_ylim(-0.03, 1.03)
+    fig.tight_layout()
+    save(fig, out, "fig_sweep_rdmp_stiffness")
+
+
 def main():
     if len(sys.argv) != 3:
         print(__doc__)
@@ -436,7 +600,7 @@ def main():
     res, out = sys.argv[1], sys.argv[2]
     load_labels(res)
     for f in (fig_lde, fig_accuracy, fig_reversibility, fig_generalisation, fig_perturbation, fig_speed,
-              fig_recovery, fig_sweeps):
+              fig_recovery, fig_recovery_mujoco, fig_sweeps, fig_sweep_rdmp_stiffness):
         print(f.__name__)
         f(res, out)
 

@@ -163,6 +163,107 @@ def tab_recovery(res):
     return [t]
 
 
+# ---- the MuJoCo peg-in-hole (recovery_mujoco) and the alpha_y T sweeps ----
+
+MUJOCO_RUNS = (("recovery_mujoco", ""), ("recovery_mujoco_large", "_large"))
+
+
+def tab_recovery_mujoco(res):
+    """Per variant and strategy: success rate and median retreat deviation at
+    every retreat; damage and time over all retreats. One table per results
+    directory present: the main job's (recovery_mujoco) and the larger run
+    (recovery_mujoco_large, docs/mujoco.md)."""
+    tables = []
+    for exp, suffix in MUJOCO_RUNS:
+        rows = metrics(res, exp)
+        if rows is None:
+            continue
+        retreats = list(dict.fromkeys(r["retreat"] for r in rows))
+        n = len([r for r in rows if (r["variant"], r["retreat"], r["model"]) ==
+                 (rows[0]["variant"], rows[0]["retreat"], rows[0]["model"])])
+        t = TableWriter("tab_recovery_mujoco" + suffix,
+                        ["variant", "strategy"] + ["%s: success (dev. mm)" % str(x) for x in retreats] +
+                        ["damage", "time median [s]"],
+                        "MuJoCo peg-in-hole, %d seeded trials per strategy, variant and retreat (the same holes for "
+                        "every strategy): success rate and, in brackets, the median largest distance [mm] of the "
+                        "retreat from the taught path; damaged trials and median time to success over all "
+                        "retreats." % n)
+        for v in ("open_loop", "coupled"):
+            for m in models_in(rows):
+                rr = [r for r in rows if r["variant"] == v and r["model"] == m]
+                if not rr:
+                    continue
+                cells = [v.replace("_", " "), label(m)]
+                for x in retreats:
+                    c = [r for r in rr if r["retreat"] == x]
+                    cells.append("%.0f%% (%s)" % (100.0 * sum(r["success"] for r in c) / len(c),
+                                                  fmt2(median([r["retreat_dev_mm"] for r in c]))))
+                cells += [str(sum(int(r["damage"]) for r in rr)), median([r["time_s"] for r in rr if r["success"] == 1])]
+                t.add(cells)
+        tables.append(t)
+    return tables
+
+
+def sweep_rows(res, name):
+    p = os.path.join(res, name, "sweep.csv")
+    return read_csv(p) if os.path.exists(p) else None
+
+
+ALPHA = "rdmp.alpha_y_times_duration"
+
+
+def insertion_rates(rows, model, variant, alpha):
+    """Success rate of one sweep point over its retreats (trial-weighted)."""
+    c = [r for r in rows if r["model"] == model and r["variant"] == variant and r[ALPHA] == alpha]
+    n = sum(r["trials"] for r in c)
+    return sum(r["success_rate"] * r["trials"] for r in c) / n if n else float("nan"), int(n)
+
+
+def tab_sweep_rdmp_stiffness(res):
+    """The stiffness trade-off: per alpha_y T, forward RMSE (accuracy sweep),
+    pushed forward runs not recovered and their recovery time (perturbation
+    sweep), insertion success open loop and coupled (insertion sweep; the
+    larger run's if present as sweep_rdmp_stiffness_insertion_large)."""
+    acc = sweep_rows(res, "sweep_rdmp_stiffness_accuracy")
+    per = sweep_rows(res, "sweep_rdmp_stiffness_perturbation")
+    tables = []
+    for suffix in ("", "_large"):
+        ins = sweep_rows(res, "sweep_rdmp_stiffness_insertion" + suffix)
+        if suffix and ins is None:
+            continue
+        if acc is None and per is None and ins is None:
+            continue
+        alphas = sorted({r[ALPHA] for r in (acc or []) + (per or []) + (ins or [])})
+        n_ins = ""
+        if ins:
+            one = [r for r in ins if r[ALPHA] == alphas[0] and r["model"] == ins[0]["model"] and
+                   r["variant"] == ins[0]["variant"] and r["retreat"] == ins[0]["retreat"]]
+            n_ins = "%d trials per retreat, retreats %s" % (one[0]["trials"], ", ".join(
+                str(x) for x in dict.fromkeys(r["retreat"] for r in ins)))
+        t = TableWriter("tab_sweep_rdmp_stiffness" + suffix,
+                        ["model", "alpha_y T", "fwd RMSE median [%]", "fwd pushes not recovered",
+                         "fwd recovery [T] median", "bwd pushes not recovered", "bwd recovery [T] median",
+                         "insertion success open loop", "coupled"],
+                        "The reversible DMP's LDE gain: forward reproduction RMSE (worst DOF, median), pushed "
+                        "forward and backward runs not back within 1%% of the unpushed run (of all runs) and the "
+                        "median recovery time, and the MuJoCo insertion's success rate (%s)." % (n_ins or "not run"))
+        for m in ("rdmp_single", "rdmp_two"):
+            for a in alphas:
+                cells = [label(m), "%g" % a]
+                ra = [r for r in (acc or []) if r["model"] == m and r["direction"] == "forward" and r[ALPHA] == a]
+                cells.append(ra[0]["rmse_pct_median"] if ra else float("nan"))
+                for ph in ("forward", "backward"):
+                    rp = [r for r in (per or []) if r["model"] == m and r["phase"] == ph and r[ALPHA] == a]
+                    cells += (["%d/%d" % (rp[0]["not_recovered"], rp[0]["runs"]), rp[0]["recovery_T_median"]]
+                              if rp else ["-", float("nan")])
+                for v in ("open_loop", "coupled"):
+                    rate, n = insertion_rates(ins or [], m, v, a)
+                    cells.append("%.0f%% of %d" % (100 * rate, n) if n else "-")
+                t.add(cells)
+        tables.append(t)
+    return tables
+
+
 def tab_escape(res):
     p = os.path.join(res, "figures", "metrics", "escape.csv")
     if not os.path.exists(p):
@@ -179,7 +280,9 @@ def tab_runs(res):
     t = TableWriter("tab_runs", ["experiment", "kind", "demonstrations", "run time [s]", "commit", "dirty"],
                     "The runs behind the tables (provenance.json of each results directory).")
     for exp in ("figures", "accuracy", "reversibility", "generalisation", "perturbation", "speed", "recovery",
-                "sweep_rdmp_gains", "sweep_sd_stiffness"):
+                "recovery_mujoco", "sweep_rdmp_gains", "sweep_sd_stiffness", "sweep_rdmp_stiffness_accuracy",
+                "sweep_rdmp_stiffness_perturbation", "sweep_rdmp_stiffness_insertion", "recovery_mujoco_large",
+                "sweep_rdmp_stiffness_insertion_large"):
         p = os.path.join(res, exp, "provenance.json")
         if not os.path.exists(p):
             continue
@@ -252,6 +355,45 @@ def findings(res, out):
     print("  wrote findings.tex")
 
 
+MUJOCO_MACROS = [("dmp_naive", "Naive"), ("dmp_pair", "Pair"), ("rdmp_single", "Single"), ("rdmp_two", "RdmpTwo"),
+                 ("sd", "Sd")]
+
+
+def findings_mujoco(res, out):
+    """findings_mujoco.tex: the numbers of the MuJoCo insertion quoted in the
+    paper, from the larger run (recovery_mujoco_large, docs/mujoco.md) if
+    present, else from the main job's run. Per variant and strategy the
+    success rate over all retreats (\\fMjOpenRdmpTwo, \\fMjCoupledRdmpTwo, ...),
+    the damaged trials (...Damage), the median retreat deviation [mm] (...Dev),
+    and the trials per cell (\\fMjTrials), cells (\\fMjCells)."""
+    from common import fmt
+    rows, exp = [], "no run"
+    for e in ("recovery_mujoco_large", "recovery_mujoco"):
+        if metrics(res, e) is not None:
+            rows, exp = metrics(res, e), e
+            break
+    cells = {}
+    for r in rows:
+        cells.setdefault((r["variant"], r["retreat"], r["model"]), []).append(r)
+    m = {"fMjTrials": str(len(next(iter(cells.values())))) if cells else "n/a", "fMjCells": str(len(cells)),
+         "fMjRun": exp.replace("_", r"\_")}
+    for v, vname in (("open_loop", "Open"), ("coupled", "Coupled")):
+        for model, name in MUJOCO_MACROS:
+            rr = [r for r in rows if r["variant"] == v and r["model"] == model]
+            if not rr:
+                for suffix in ("", "Damage", "Dev"):
+                    m["fMj%s%s%s" % (vname, name, suffix)] = "n/a"
+                continue
+            m["fMj%s%s" % (vname, name)] = "%.0f\\%%" % (100.0 * sum(r["success"] for r in rr) / len(rr))
+            m["fMj%s%sDamage" % (vname, name)] = str(sum(int(r["damage"]) for r in rr))
+            m["fMj%s%sDev" % (vname, name)] = fmt(median([r["retreat_dev_mm"] for r in rr]), latex=True)
+    with open(os.path.join(out, "findings_mujoco.tex"), "w") as f:
+        f.write("%% Generated by analysis/make_tables.py from %s: the MuJoCo insertion's numbers quoted in the text.\n" % exp)
+        for k in sorted(m):
+            f.write("\\newcommand{\\%s}{%s}\n" % (k, m[k]))
+    print("  wrote findings_mujoco.tex (%s)" % exp)
+
+
 def main():
     if len(sys.argv) != 3:
         print(__doc__)
@@ -260,7 +402,7 @@ def main():
     load_labels(res)
     md = ["# Results summary", "", "Generated by analysis/make_tables.py from %s." % os.path.abspath(res), ""]
     for f in (tab_accuracy, tab_reversibility, tab_generalisation, tab_perturbation, tab_speed, tab_recovery,
-              tab_escape, tab_runs):
+              tab_recovery_mujoco, tab_sweep_rdmp_stiffness, tab_escape, tab_runs):
         for t in f(res):
             t.write(out)
             md += ["**%s**" % t.caption, "", open(os.path.join(out, t.name + ".md")).read().split("\n\n", 1)[1], ""]
@@ -269,6 +411,7 @@ def main():
         f.write("\n".join(md))
     print("  wrote results_summary.md")
     findings(res, out)
+    findings_mujoco(res, out)
 
 
 if __name__ == "__main__":

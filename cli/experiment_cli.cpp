@@ -28,7 +28,7 @@ struct SweepFlags {
   std::string config, out, shard = "0/1";
   int jobs = 0;
   bool resume = false;
-  std::vector<std::string> data;
+  std::vector<std::string> data, set;
   std::vector<std::string> merge_dirs;
   std::string merge_out;
   int slurm = 0;  // 0: run here
@@ -73,6 +73,8 @@ void AddExperimentCommands(CLI::App& app, SubcommandHooks* hooks) {
   sweep->add_flag("--resume", sf->resume, "Continue a killed sweep in --out (same config), running only the missing points");
   sweep->add_option("--shard", sf->shard, "Run shard i of n (0 <= i < n): the points with index i mod n")->capture_default_str();
   sweep->add_option("--data", sf->data, "Data files or directories replacing the config's data.paths");
+  sweep->add_option("--set", sf->set, "Override a config value: section.key=value (repeatable; in the resolved "
+                    "config.toml and its hash: --resume needs the same values), e.g. --set recovery_mujoco.trials=24");
   sweep->add_option("--slurm", sf->slurm,
                     "Run on Slurm as an array job of N tasks (shard i/N each) plus a merge job; on a part-way --out, "
                     "submit only the missing shards (docs/cluster.md)");
@@ -107,13 +109,17 @@ void AddExperimentCommands(CLI::App& app, SubcommandHooks* hooks) {
     o.resume = sf->resume;
     ParseShard(sf->shard, &o.shard_index, &o.shard_count);
     o.data_override = sf->data;
+    o.overrides = sf->set;
     o.command_line = CommandLine(app) + " " + sf->config + (sf->resume ? " --resume" : "") + " --shard " + sf->shard;
+    for (const auto& a : sf->set) o.command_line += " --set " + a;
     const bool slurm_only = sf->wait || sf->dry_run || !sf->slurm_options.empty();
     if (sf->slurm == 0 && slurm_only) throw InputError("sweep: --wait, --dry-run and --slurm-option need --slurm N");
     if (sf->slurm != 0 || sweep->count("--slurm") > 0) {
       if (sf->resume || sf->shard != "0/1" || sf->slurm_task || sf->slurm_merge)
         throw InputError("sweep: --slurm N chooses the shards itself and resumes a part-way --out; drop --resume and --shard");
       if (sf->out.empty()) throw InputError("sweep --slurm: --out DIR is required (on a filesystem the nodes share)");
+      if (!sf->set.empty())
+        throw InputError("sweep --slurm: --set is not passed on to the cluster's tasks; write the values into the config");
       if (sf->jobs > 0)
         throw InputError("sweep --slurm: threads per task come from Slurm; use --slurm-option=--cpus-per-task=K, not --jobs");
       SlurmSweepOptions so;

@@ -7,8 +7,11 @@
 #include <fstream>
 #include <sstream>
 #include <mujoco/mujoco.h>
+#include <nlohmann/json.hpp>
+#include <cstdlib>
 
 #include "revdmp/error.hpp"
+#include "revdmp/experiments/experiment.hpp"
 #include "revdmp/experiments/mujoco_sim.hpp"
 #include "revdmp/io/demo_io.hpp"
 #include "test_util.hpp"
@@ -256,6 +259,32 @@ TEST(MujocoDriver, SameConfigAndSeedGiveIdenticalMetrics) {
   EXPECT_EQ(a.metrics[0].rows.size(), 6u);  // 2 models x 3 trials
   in.p.Set("experiment.seed", 2LL);  // another seed: other holes
   EXPECT_NE(RunMujocoRecovery(in.p, in.data, 2).metrics[0].ToCsv(), a.metrics[0].ToCsv());
+}
+
+// provenance.json of a recovery_mujoco run names the loaded MuJoCo library;
+// another kind's does not (the entry comes from the kind, not the build).
+TEST(MujocoDriver, ProvenanceNamesTheMujocoVersion) {
+  char tmpl[] = "/tmp/revdmp_mujoco_XXXXXX";
+  const std::string dir = mkdtemp(tmpl);
+  const std::string config = dir + "/insertion.toml";
+  std::ofstream(config) << "[experiment]\nkind = \"recovery_mujoco\"\nmodels = [\"rdmp_two\"]\ntrajectories = 0\n"
+                        << "[data]\npaths = [\"" << SourcePath("data/insertion_125hz.csv") << "\"]\ncsv_rate = 125.0\n"
+                        << "[recovery_mujoco]\nscene = \"" << ScenePath() << "\"\ntrials = 1\n"
+                        << "retreats = [\"via\"]\nvariants = [\"open_loop\"]\n";
+  ::testing::internal::CaptureStdout();
+  RunExperimentCommand(config, dir + "/out", 1, {}, "test");
+  ::testing::internal::GetCapturedStdout();
+  const nlohmann::json prov = nlohmann::json::parse(ReadText(dir + "/out/provenance.json"));
+  ASSERT_TRUE(prov["libraries"].contains("mujoco")) << prov.dump(2);
+  EXPECT_EQ(prov["libraries"]["mujoco"], std::string(mj_versionString()));
+  EXPECT_EQ(prov["libraries"]["mujoco"], MujocoVersion());
+  EXPECT_TRUE(prov["libraries"].contains("eigen"));  // the framework's libraries stay
+
+  ParamSet accuracy;
+  accuracy.Set("experiment.kind", std::string("accuracy"));
+  const nlohmann::json other = nlohmann::json::parse(ProvenanceJson(accuracy, "accuracy.toml", 1, 0.0, "test"));
+  EXPECT_FALSE(other["libraries"].contains("mujoco"));
+  std::system(("rm -rf '" + dir + "'").c_str());
 }
 
 // Halving MuJoCo's timestep (0.5 -> 0.25 ms, control 125 Hz: 16 -> 32

@@ -317,6 +317,28 @@ TEST_F(Sweep, ShardsMergedEqualTheUnshardedRun) {
   EXPECT_EQ(ReadAll(Path("merged") + "/config.toml"), ReadAll(Path("all") + "/config.toml"));
 }
 
+// --set overrides a config value like `experiment --set`: in the resolved
+// config and its hash (resuming with another value is another config); a
+// bad key is refused before any point, and --slurm refuses it (its tasks
+// would not get it).
+TEST_F(Sweep, SetOverridesAValueOfTheResolvedConfig) {
+  ASSERT_EQ(RunCli({"sweep", config_, "--out", Path("set"), "--jobs", "2", "--set", "rdmp.epsilon=0.02"}, Path("set.log")), 0)
+      << ReadAll(Path("set.log"));
+  EXPECT_EQ(CountPoints(Path("set")), kPoints);
+  const std::string resolved = ReadAll(Path("set") + "/config.toml");
+  EXPECT_NE(resolved.find("epsilon = 0.02"), std::string::npos) << resolved;
+  EXPECT_NE(ReadAll(Path("set") + "/provenance.json").find("--set rdmp.epsilon=0.02"), std::string::npos);
+  EXPECT_EQ(RunCli({"sweep", config_, "--out", Path("set"), "--resume", "--set", "rdmp.epsilon=0.03"}, Path("other.log")), 2);
+  EXPECT_NE(ReadAll(Path("other.log")).find("another config"), std::string::npos) << ReadAll(Path("other.log"));
+  EXPECT_EQ(RunCli({"sweep", config_, "--out", Path("bad"), "--set", "rdmp.epsilom=0.02"}, Path("bad.log")), 2);
+  EXPECT_NE(ReadAll(Path("bad.log")).find("epsilom"), std::string::npos) << ReadAll(Path("bad.log"));
+  EXPECT_FALSE(std::ifstream(Path("bad") + "/sweep.json").good());
+  EXPECT_EQ(RunCli({"sweep", config_, "--out", Path("slurm"), "--slurm", "2", "--dry-run", "--set", "rdmp.epsilon=0.02"},
+                   Path("slurm.log")),
+            2);
+  EXPECT_NE(ReadAll(Path("slurm.log")).find("--set is not passed on"), std::string::npos) << ReadAll(Path("slurm.log"));
+}
+
 TEST(SweepFlags, ShardIsChecked) {
   int i = -1, n = -1;
   ParseShard("2/5", &i, &n);

@@ -729,6 +729,10 @@ std::string ProvenanceJson(const ParamSet& params, const std::string& config_pat
       {"tomlplusplus", std::to_string(TOML_LIB_MAJOR) + "." + std::to_string(TOML_LIB_MINOR) + "." +
                            std::to_string(TOML_LIB_PATCH)},
       {"cli11", CLI11_VERSION}};
+  // The kind's own libraries (an unregistered kind has none: the config was checked before).
+  for (const ExperimentKind* k : RegisteredExperimentKinds())
+    if (k->name == params.Str("experiment.kind") && k->libraries)
+      for (const auto& [name, version] : k->libraries()) j["libraries"][name] = version;
   j["seed"] = params.Int("experiment.seed");
   j["config"] = config_path;
   j["command"] = command_line;

@@ -56,6 +56,7 @@
 
 #include <functional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "revdmp/demonstration.hpp"
@@ -109,6 +110,9 @@ struct ExperimentKind {
   bool needs_data = true;
   std::function<void(const ParamSet&)> check;  // optional
   std::function<ExperimentOutput(const ParamSet&, const std::vector<DemoItem>&, const ExperimentContext&)> run;
+  /// Libraries the kind uses beyond the framework's (name, version): added to
+  /// provenance.json's "libraries" (optional; e.g. recovery_mujoco's MuJoCo).
+  std::function<std::vector<std::pair<std::string, std::string>>()> libraries;
 };
 
 /// Adds a kind; throws std::invalid_argument if the name is taken, it has
@@ -125,7 +129,8 @@ const ExperimentKind& FindExperimentKind(const std::string& name);
 /// (that is a row with a status).
 ExperimentOutput RunExperimentKind(const ParamSet& params, const std::string& config_dir, int jobs);
 
-/// Provenance as JSON text (pretty-printed). `extra` entries are added at top level.
+/// Provenance as JSON text (pretty-printed); "libraries" includes those of
+/// the kind named by params["experiment.kind"] (ExperimentKind::libraries).
 std::string ProvenanceJson(const ParamSet& params, const std::string& config_path, int jobs, double run_time_s,
                            const std::string& command_line);
 

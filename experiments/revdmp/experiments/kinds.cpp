@@ -126,6 +126,7 @@ std::vector<ExperimentKind> BuiltinKinds() {
     k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) {
       return RunMujocoRecovery(p, d, c.jobs, c.config_dir);
     };
+    k.libraries = [] { return std::vector<std::pair<std::string, std::string>>{{"mujoco", MujocoVersion()}}; };
     kinds.push_back(std::move(k));
   }
   {

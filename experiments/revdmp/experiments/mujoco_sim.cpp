@@ -39,7 +39,7 @@ int GeomId(const mjModel* m, const std::string& name) { return mj_name2id(m, mjO
 
 }  // namespace
 
-std::string MujocoVersion() { return std::string("MuJoCo ") + mj_versionString(); }
+std::string MujocoVersion() { return mj_versionString(); }
 
 // ---------------------------------------------------------------------------
 // PegScene
@@ -688,7 +688,7 @@ ExperimentOutput RunMujocoRecovery(const ParamSet& p, const std::vector<DemoItem
     z_of.push_back(z);
   }
   if (usable.empty()) throw InputError("config: recovery_mujoco: no demonstration with 3 DOFs and one named '" + z_name + "' (recovery_mujoco.z_dof)");
-  out.notes.push_back("recovery_mujoco: " + MujocoVersion() + ", scene " + p.Str("recovery_mujoco.scene") + ", timestep " +
+  out.notes.push_back("recovery_mujoco: MuJoCo " + MujocoVersion() + ", scene " + p.Str("recovery_mujoco.scene") + ", timestep " +
                       Num(scene.timestep()) + " s, control " + Num(o.rate) + " Hz, radial clearance " +
                       Num(scene.clearance()) + " m, depth " + Num(scene.depth()) + " m");
   const int n_traj = static_cast<int>(std::min<long long>(p.Int("experiment.trajectories"), trials));

@@ -229,7 +229,7 @@ MujocoTrialResult RunMujocoTrial(const PegScene& scene, const ModelSet& set, Mod
                                  const TaughtPath& taught, const MujocoRecoveryOptions& o, const RetreatSpec& retreat,
                                  int trial, std::vector<std::vector<double>>* path = nullptr);
 
-/// "MuJoCo 2.2.2" (the loaded library's version).
+/// The loaded MuJoCo library's version, mj_versionString(): "2.2.2".
 std::string MujocoVersion();
 
 /// The driver. Scene path: mujoco.scene, relative paths against config_dir.

@@ -249,6 +249,7 @@ SweepPlan PlanSweep(const SweepOptions& opt) {
   SweepPlan plan;
   plan.cfg = LoadExperimentConfig(opt.config);
   ExperimentConfig& cfg = plan.cfg;
+  for (const auto& o : opt.overrides) ApplyOverride(&cfg, o);
   if (!opt.data_override.empty()) {
     std::vector<std::string> abs;
     char cwd[4096];

@@ -66,6 +66,7 @@ struct SweepOptions {
   bool resume = false;
   int shard_index = 0, shard_count = 1;
   std::vector<std::string> data_override;  // replaces data.paths (relative to the working directory)
+  std::vector<std::string> overrides;      // section.key=value, applied with ApplyOverride (part of the config's hash)
   std::string command_line;
   bool slurm_task = false;  // a task of a `--slurm` array job (see above)
 };
