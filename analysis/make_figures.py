@@ -471,7 +471,7 @@ def fig_recovery_mujoco(res, out):
                 ax.errorbar(xs, rate, yerr=se, marker="o", ms=3, capsize=2, color=color(m), label=label(m))
             ax.set_xticks(range(len(retreats)))
             ax.set_xticklabels(retreats)
-            ax.set_xlabel("retreat (taught-path arc length, via point, % of the path, start)")
+            ax.set_xlabel("retreat target")
             ax.set_ylim(-0.05, 1.05)
             ax.set_title(vname, fontsize=7)
         axes[0].set_ylabel("success rate")
