@@ -1,7 +1,7 @@
-#!/usr/bin/python3
+#!/usr/bin/env python3
 """Report of the revdmp benchmark suite (scripts/bench.sh).
 
-usage: /usr/bin/python3 analysis/bench_report.py results/bench/bench.json --out results/bench/
+usage: .venv/bin/python analysis/bench_report.py results/bench/bench.json --out results/bench/
            [--work-precision FILE.csv] [--memory FILE.csv]
 
 Reads the Google Benchmark JSON (all repetitions and their aggregates) and,
@@ -29,7 +29,6 @@ Needs numpy and matplotlib (Debian: python3-numpy, python3-matplotlib).
 """
 
 import argparse
-import csv
 import glob
 import json
 import math
@@ -41,6 +40,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from revdmp.results import read_rows  # noqa: E402
 
 UNIT = {"ns": 1e-9, "us": 1e-6, "ms": 1e-3, "s": 1.0}
 STANDARD_KEYS = {
@@ -257,16 +257,8 @@ def scaling(runs, out, md):
 
 # ---------------------------------------------------------- work-precision --
 
-def load_csv(path):
-    with open(path) as f:
-        return list(csv.DictReader(f))
-
-
 def work_precision(path, out, md):
-    rows = load_csv(path)
-    for r in rows:
-        for k in ("param", "rhs", "jac", "steps", "time_us", "max_err", "rms_err"):
-            r[k] = float(r[k])
+    rows = read_rows(path)  # numeric cells as float (param, rhs, jac, steps, time_us, max_err, rms_err)
     models = sorted({r["model"] for r in rows}, key=lambda m: (m != "rdmp", m))
     integrators = ["cvode-bdf", "cvode-adams", "rk4", "euler"]
     style = {"cvode-bdf": "o-", "cvode-adams": "s-", "rk4": "^-", "euler": "v-"}
@@ -332,7 +324,7 @@ def work_precision(path, out, md):
 # ------------------------------------------------------------------ memory --
 
 def memory(path, out, md):
-    rows = load_csv(path)
+    rows = read_rows(path)
     for r in rows:
         r["steps"] = int(r["steps"])
         r["peak_rss_kb"] = int(r["peak_rss_kb"])
@@ -592,7 +584,7 @@ def main():
     # length would need (D + 1) doubles per step, hundreds of MiB).
     k_flat_mib = 1.0
     if os.path.exists(mem):
-        stream = sorted((int(r["steps"]), int(r["peak_rss_kb"])) for r in load_csv(mem) if r["mode"] == "stream")
+        stream = sorted((int(r["steps"]), int(r["peak_rss_kb"])) for r in read_rows(mem) if r["mode"] == "stream")
         if len(stream) > 1:
             growth = (max(r for _, r in stream) - min(r for _, r in stream)) / 1024.0
             ok = growth <= k_flat_mib

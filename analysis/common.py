@@ -1,10 +1,12 @@
-"""Shared helpers of the analysis scripts: reading the results directories
-written by `revdmp experiment` / `revdmp sweep`, number formatting, and
-writing tables as LaTeX (booktabs) and Markdown.
+"""Shared helpers of the analysis scripts: model labels and colours, number
+formatting, and writing tables as LaTeX (booktabs) and Markdown.
 
-Runs with Debian's /usr/bin/python3 (python3-numpy, python3-matplotlib).
+Reading the results directories of `revdmp experiment` / `revdmp sweep` and
+the statistics (median, nearest-rank quantile, mean) are the package's
+(revdmp.results, revdmp.stats; docs/python.md), so the scripts run with the
+interpreter that has it, the repository's .venv/bin/python
+(scripts/python_env.sh).
 """
-import csv
 import math
 import os
 
@@ -60,47 +62,8 @@ def dataset_of(demo):
     return demo.split("/")[0]
 
 
-def read_csv(path):
-    """Rows as dicts; numeric-looking cells converted to float."""
-    rows = []
-    with open(path, newline="") as f:
-        for r in csv.DictReader(f):
-            rows.append({k: _num(v) for k, v in r.items()})
-    return rows
-
-
-def _num(v):
-    if v is None:
-        return v
-    try:
-        return float(v)
-    except ValueError:
-        return v
-
-
 def exists(*parts):
     return os.path.exists(os.path.join(*parts))
-
-
-def finite(values):
-    return [v for v in values if isinstance(v, float) and math.isfinite(v)]
-
-
-def quantile(values, q):
-    """Nearest-rank quantile of the non-NaN values (inf kept); NaN if none."""
-    v = sorted(x for x in values if isinstance(x, float) and not math.isnan(x))
-    if not v:
-        return float("nan")
-    k = max(0, min(len(v) - 1, int(math.ceil(q * len(v))) - 1))
-    return v[k]
-
-
-def median(values):
-    v = sorted(x for x in values if isinstance(x, float) and not math.isnan(x))
-    if not v:
-        return float("nan")
-    n = len(v)
-    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
 
 
 def fmt(v, digits=3, latex=False):

@@ -1,4 +1,4 @@
-#!/usr/bin/python3
+#!/usr/bin/env python3
 """Fitting-method comparison: analysis/fit_report.md from the CSVs of
 `revdmp fit-report` (scripts/fit_report.sh runs both).
 
@@ -12,8 +12,8 @@ Per demonstration, the rollout error over its DOFs is
   RMSE = sqrt(mean over DOFs of RMSE_j^2)   (RMSE_j in % of DOF j's range)
   max  = max over DOFs and samples of |error| (% of range).
 Per dataset (one LASA shape, one robot3d file) and method: the mean RMSE over
-its demonstrations, the worst max, and the mean fitting time. Only the
-Python standard library is used.
+its demonstrations, the worst max, and the mean fitting time (means of the
+finite values: revdmp.stats.mean; run with .venv/bin/python).
 """
 import argparse
 import csv
@@ -22,6 +22,8 @@ import math
 import os
 import sys
 from collections import defaultdict
+
+from revdmp.stats import mean
 
 METHODS = ["lwr", "ls", "ceres-target", "ceres-trajectory"]
 SHORT = {"lwr": "lwr", "ls": "ls", "ceres-target": "c-tgt", "ceres-trajectory": "c-traj"}
@@ -74,11 +76,6 @@ def load_one(path, out):
         rec["ok"] = ok
         rec["total_rmse"] = math.sqrt(sum(v * v for v in rec["rmse"]) / len(rec["rmse"])) if ok else float("nan")
         rec["total_max"] = max(rec["max"]) if ok else float("nan")
-
-
-def mean(v):
-    v = [x for x in v if math.isfinite(x)]
-    return sum(v) / len(v) if v else float("nan")
 
 
 def fmt(v, digits=3):

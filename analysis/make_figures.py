@@ -1,7 +1,7 @@
-#!/usr/bin/python3
+#!/usr/bin/env python3
 """Figures from the results directories (PDF for the paper, PNG for the README).
 
-    /usr/bin/python3 analysis/make_figures.py RESULTS_DIR OUT_DIR
+    .venv/bin/python analysis/make_figures.py RESULTS_DIR OUT_DIR
 
 RESULTS_DIR holds one directory per experiment (figures, accuracy,
 reversibility, generalisation, perturbation, speed, recovery) and the sweep
@@ -17,10 +17,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from revdmp.results import load_results, read_rows  # noqa: E402
+from revdmp.stats import median, quantile  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import (load_labels, MODEL_COLORS, MODEL_ORDER, dataset_of, exists, label, median,  # noqa: E402
-                    quantile, read_csv)
+from common import load_labels, MODEL_COLORS, MODEL_ORDER, exists, label  # noqa: E402
 
 plt.rcParams.update({"font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7,
                      "xtick.labelsize": 7, "ytick.labelsize": 7, "lines.linewidth": 1.0,
@@ -62,11 +63,11 @@ def pick_demo_file(files, prefer=("lasa/", "robot3d/", "data/")):
     """The trajectory file of the first demonstration of the preferred data set."""
     for p in prefer:
         for f in files:
-            rows = read_csv(f)
+            rows = read_rows(f)
             if rows and str(rows[0]["demo"]).startswith(p):
                 return f, rows
     if files:
-        return files[0], read_csv(files[0])
+        return files[0], read_rows(files[0])
     return None, None
 
 
@@ -86,11 +87,10 @@ def fig_lde(res, out):
     if not exists(d, "metrics", "lde_field.csv"):
         print("  figures: no results, skipped")
         return
-    field = read_csv(os.path.join(d, "metrics", "lde_field.csv"))
-    traj = read_csv(os.path.join(d, "trajectories", "lde_trajectories.csv"))
-    cfg = open(os.path.join(d, "config.toml")).read()
-    y0 = float(cfg.split("[figures]")[1].split("y0 = ")[1].split("\n")[0])
-    g = float(cfg.split("[figures]")[1].split("\ng = ")[1].split("\n")[0])
+    r = load_results(d)
+    field = r.rows("lde_field")
+    traj = read_rows(os.path.join(d, "trajectories", "lde_trajectories.csv"))
+    y0, g = float(r.config["figures"]["y0"]), float(r.config["figures"]["g"])
     y = np.array([r["y"] for r in field])
     for variant, num, title in [("lde", 1, "LDE (10)"), ("slde", 2, "stabilised LDE (13)-(15)")]:
         fig, ax = plt.subplots(1, 2, figsize=(6.6, 2.4))
@@ -126,7 +126,7 @@ def fig_accuracy(res, out):
     if not exists(d, "metrics", "accuracy.csv"):
         print("  accuracy: no results, skipped")
         return
-    rows = read_csv(os.path.join(d, "metrics", "accuracy.csv"))
+    rows = load_results(d).rows("accuracy")
     worst = {}
     for r in rows:
         key = (r["demo"], r["model"], r["direction"])
@@ -180,7 +180,7 @@ def fig_reversibility(res, out):
     if not exists(d, "metrics", "reversibility.csv"):
         print("  reversibility: no results, skipped")
         return
-    rows = read_csv(os.path.join(d, "metrics", "reversibility.csv"))
+    rows = load_results(d).rows("reversibility")
     fig, ax = plt.subplots(1, 2, figsize=(6.6, 2.5))
     for m in MODEL_ORDER:
         rr = [r for r in rows if r["model"] == m]
@@ -229,7 +229,7 @@ def fig_generalisation(res, out):
     if not exists(d, "metrics", "generalisation.csv"):
         print("  generalisation: no results, skipped")
         return
-    rows = read_csv(os.path.join(d, "metrics", "generalisation.csv"))
+    rows = load_results(d).rows("generalisation")
     kinds = sorted({(r["goal_kind"], r["goal_size"]) for r in rows})
     models = [m for m in MODEL_ORDER if any(r["model"] == m for r in rows)]
     fig, ax = plt.subplots(1, 2, figsize=(6.6, 2.5))
@@ -339,7 +339,7 @@ def fig_recovery(res, out):
     if not exists(d, "metrics", "recovery.csv"):
         print("  recovery: no results, skipped")
         return
-    rows = read_csv(os.path.join(d, "metrics", "recovery.csv"))
+    rows = load_results(d).rows("recovery")
     models = [m for m in MODEL_ORDER if any(r["model"] == m for r in rows)]
     fig, ax = plt.subplots(1, 2, figsize=(6.6, 2.4))
     rate = [np.mean([r["success"] for r in rows if r["model"] == m]) for m in models]
@@ -362,7 +362,7 @@ def fig_recovery(res, out):
 
     files = trajectory_files(res, "recovery", "recovery_")
     if files:
-        tr = read_csv(files[0])
+        tr = read_rows(files[0])
         trial = min(r["trial"] for r in tr)
         fig, axes = plt.subplots(2, 1, figsize=(6.6, 3.4), sharex=True)
         zname = [k for k in tr[0].keys() if k == "z"] or [list(tr[0].keys())[-1]]
@@ -381,7 +381,7 @@ def fig_recovery(res, out):
 def fig_sweeps(res, out):
     d = os.path.join(res, "sweep_rdmp_gains")
     if exists(d, "sweep.csv"):
-        rows = read_csv(os.path.join(d, "sweep.csv"))
+        rows = load_results(d).rows("sweep")
         fig, axes = plt.subplots(1, 2, figsize=(6.6, 2.5))
         for ax, direction in zip(axes, ("forward", "backward")):
             rr = [r for r in rows if r["model"] == "rdmp_two" and r["direction"] == direction]
@@ -405,7 +405,7 @@ def fig_sweeps(res, out):
         save(fig, out, "fig_sweep_rdmp_gains")
     d = os.path.join(res, "sweep_sd_stiffness")
     if exists(d, "sweep.csv"):
-        rows = read_csv(os.path.join(d, "sweep.csv"))
+        rows = load_results(d).rows("sweep")
         fig, axes = plt.subplots(1, 2, figsize=(6.6, 2.5))
         for ax, phase in zip(axes, ("forward", "backward")):
             rr = [r for r in rows if r["model"] == "sd" and r["phase"] == phase]

@@ -1,24 +1,30 @@
-#!/usr/bin/python3
+#!/usr/bin/env python3
 """Tables from the results directories: LaTeX booktabs (NAME.tex, for the
 paper) and Markdown (NAME.md, and all of them in results_summary.md).
 
-    /usr/bin/python3 analysis/make_tables.py RESULTS_DIR OUT_DIR
+    .venv/bin/python analysis/make_tables.py RESULTS_DIR OUT_DIR
 
-Every number is recomputed from the per-run metric files (metrics/<kind>.csv),
-not from the summaries, so that the tables can group by data set.
+Every number is recomputed from the per-run metric files (metrics/<kind>.csv,
+loaded by revdmp.results), not from the summaries, so that the tables can
+group by data set; medians and quantiles are revdmp.stats'.
 """
-import json
 import os
 import sys
 
+from revdmp.results import load_results
+from revdmp.stats import median, quantile
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import (load_labels, MODEL_ORDER, TableWriter, dataset_of, exists, label, median,  # noqa: E402
-                    quantile, read_csv)
+from common import load_labels, MODEL_ORDER, TableWriter, dataset_of, exists, label  # noqa: E402
 
 
-def metrics(res, exp):
-    p = os.path.join(res, exp, "metrics", exp + ".csv")
-    return read_csv(p) if os.path.exists(p) else None
+def metrics(res, exp, kind=None):
+    """The rows of RES/EXP/metrics/KIND.csv (KIND defaults to EXP), or None."""
+    d = os.path.join(res, exp)
+    if not os.path.isdir(d):
+        return None
+    r = load_results(d)
+    return r.rows(kind or exp) if r.has(kind or exp) else None
 
 
 def models_in(rows):
@@ -164,10 +170,10 @@ def tab_recovery(res):
 
 
 def tab_escape(res):
-    p = os.path.join(res, "figures", "metrics", "escape.csv")
-    if not os.path.exists(p):
+    rows = metrics(res, "figures", "escape")
+    if rows is None:
         return []
-    rows = [r for r in read_csv(p) if r["variant"] == "lde" and r["status"] != "ok"]
+    rows = [r for r in rows if r["variant"] == "lde" and r["status"] != "ok"]
     t = TableWriter("tab_escape", ["LDE from", "direction", "escape detected at [s]", "closed form [s]"],
                     "Finite escape of the raw LDE (10), g = 5, y0 = 1 (detected at 10 ranges from [y0, g]).")
     for r in rows:
@@ -180,17 +186,15 @@ def tab_runs(res):
                     "The runs behind the tables (provenance.json of each results directory).")
     for exp in ("figures", "accuracy", "reversibility", "generalisation", "perturbation", "speed", "recovery",
                 "sweep_rdmp_gains", "sweep_sd_stiffness"):
-        p = os.path.join(res, exp, "provenance.json")
-        if not os.path.exists(p):
+        if not exists(res, exp, "provenance.json"):
             continue
-        prov = json.load(open(p))
-        notes = os.path.join(res, exp, "notes.txt")
+        r = load_results(os.path.join(res, exp))
+        prov = r.provenance
         n = "-"
-        if os.path.exists(notes):
-            for line in open(notes):
-                if line.startswith("demonstrations: "):
-                    n = line.split(": ")[1].strip()
-        kind = open(os.path.join(res, exp, "config.toml")).read().split('kind = "')[1].split('"')[0]
+        for line in r.notes:
+            if line.startswith("demonstrations: "):
+                n = line.split(": ")[1].strip()
+        kind = r.config["experiment"]["kind"]
         t.add([exp, kind, n, prov.get("run_time_s", float("nan")), prov["git"]["commit"][:10],
                "yes" if prov["git"]["dirty"] else "no"])
     return [t]

@@ -11,8 +11,9 @@ and meta.txt. Every number in the report is read from these files.
 import json
 import math
 import os
-import statistics
 import sys
+
+from revdmp.stats import median
 
 
 def read_meta(path):
@@ -25,7 +26,8 @@ def read_meta(path):
 
 
 def fmt(x, digits=4):
-    if x is None:
+    """'-' for no value (None, or the NaN median of no runs)."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
         return "-"
     if isinstance(x, int):
         return str(x)
@@ -34,11 +36,6 @@ def fmt(x, digits=4):
     if not math.isfinite(x):
         return str(x)
     return "%.*g" % (digits, x)
-
-
-def median(xs):
-    xs = [x for x in xs if x is not None]
-    return statistics.median(xs) if xs else None
 
 
 def main():

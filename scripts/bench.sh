@@ -24,8 +24,9 @@
 #
 # Installs with apt-get (Debian 12, as root) what is missing: Google
 # Benchmark (libbenchmark-dev), and numpy + matplotlib for Debian's own
-# /usr/bin/python3 (the report is always run with /usr/bin/python3, not with
-# the first python3 on PATH).
+# /usr/bin/python3. The report runs with the repository's .venv/bin/python
+# (on /usr/bin/python3, not the first python3 on PATH), which gets the
+# revdmp package of the bench build (scripts/python_env.sh).
 #
 # The machine is shared: timing noise is real. Every benchmark is repeated
 # and the median taken; the load average at the start is in the report.
@@ -96,5 +97,8 @@ if [ "${REVDMP_BENCH_SKIP_EXTRA:-0}" != 1 ]; then
     --benchmark_display_aggregates_only=true
 fi
 
-/usr/bin/python3 analysis/bench_report.py "$OUT/bench.json" --out "$OUT/" --paper "$ROOT/paper/generated"
+# shellcheck source=scripts/python_env.sh
+source scripts/python_env.sh
+revdmp_python_env "$BUILD"
+"$PY" analysis/bench_report.py "$OUT/bench.json" --out "$OUT/" --paper "$ROOT/paper/generated"
 echo "bench.sh: report in $OUT/bench_table.md; targets table and plots for the paper in paper/generated/" >&2

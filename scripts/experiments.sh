@@ -11,14 +11,16 @@
 # files. Environment: REVDMP_BIN (the revdmp binary; default build/bin/revdmp,
 # built if missing), REVDMP_RESULTS (default results/), JOBS (default: all
 # cores), REVDMP_SKIP_PAPER=1 (no LaTeX). Missing apt packages (numpy,
-# matplotlib, LaTeX, latexmk) are installed when running as root.
+# matplotlib, LaTeX, latexmk) are installed when running as root. The
+# analysis runs with .venv/bin/python, which gets the revdmp package of
+# build/ (scripts/python_env.sh).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 BIN=${REVDMP_BIN:-$ROOT/build/bin/revdmp}
 OUT=${REVDMP_RESULTS:-$ROOT/results}
 JOBS=${JOBS:-$(nproc)}
-PY=/usr/bin/python3   # Debian's python3 with python3-numpy / python3-matplotlib
+SYS_PY=/usr/bin/python3   # Debian's python3 with python3-numpy / python3-matplotlib
 CONFIGS=$ROOT/experiments/configs
 T_START=$(date +%s)
 
@@ -26,8 +28,8 @@ log() { printf '[experiments %4ds] %s\n' $(( $(date +%s) - T_START )) "$*"; }
 
 # ---- packages ----
 missing=()
-"$PY" -c 'import numpy' 2>/dev/null || missing+=(python3-numpy)
-"$PY" -c 'import matplotlib' 2>/dev/null || missing+=(python3-matplotlib)
+"$SYS_PY" -c 'import numpy' 2>/dev/null || missing+=(python3-numpy)
+"$SYS_PY" -c 'import matplotlib' 2>/dev/null || missing+=(python3-matplotlib)
 if [ "${REVDMP_SKIP_PAPER:-0}" != 1 ]; then
   command -v latexmk >/dev/null || missing+=(latexmk)
   command -v pdflatex >/dev/null || missing+=(texlive-latex-base)
@@ -55,6 +57,12 @@ if [ ! -x "$BIN" ]; then
   cmake -S "$ROOT" -B "$ROOT/build" -DCMAKE_BUILD_TYPE=Release -DREVDMP_BUILD_BENCH=OFF >/dev/null
   cmake --build "$ROOT/build" -j"$JOBS" --target revdmp >/dev/null
 fi
+
+# ---- the analysis' interpreter: .venv/bin/python with the revdmp package ----
+# (the analysis loads the results and takes its statistics through it)
+# shellcheck source=scripts/python_env.sh
+source "$ROOT/scripts/python_env.sh"
+revdmp_python_env "$ROOT/build"
 
 # ---- data ----
 data_args=()

@@ -35,7 +35,8 @@ BUILD=${REVDMP_BUILD_DIR:-$ROOT/build}
 JOBS=${JOBS:-$(nproc)}
 ROBOT_DEMOS=${ROBOT_DEMOS:-all}
 OUT=${OUT:-$ROOT/results/fit_report}
-PY=/usr/bin/python3
+# shellcheck source=scripts/python_env.sh
+source scripts/python_env.sh   # revdmp_python_env: PY = .venv/bin/python with revdmp (the report's statistics)
 T0=$(date +%s)
 log() { printf '[fit_report %5ds] %s\n' $(( $(date +%s) - T0 )) "$*" >&2; }
 
@@ -47,6 +48,7 @@ if [ ! -x "$BUILD/bin/revdmp" ] || { [ "${FIT_REPORT_SKIP_BENCH:-0}" != 1 ] && [
   cmake -S "$ROOT" -B "$BUILD" -DCMAKE_BUILD_TYPE=Release >/dev/null
   cmake --build "$BUILD" -j"$JOBS" --target revdmp revdmp_bench_fit
 fi
+revdmp_python_env "$BUILD"
 mkdir -p "$OUT"
 BIN=$BUILD/bin/revdmp
 LASA_DEMOS=${LASA_DEMOS:-all}

@@ -32,9 +32,7 @@ cmake --build build -j"$(nproc)"
 # The Python package: .venv/ on Debian's interpreter, seeing its numpy,
 # matplotlib and pandas (--system-site-packages), with revdmp installed into
 # its site-packages by CMake (docs/python.md).
-if [ ! -x .venv/bin/python ]; then
-  /usr/bin/python3 -m venv --system-site-packages .venv
-fi
-site=$(.venv/bin/python -c "import sysconfig; print(sysconfig.get_paths()['platlib'])")
-cmake --install build --component python --prefix "$site" >/dev/null
-.venv/bin/python -c "import revdmp" || { echo "setup: .venv/bin/python cannot import revdmp"; exit 1; }
+ROOT=$(pwd)
+# shellcheck source=scripts/python_env.sh
+source scripts/python_env.sh
+revdmp_python_env "$ROOT/build"

@@ -89,5 +89,8 @@ echo "finished $(date -u +%Y-%m-%dT%H:%M:%SZ)" >> "$OUT/meta.txt"
 echo "load_average_end $(cut -d' ' -f1-3 /proc/loadavg)" >> "$OUT/meta.txt"
 
 # 3. The report.
-/usr/bin/python3 "$ROOT/analysis/tune_report.py" "$OUT" "$ROOT/analysis/tune_report.md"
+# shellcheck source=scripts/python_env.sh
+source "$ROOT/scripts/python_env.sh"
+revdmp_python_env "$ROOT/build"   # PY: .venv/bin/python with revdmp (the report's statistics)
+"$PY" "$ROOT/analysis/tune_report.py" "$OUT" "$ROOT/analysis/tune_report.md"
 echo "tune_report.sh: wrote analysis/tune_report.md" >&2

@@ -2,7 +2,9 @@
 
 The compiled module ``revdmp._revdmp`` binds the C++ library (learning,
 rollouts, the stepping system, tuning, experiments); this package re-exports
-it and adds results loading (numpy / pandas) and plotting (``revdmp.plot``).
+it and adds results loading (``revdmp.results``: numpy / pandas), the
+statistics of the project's tables (``revdmp.stats``) and plotting
+(``revdmp.plot``).
 Units: time [s], positions in the demonstration's units, speed lambda
 dimensionless (1 = demonstrated timing, < 0 backwards, 0 halted).
 See docs/python.md.
@@ -31,6 +33,7 @@ from ._revdmp import (  # noqa: F401  (re-exported)
     write_trajectory_csv,
 )
 from .results import Results, load_results  # noqa: F401
+from . import plot, results, stats  # noqa: F401,E402  (revdmp.plot / .results / .stats after `import revdmp`)
 
 __all__ = [
     "Demonstration", "Model", "System", "Trajectory", "Results",

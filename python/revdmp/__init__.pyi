@@ -6,6 +6,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 import numpy as np
 import numpy.typing as npt
 
+from . import plot as plot, results as results, stats as stats
 from .results import Results as Results, load_results as load_results
 
 ArrayLike = npt.ArrayLike

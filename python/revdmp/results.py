@@ -6,6 +6,8 @@ config.toml, provenance.json, notes.txt, metrics/<kind>.csv,
 metrics/summary.csv, trajectories/*.csv; a sweep: sweep.json, points/*.csv,
 sweep.csv. Metric cells are "%.6g" numbers or "nan", "inf", "-inf", which
 load as floats; other cells (model names, statuses) stay strings.
+:mod:`revdmp.stats` summarises the columns (median, nearest-rank quantile,
+mean), as analysis/make_tables.py does for the paper's tables.
 """
 
 from __future__ import annotations
@@ -21,14 +23,35 @@ try:
 except ImportError:  # pragma: no cover
     tomllib = None
 
-__all__ = ["Results", "load_results", "read_table", "table_arrays"]
+__all__ = ["Results", "load_results", "parse_cell", "read_rows", "read_table", "table_arrays"]
+
+
+def parse_cell(cell):
+    """A CSV cell as a float if it is a number (nan and inf included), else
+    the string as it is (None, a cell missing from a short row, stays None)."""
+    if cell is None:
+        return None
+    try:
+        return float(cell)
+    except ValueError:
+        return cell
+
+
+def read_rows(path: str) -> List[dict]:
+    """A CSV as a list of rows, each {column: cell}, every cell through
+    :func:`parse_cell` (numbers as float, other cells as str)."""
+    import csv
+
+    with open(path, newline="") as f:
+        return [{k: parse_cell(v) for k, v in r.items()} for r in csv.DictReader(f)]
 
 
 def read_table(path: str):
-    """A metric or trajectory CSV as a pandas DataFrame (numeric columns as float)."""
+    """A metric or trajectory CSV as a pandas DataFrame (numeric columns as
+    float, parsed as float() parses them: the same doubles as read_rows)."""
     import pandas as pd
 
-    return pd.read_csv(path, keep_default_na=True, na_values=["nan"])
+    return pd.read_csv(path, keep_default_na=True, na_values=["nan"], float_precision="round_trip")
 
 
 def table_arrays(path: str) -> Dict[str, np.ndarray]:
@@ -43,11 +66,11 @@ def table_arrays(path: str) -> Dict[str, np.ndarray]:
     header, body = rows[0], rows[1:]
     out: Dict[str, np.ndarray] = {}
     for j, name in enumerate(header):
-        col = [r[j] if j < len(r) else "" for r in body]
-        try:
-            out[name] = np.array([float(c) for c in col], dtype=float)
-        except ValueError:
-            out[name] = np.array(col, dtype=str)
+        col = [parse_cell(r[j]) if j < len(r) else "" for r in body]
+        if all(isinstance(c, float) for c in col):
+            out[name] = np.array(col, dtype=float)
+        else:
+            out[name] = np.array([r[j] if j < len(r) else "" for r in body], dtype=str)
     return out
 
 
@@ -136,11 +159,21 @@ class Results:
     def points(self) -> dict:
         return self._tables("points")
 
+    def rows(self, kind: str) -> List[dict]:
+        """metrics/<kind>.csv (or "summary", "sweep") as a list of rows
+        {column: float or str} (:func:`read_rows`)."""
+        return read_rows(self._table_path(kind))
+
+    def has(self, kind: str) -> bool:
+        """Whether metrics/<kind>.csv (or "summary", "sweep": sweep.csv) exists."""
+        return os.path.exists(self._table_path(kind))
+
+    def _table_path(self, kind: str) -> str:
+        return self._file("sweep.csv") if kind == "sweep" else self._file("metrics", kind + ".csv")
+
     def arrays(self, kind: str) -> Dict[str, np.ndarray]:
         """metrics/<kind>.csv (or "summary", "sweep") as {column: numpy array}."""
-        if kind == "sweep":
-            return table_arrays(self._file("sweep.csv"))
-        return table_arrays(self._file("metrics", kind + ".csv"))
+        return table_arrays(self._table_path(kind))
 
     def __repr__(self) -> str:
         kinds = ", ".join(self.metrics) or "none"

@@ -522,7 +522,8 @@ refreshed in place: copy it (np.array(sys.position)) to keep a value.)doc")
           const Eigen::MatrixXd ym = Eigen::Map<const RowMajor>(y.data(), y.shape(0), y.shape(1));
           WriteTrajectoryCsv(path, names, tv, ym);
         }, py::arg("path"), py::arg("names"), py::arg("t"), py::arg("Y"),
-        "Writes a trajectory CSV as `revdmp rollout -o` does (header t,<names>; %.10g; atomically).");
+        "Writes a trajectory CSV as `revdmp rollout -o` does (header t,<names>; each number in its shortest form that "
+        "reads back as the same double; atomically).");
 
   m.def("retain_freed_memory", &RetainFreedMemory,
         "Sets the allocator policy of revdmp's programs (glibc keeps freed memory; workflow/memory_policy.hpp) for "

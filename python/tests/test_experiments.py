@@ -55,3 +55,41 @@ def test_bad_config_raises(tmp_path):
         revdmp.run_experiment(str(bad), jobs=0)
     with pytest.raises(FileNotFoundError):
         revdmp.load_results(str(tmp_path / "none"))
+
+
+def test_analysis_tables_from_the_package(repo, tmp_path, data_dir):
+    """analysis/make_tables.py loads results and takes its statistics through
+    the package; its accuracy table equals the same statistics computed here
+    with pandas and numpy from the loaded DataFrame."""
+    import subprocess
+    import sys
+
+    import pandas as pd
+
+    cfg = tmp_path / "acc.toml"
+    cfg.write_text('[experiment]\nkind = "accuracy"\nmodels = ["rdmp_two", "sd"]\ntrajectories = 0\n'
+                   f'[data]\npaths = ["{os.path.join(data_dir, "lasa")}"]\nfiles = ["Angle"]\n')
+    res = revdmp.run_experiment(str(cfg), out=str(tmp_path / "res" / "accuracy"), jobs=2)
+    out = tmp_path / "tables"
+    r = subprocess.run([sys.executable, os.path.join(repo, "analysis", "make_tables.py"), str(tmp_path / "res"),
+                        str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    sys.path.insert(0, os.path.join(repo, "analysis"))
+    try:
+        from common import fmt, label
+    finally:
+        sys.path.pop(0)
+    worst = res.metrics["accuracy"].groupby(["demo", "model", "direction"])[["rmse_pct", "max_pct", "end_pct"]].max()
+    lines = (out / "tab_accuracy.md").read_text().splitlines()
+    header = [c.strip() for c in lines[2].strip("|").split("|")]
+    assert header[2:4] == ["LASA (7) median", "p90"], header
+    table = {tuple(c.strip() for c in ln.strip("|").split("|")[:2]): [c.strip() for c in ln.strip("|").split("|")]
+             for ln in lines[4:]}
+    assert len(table) == 4
+    for (model, direction), g in worst.groupby(level=["model", "direction"]):
+        cells = table[(label(model), direction)]
+        rmse = g["rmse_pct"].to_numpy()
+        assert len(rmse) == 7
+        assert cells[2] == fmt(float(pd.Series(rmse).median()))
+        assert cells[3] == fmt(float(np.quantile(rmse, 0.9, method="inverted_cdf")))
+        assert cells[4] == fmt(float(g["max_pct"].median())) and cells[5] == fmt(float(g["end_pct"].median()))

@@ -1,8 +1,11 @@
 """rollout(): the same numbers as `revdmp rollout`, and bad input raising.
 
-The CLI writes its CSV with %.10g; the comparison is byte for byte against
-the same trajectory written by the same writer from Python, and numerically
-within half a unit of the 10th significant digit (PRINT_TOL)."""
+The CLI writes each number of its CSV in the shortest form that reads back
+as the same double (std::to_chars), so the CSV carries the CLI's doubles
+exactly: the comparison is byte for byte against the same trajectory
+written by the same writer from Python, and numerically against the CSV's
+values read back, to CONTRACT_TOL (the issue's bound; equal CSVs mean equal
+doubles, which is what the two give: they run the same driver)."""
 
 import numpy as np
 import pytest
@@ -10,7 +13,7 @@ import pytest
 import revdmp
 from conftest import read_csv, run_cli
 
-PRINT_TOL = 5e-10  # relative: %.10g rounds to within half a unit in the 10th digit
+CONTRACT_TOL = 1e-12  # relative to the trajectory's largest value
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +47,8 @@ def test_equal_to_cli(cli, tmp_path, model_file, kwargs, flags):
     revdmp.write_trajectory_csv(str(tmp_path / "py.csv"), m.dof_names, t, Y)
     assert open(tmp_path / "py.csv").read() == open(tmp_path / "cli.csv").read()
     _, tc, Yc = read_csv(tmp_path / "cli.csv")
-    np.testing.assert_allclose(t, tc, rtol=PRINT_TOL, atol=0)
-    scale = np.abs(Yc).max()
-    assert np.abs(Y - Yc).max() <= PRINT_TOL * scale
+    assert np.abs(t - tc).max() <= CONTRACT_TOL * np.abs(tc).max()
+    assert np.abs(Y - Yc).max() <= CONTRACT_TOL * np.abs(Yc).max()
 
 
 def test_trajectory_details(model_file):

@@ -48,3 +48,63 @@ def test_parallel_systems_and_learning():
     [th.join() for th in threads]
     for o in out:
         np.testing.assert_array_equal(o, ref)
+
+
+def main_thread_runs_during(call):
+    """Runs call() on a worker thread while this thread spins; returns how
+    many spins fell in the middle half of the call. A call that holds the GIL
+    lets no Python run elsewhere except at its ends (its argument handling,
+    at most one switch interval of 5 ms each): 0 spins in the middle half of
+    a call longer than 30 ms (the calls below take 0.1 to 0.2 s of CPU). One that releases it lets this thread
+    spin throughout."""
+    import time
+
+    span, errors = {}, []
+
+    def work():
+        span["t0"] = time.perf_counter()
+        try:
+            call()
+        except Exception as e:  # pragma: no cover - reported below
+            errors.append(e)
+        span["t1"] = time.perf_counter()
+
+    stamps = []
+    th = threading.Thread(target=work)
+    th.start()
+    while th.is_alive():
+        stamps.append(time.perf_counter())
+    th.join()
+    assert not errors, errors
+    t0, t1 = span["t0"], span["t1"]
+    assert t1 - t0 > 0.03, f"the call took {t1 - t0:.3f} s: too short to tell"
+    lo, hi = t0 + 0.25 * (t1 - t0), t1 - 0.25 * (t1 - t0)
+    return sum(1 for s in stamps if lo < s < hi)
+
+
+def test_the_gil_is_released(repo, tmp_path):
+    import os
+
+    demo = synthetic_demo()
+    m = revdmp.learn(demo, basis=30)
+    exp = ('[experiment]\nkind = "accuracy"\nmodels = ["dmp", "dmp_pair", "rdmp_single", "rdmp_two", "sd"]\n'
+           'trajectories = 0\n'
+           f'[data]\npaths = ["{os.path.join(repo, "data")}"]\n')
+    (tmp_path / "exp.toml").write_text(exp)
+    (tmp_path / "grid.toml").write_text(exp + '[sweep]\n"rdmp.basis_count" = [10, 20, 30, 40]\n')
+    calls = {
+        "rollout": lambda: revdmp.rollout(m, 0.01, duration=2.0, integrator="rk4", step=5e-6),
+        "System.run": lambda: m.system().run(400_000, 5e-6),
+        "learn (Ceres fit)": lambda: revdmp.learn(demo, basis=30, fit="ceres-trajectory", fit_iterations=10, threads=1),
+        "tune": lambda: revdmp.tune(demo, [10.0, 10.0], free="alpha_y"),
+        "experiment": lambda: revdmp.run_experiment(str(tmp_path / "exp.toml"), out=str(tmp_path / "e"), jobs=1),
+        "sweep": lambda: revdmp.run_sweep(str(tmp_path / "grid.toml"), out=str(tmp_path / "s"), jobs=1),
+    }
+    for name, call in calls.items():
+        assert main_thread_runs_during(call) > 0, f"{name} held the GIL"
+
+
+def test_the_gil_detector_sees_a_held_gil():
+    # the control: sorting floats is one C call that never drops the GIL
+    values = list(np.random.default_rng(3).random(200_000))
+    assert main_thread_runs_during(lambda: sorted(values)) == 0
