@@ -504,7 +504,8 @@ TEST_F(CeresFitCli, BadOptionValuesAreRefused) {
   ExpectRefused("--fit ceres-trajectory --fit-stall-tolerance 2", "--fit-stall-tolerance: stall_tolerance = 2");
   ExpectRefused("--fit ls --fit-iterations 5", "--fit-iterations applies to the Ceres methods only");
   ExpectRefused("--fit lwr --fit-backward", "--fit-backward applies to the Ceres methods only");
-  ExpectRefused("--fit ceres-trajectory --model dmp", "implemented for the reversible DMP (--model rdmp) only");
+  ExpectRefused("--fit ceres-trajectory --model dmp",
+                "model 'dmp': fit method 'ceres-trajectory' is not available (valid: lwr, ls, ceres-target)");
   ExpectRefused("--demos 0,1", "is out of range");
 }
 

@@ -36,6 +36,21 @@ def test_learn_equals_cli(cli, tmp_path, model, fit):
     assert m.kind == model and m.dof_names == ["x", "y"] and m.duration == pytest.approx(2.0, abs=0)
 
 
+def test_every_advertised_fit_method_learns():
+    # models() is what a script iterates: each model learns with each fit
+    # method its descriptor lists, and refuses the ones it does not list
+    every = {"lwr", "ls", "ceres-target", "ceres-trajectory"}
+    for d in revdmp.models():
+        demo = synthetic_pose_demo(K=101) if d["name"] in ("pose", "quaternion-dmp") else synthetic_demo(K=101)
+        for fit in d["fit_methods"]:
+            opts = dict(fit_iterations=1) if fit.startswith("ceres") else {}
+            m = revdmp.learn(demo, model=d["name"], basis=8, fit=fit, **opts)
+            assert m.kind == d["name"], (d["name"], fit)
+        for fit in every - set(d["fit_methods"]):
+            with pytest.raises(revdmp.InputError, match=fit):
+                revdmp.learn(demo, model=d["name"], basis=8, fit=fit)
+
+
 def test_dmp_refuses_ceres_trajectory():
     with pytest.raises(revdmp.InputError, match="ceres-trajectory"):
         revdmp.learn(synthetic_demo(), model="dmp", fit="ceres-trajectory")

@@ -99,7 +99,8 @@ ModelDescriptor DmpDescriptor() {
   d.description = "Classic discrete DMP (Ijspeert et al. 2013): spring-damper with a phase-driven forcing term";
   d.reversible = false;
   d.options = DmpOptionTable().Specs();
-  d.fit_methods = {FitMethod::kLwr, FitMethod::kLeastSquares, FitMethod::kCeresTarget, FitMethod::kCeresTrajectory};
+  // No ceres-trajectory: the classic DMP has no scalar-templated right-hand side (ceres_fit.cpp).
+  d.fit_methods = {FitMethod::kLwr, FitMethod::kLeastSquares, FitMethod::kCeresTarget};
   d.learn = [](const LearnRequest& r, CeresFitSummary* summary) {
     DmpOptions o = DmpOptionTable().Make(r.options, "model 'dmp'");
     o.regression.method = r.fit.Regression();
