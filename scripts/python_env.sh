@@ -1,3 +1,4 @@
+# shellcheck shell=bash
 # Sourced by the scripts that run Python (setup.sh, experiments.sh and the
 # report scripts): revdmp_python_env [BUILD] makes sure the repository's
 # .venv/ (Debian's /usr/bin/python3 with --system-site-packages: numpy,
@@ -28,5 +29,6 @@ revdmp_python_env() {
     echo "python_env: $ROOT/.venv/bin/python cannot import revdmp" >&2
     return 1
   fi
+  # shellcheck disable=SC2034  # PY is the caller's
   PY=$ROOT/.venv/bin/python
 }
