@@ -163,6 +163,40 @@ def tab_recovery(res):
     return [t]
 
 
+def tab_orientation(res):
+    rows = metrics(res, "orientation")
+    if rows is None:
+        return []
+    gp = os.path.join(res, "orientation", "metrics", "orientation_goals.csv")
+    goals = read_csv(gp) if os.path.exists(gp) else []
+    angles = sorted({g["goal_angle_deg"] for g in goals})
+    header = ["data", "model", "demos", "orientation RMSE median [deg]", "max", "max error, max [deg]",
+              "retrace median [deg]", "max", "from rest at goal: RMSE median [deg]", "max"]
+    header += ["goal %g deg, max [deg]" % a for a in angles] + ["position RMSE median [%]", "runs with a failure"]
+    t = TableWriter("tab_orientation", header,
+                    "Poses: orientation error (angle of q_demo^-1 q) of the forward reproduction; retrace after "
+                    "lambda = -1 at T from the state reached (the quaternion DMP's naive reversal); backward from "
+                    "rest at the goal against the time-reversed demonstration; angle to new goal orientations at T "
+                    "(the demonstrated goal turned about each axis of its frame); worst-DOF position RMSE (% of range).")
+    models = sorted({r["model"] for r in rows}, key=lambda m: (m != "pose", m))
+    for s in sorted({dataset_of(r["demo"]) for r in rows}, key=lambda s: (s == "shipped", s)):
+        for m in models:
+            rr = [r for r in rows if r["model"] == m and dataset_of(r["demo"]) == s]
+            if not rr:
+                continue
+            cells = [s, label(m), str(len(rr)), median([r["orient_rmse_deg"] for r in rr]),
+                     max(r["orient_rmse_deg"] for r in rr), max(r["orient_max_deg"] for r in rr),
+                     median([r["retrace_deg"] for r in rr]), max(r["retrace_deg"] for r in rr),
+                     median([r["backward_rmse_deg"] for r in rr]), max(r["backward_rmse_deg"] for r in rr)]
+            for a in angles:
+                v = [g["angle_at_T_deg"] for g in goals
+                     if g["model"] == m and g["goal_angle_deg"] == a and dataset_of(g["demo"]) == s]
+                cells.append(max(v) if v else float("nan"))
+            cells += [median([r["pos_rmse_pct"] for r in rr]), str(sum(1 for r in rr if r["status"] != "ok"))]
+            t.add(cells)
+    return [t]
+
+
 def tab_escape(res):
     p = os.path.join(res, "figures", "metrics", "escape.csv")
     if not os.path.exists(p):
@@ -179,7 +213,7 @@ def tab_runs(res):
     t = TableWriter("tab_runs", ["experiment", "kind", "demonstrations", "run time [s]", "commit", "dirty"],
                     "The runs behind the tables (provenance.json of each results directory).")
     for exp in ("figures", "accuracy", "reversibility", "generalisation", "perturbation", "speed", "recovery",
-                "sweep_rdmp_gains", "sweep_sd_stiffness"):
+                "orientation", "sweep_rdmp_gains", "sweep_sd_stiffness"):
         p = os.path.join(res, exp, "provenance.json")
         if not os.path.exists(p):
             continue
@@ -237,12 +271,35 @@ def findings(res, out):
             put(name + "Rate", "%.0f\\%%" % (100.0 * sum(r["success"] for r in rr) / len(rr)))
             put(name + "Time", median([r["time_s"] for r in rr if r["success"] == 1]))
         put("fRecTrials", str(len([r for r in rec if r["model"] == rec[0]["model"]])))
+    ori = metrics(res, "orientation")
+    if ori:
+        real = [r for r in ori if dataset_of(r["demo"]) == "ur_pose"] or ori
+        gp = os.path.join(res, "orientation", "metrics", "orientation_goals.csv")
+        goals = [g for g in read_csv(gp) if g["demo"] in {r["demo"] for r in real}] if os.path.exists(gp) else []
+        put("fOriDemos", str(len({r["demo"] for r in real})))
+        put("fOriData", "ur\\_pose" if real is not ori else "shipped")
+        for model, name in [("pose", "fOriPose"), ("quaternion-dmp", "fOriQdmp")]:
+            rr = [r for r in real if r["model"] == model]
+            if not rr:
+                continue
+            put(name + "Rmse", max(r["orient_rmse_deg"] for r in rr))
+            put(name + "Max", max(r["orient_max_deg"] for r in rr))
+            put(name + "Retrace", median([r["retrace_deg"] for r in rr]))
+            put(name + "RetraceMax", max(r["retrace_deg"] for r in rr))
+            put(name + "Back", median([r["backward_rmse_deg"] for r in rr]))
+            put(name + "BackMax", max(r["backward_rmse_deg"] for r in rr))
+            put(name + "BackFailed", str(sum(1 for r in rr if r["backward_rmse_deg"] == float("inf"))))
+            v = [g["angle_at_T_deg"] for g in goals if g["model"] == model]
+            put(name + "Goal", max(v) if v else "n/a")
     names = ["fNumDemos", "fAccDmp", "fAccRdmpTwo", "fAccRdmpTwoBack", "fAccSd", "fAccSdBack", "fAccNaiveBack",
              "fAccSingleBack", "fAccPairBack", "fRecTrials"]
     for base in ["fRevRdmpTwo", "fRevSingle", "fRevPair", "fRevNaive", "fRevSd"]:
         names += [base + s for s in ("Half", "Full", "HalfPninety", "FullPninety")]
     for base in ["fRecRdmpTwo", "fRecPair", "fRecNaive", "fRecSd", "fRecSingle"]:
         names += [base + "Rate", base + "Time"]
+    names += ["fOriDemos", "fOriData"]
+    for base in ["fOriPose", "fOriQdmp"]:
+        names += [base + s for s in ("Rmse", "Max", "Retrace", "RetraceMax", "Back", "BackMax", "BackFailed", "Goal")]
     for n in names:
         m.setdefault(n, "n/a")
     with open(os.path.join(out, "findings.tex"), "w") as f:
@@ -260,7 +317,7 @@ def main():
     load_labels(res)
     md = ["# Results summary", "", "Generated by analysis/make_tables.py from %s." % os.path.abspath(res), ""]
     for f in (tab_accuracy, tab_reversibility, tab_generalisation, tab_perturbation, tab_speed, tab_recovery,
-              tab_escape, tab_runs):
+              tab_orientation, tab_escape, tab_runs):
         for t in f(res):
             t.write(out)
             md += ["**%s**" % t.caption, "", open(os.path.join(out, t.name + ".md")).read().split("\n\n", 1)[1], ""]

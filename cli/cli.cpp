@@ -433,7 +433,11 @@ int RunCli(int argc, char** argv) {
           throw InputError("--lambda: '" + ev_lambda + "' is neither auto nor a finite number > 0");
       }
       if (lambda != 1.0) std::printf("  at lambda = %.6g\n", lambda);
-      PrintErrors(ReproductionErrors(*sys, demo, o, lambda));
+      const Reproduction r = Reproduce(*sys, demo, o, lambda);
+      PrintErrors(r.dofs);
+      if (r.orientation)
+        std::printf("  orientation %s (angle of q_demo^-1 q): RMSE %.4f deg, max %.4f deg, end %.4f deg\n",
+                    r.orientation->name.c_str(), r.orientation->rmse_deg, r.orientation->max_deg, r.orientation->end_deg);
       return 0;
     }
     if (models->parsed()) {

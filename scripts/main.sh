@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The main job: installs what is missing, builds Release, then runs the
 # paper's experiments (experiments/configs/*.toml: accuracy, reversibility,
-# goal generalisation, perturbation, speed profiles, simulated insertion with
-# error recovery, the paper's Figs. 1-2, two sweeps) on the data the project
-# ships (data/, synthetic) and, when present, on the real demonstrations in
+# goal generalisation, perturbation, speed profiles, orientation (poses),
+# simulated insertion with error recovery, the paper's Figs. 1-2, two sweeps)
+# on the data the project ships (data/, synthetic) and, when present, on the
+# real demonstrations in
 # ../shared/data (or $REVDMP_DATA_DIR, or the data directories given as
 # arguments); then the analysis (figures, tables) and the report
 # paper/build/report.pdf. Also prints the quick per-file table of

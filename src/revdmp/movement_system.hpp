@@ -15,6 +15,15 @@
 
 namespace revdmp {
 
+/// Output columns [first, first + size) that hold an orientation (the pose
+/// models): size 3 a rotation vector, 4 a quaternion (w, x, y, z); size 0:
+/// none (every output is a position).
+struct OrientationOutput {
+  int first = 0;
+  int size = 0;
+  bool any() const { return size > 0; }
+};
+
 class MovementSystem : public OdeSystem {
  public:
   virtual int dofs() const = 0;
@@ -39,6 +48,9 @@ class MovementSystem : public OdeSystem {
   virtual void FinalState(VecRef x) const = 0;
   virtual void PositionsOf(const ConstVecRef& x, VecRef y) const = 0;
   virtual double PhaseOf(const ConstVecRef& x) const = 0;
+  /// The orientation among the outputs (rollouts keep it continuous, metrics
+  /// report its error as an angle).
+  virtual OrientationOutput orientation_output() const { return {}; }
 };
 
 }  // namespace revdmp

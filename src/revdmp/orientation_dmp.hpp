@@ -74,6 +74,9 @@ class QuaternionDmpSystem : public MovementSystem {
   void FinalState(VecRef x) const override;
   void PositionsOf(const ConstVecRef& x, VecRef y) const override;
   double PhaseOf(const ConstVecRef& x) const override { return x(0); }
+  OrientationOutput orientation_output() const override {
+    return {P_, OrientationSize(model_.representation)};
+  }
   Quat OrientationOf(const ConstVecRef& x) const;
 
  private:

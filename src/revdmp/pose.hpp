@@ -127,6 +127,9 @@ class PoseSystem : public MovementSystem {
   void FinalState(VecRef x) const override;
   void PositionsOf(const ConstVecRef& x, VecRef y) const override;
   double PhaseOf(const ConstVecRef& x) const override { return std::tanh(x(0)); }
+  OrientationOutput orientation_output() const override {
+    return {P_, OrientationSize(model_.representation)};
+  }
 
   /// The orientation at state x (unit to round-off).
   Quat OrientationOf(const ConstVecRef& x) const;

@@ -32,6 +32,7 @@
 #include "revdmp/workflow/prepare.hpp"
 #include "revdmp/io/demo_io.hpp"
 #include "revdmp/error.hpp"
+#include "revdmp/orientation.hpp"
 
 namespace revdmp {
 
@@ -210,7 +211,8 @@ std::mutex& LoadMutex() {
 // ---------------------------------------------------------------------------
 // Data
 
-std::vector<DemoItem> LoadExperimentData(const ParamSet& p, const std::string& config_dir, std::vector<std::string>* notes) {
+std::vector<DemoItem> LoadExperimentData(const ParamSet& p, const std::string& config_dir, std::vector<std::string>* notes,
+                                         bool poses) {
   PrepareOptions prep;
   if (!FromString(p.Str("data.glitches"), &prep.glitches)) throw std::logic_error("glitch policy");
   prep.glitch_detection.ratio_threshold = p.Float("data.glitch_ratio");
@@ -263,6 +265,13 @@ std::vector<DemoItem> LoadExperimentData(const ParamSet& p, const std::string& c
         std::vector<std::string> raw_notes;
         item.demo = PrepareDemonstration(file, prep, &raw_notes);
         item.demo.source = item.name;
+        if (HasOrientationColumns(item.demo.dof_names) != poses) {
+          notes->push_back(item.name + " skipped: " +
+                           (poses ? std::string("no orientation columns (qw,qx,qy,qz or rx,ry,rz); this kind compares pose models")
+                                  : std::string("orientation columns (qw,qx,qy,qz or rx,ry,rz): a pose, for the pose "
+                                                "models (experiment kind orientation), not position DOFs")));
+          continue;
+        }
         for (auto& note : raw_notes) {
           note = ReplaceAll(note, file + "#" + std::to_string(i), item.name);
           note = ReplaceAll(note, file, display);
@@ -625,7 +634,7 @@ ExperimentOutput RunExperimentKind(const ParamSet& p, const std::string& config_
   if (kind.check) kind.check(p);
   std::vector<std::string> notes;
   std::vector<DemoItem> data;
-  if (kind.needs_data) data = LoadExperimentData(p, config_dir, &notes);
+  if (kind.needs_data) data = LoadExperimentData(p, config_dir, &notes, kind.poses);
   ExperimentContext context;
   context.jobs = jobs;
   context.config_dir = config_dir;

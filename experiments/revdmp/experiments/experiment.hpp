@@ -109,6 +109,10 @@ struct ExperimentKind {
   bool needs_data = true;
   std::function<void(const ParamSet&)> check;  // optional
   std::function<ExperimentOutput(const ParamSet&, const std::vector<DemoItem>&, const ExperimentContext&)> run;
+  /// Takes the demonstrations with an orientation (columns qw,qx,qy,qz or
+  /// rx,ry,rz: poses, for the pose models) instead of the position-only
+  /// ones; the others are skipped with a note.
+  bool poses = false;
 };
 
 /// Adds a kind; throws std::invalid_argument if the name is taken, it has

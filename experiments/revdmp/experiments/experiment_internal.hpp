@@ -23,8 +23,11 @@ namespace revdmp {
 /// Loads data.paths (see the schema) in order: files sorted by name, every
 /// demonstration of each file up to data.max_demos_per_file. Skipped entries
 /// (unset ${VAR}) are reported in `notes`. Throws InputError if nothing is
-/// loaded or a file cannot be read.
-std::vector<DemoItem> LoadExperimentData(const ParamSet& p, const std::string& config_dir, std::vector<std::string>* notes);
+/// loaded or a file cannot be read. Demonstrations with orientation columns
+/// (qw,qx,qy,qz or rx,ry,rz) are kept only if `poses`, the others only if not:
+/// each skipped one gets a note.
+std::vector<DemoItem> LoadExperimentData(const ParamSet& p, const std::string& config_dir, std::vector<std::string>* notes,
+                                         bool poses = false);
 
 /// A compared strategy (strategies.hpp), by value; equal if the names are.
 class ModelId {
@@ -133,5 +136,6 @@ ExperimentOutput RunPerturbation(const ParamSet& p, const std::vector<DemoItem>&
 ExperimentOutput RunSpeed(const ParamSet& p, const std::vector<DemoItem>& data, int jobs);
 ExperimentOutput RunRecovery(const ParamSet& p, const std::vector<DemoItem>& data, int jobs);
 ExperimentOutput RunFigures(const ParamSet& p);
+ExperimentOutput RunOrientation(const ParamSet& p, const std::vector<DemoItem>& data, int jobs);  // orientation_experiment.cpp
 
 }  // namespace revdmp

@@ -130,6 +130,18 @@ std::vector<ExperimentKind> BuiltinKinds() {
   }
   {
     ExperimentKind k;
+    k.name = "orientation";
+    k.description = "Poses (positions and one orientation; models pose, quaternion-dmp): orientation RMSE/max "
+                    "[deg], retrace after lambda = -1 [deg], angle to new goal orientations at T, position errors";
+    k.params = {
+    {"goal_angles", ParamType::kFloatList, std::vector<double>{10.0, 90.0, 179.0}, {}, "New goal orientations: the demonstrated goal turned by these angles [deg, in (0, 180)] about each axis of its frame"},
+    };
+    k.poses = true;
+    k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) { return RunOrientation(p, d, c.jobs); };
+    kinds.push_back(std::move(k));
+  }
+  {
+    ExperimentKind k;
     k.name = "figures";
     k.description = "The paper's Fig. 1 and 2: the LDE and the stabilised LDE from a zero-weight RDMP";
     k.params = {

@@ -9,6 +9,7 @@
 #include <cstdio>
 
 #include "revdmp/models/registry.hpp"
+#include "revdmp/orientation.hpp"
 #include "revdmp/workflow/prepare.hpp"
 #include "revdmp/error.hpp"
 
@@ -138,6 +139,10 @@ int RunShowcase(const ShowcaseOptions& options, std::ostream& out) {
       continue;
     }
     std::string name = f.substr(f.find_last_of('/') == std::string::npos ? 0 : f.find_last_of('/') + 1);
+    if (HasOrientationColumns(demo.dof_names)) {  // not position DOFs: the pose models' (revdmp experiment orientation)
+      out << "  " << name << ": skipped: orientation columns (a pose; learn it with --model pose)\n";
+      continue;
+    }
     for (const char* kind : {"rdmp", "dmp"}) {
       try {
         const Primitive p = Learn(kind, {demo});

@@ -9,6 +9,7 @@
 
 #include "revdmp/error.hpp"
 #include "revdmp/io/demo_io.hpp"
+#include "revdmp/orientation.hpp"
 #include "revdmp/speed_profile.hpp"
 
 namespace revdmp {
@@ -335,6 +336,12 @@ Trajectory Rollout(MovementSystem& system, const RolloutOptions& options) {
     tr.lambda(k) = options.schedule.At(t_out);
     tr.state.row(k) = x.transpose();
   }
+  // PositionsOf encodes each sample on its own (the rotation vector nearest
+  // the start's): a rollout travelling about pi from the start would flip.
+  // Each output is made the representative nearest the one before.
+  if (const OrientationOutput o = system.orientation_output(); o.any())
+    MakeOrientationContinuous(o.size == 4 ? OrientationRepresentation::kQuaternion : OrientationRepresentation::kRotationVector,
+                              tr.y, o.first);
   tr.stats = integ->stats();
   return tr;
 }

@@ -63,7 +63,7 @@ struct RolloutOptions {
 struct Trajectory {
   std::vector<std::string> dof_names;
   Eigen::VectorXd t;       // K output times
-  Eigen::MatrixXd y;       // K x D positions
+  Eigen::MatrixXd y;       // K x D positions (an orientation among them continuous along the rollout)
   Eigen::VectorXd phase;   // K phase values (z for rdmp, x for dmp)
   Eigen::VectorXd lambda;  // K speeds in force at each output (after a switch)
   Eigen::MatrixXd state;   // K x state_size

@@ -145,6 +145,26 @@ void WriteSynthData(const std::string& dir, std::uint64_t seed) {
   b << "t,x,y\n";
   for (int k = 0; k < pp.samples(); ++k) b << Fmt(pp.t(k)) << "," << Fmt(pp.y(k, 0)) << "," << Fmt(pp.y(k, 1)) << "\n";
   WriteFileAtomically(dir + "/pick_place.csv", b.str());
+
+  // The poses, with their time stamps and every column as generated (the
+  // rotation vector's flip at pi and the quaternion's sign changes included).
+  const auto write_pose = [&](const Demonstration& d, const std::string& file, const std::string& what) {
+    std::ostringstream c;
+    c << "# SYNTHETIC data made by `revdmp synth` (seed " << seed << "): " << what << "\n";
+    c << "t";
+    for (const std::string& n : d.dof_names) c << "," << n;
+    c << "\n";
+    for (int k = 0; k < d.samples(); ++k) {
+      c << Fmt(d.t(k));
+      for (int j = 0; j < d.dofs(); ++j) c << "," << Fmt(d.y(k, j));
+      c << "\n";
+    }
+    WriteFileAtomically(dir + "/" + file, c.str());
+  };
+  write_pose(SynthPoseCrossingPi(seed), "pose_crossing_pi.csv",
+             "tool pose, UR-style rotation vector that flips at pi during the motion");
+  write_pose(SynthPoseReturn(seed), "pose_return.csv",
+             "tool pose, quaternion turning 40 deg and back, every 10th sample logged with the opposite sign");
 }
 
 }  // namespace revdmp

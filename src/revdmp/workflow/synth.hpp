@@ -36,7 +36,9 @@ Demonstration SynthPoseCrossingPi(std::uint64_t seed, double noise_m = 2e-4, dou
 Demonstration SynthPoseReturn(std::uint64_t seed, double noise_m = 1e-4, double noise_rad = 5e-4);
 
 /// Writes the synthetic data set into `dir`: insertion_125hz.csv (no `t`
-/// column: learn it with --rate 125), pick_place.csv (with `t`), README.md.
+/// column: learn it with --rate 125), pick_place.csv (with `t`), and the
+/// poses pose_crossing_pi.csv (SynthPoseCrossingPi) and pose_return.csv
+/// (SynthPoseReturn), each with its `t` column.
 void WriteSynthData(const std::string& dir, std::uint64_t seed);
 
 }  // namespace revdmp
