@@ -36,7 +36,7 @@ __all__ = [
     "Demonstration", "Model", "System", "Trajectory", "Results",
     "Error", "InputError", "NumericalError", "InfeasibleError",
     "load_demonstration", "count_demonstrations", "learn", "learn_options", "models", "fit_options", "load_model", "model_from_json",
-    "rollout", "rollout_trajectory", "tune", "TuneSummary",
+    "rollout", "rollout_trajectory", "evaluate", "tune", "TuneSummary",
     "run_experiment", "run_sweep", "merge_sweeps", "load_results", "retain_freed_memory", "write_trajectory_csv",
 ]
 
@@ -152,6 +152,21 @@ def rollout_trajectory(model: Model, dt: float, duration: Optional[float] = None
     full states and integrator counters besides t and Y."""
     return _revdmp._rollout_trajectory(model, dt, duration, goal, start, speed, speed_interpolation, output_times,
                                        integrator, **integrator_options)
+
+
+def evaluate(model: Model, demo: Demonstration, speed: float = 1.0, integrator: str = "cvode",
+             **integrator_options) -> dict:
+    """Reproduction errors of a model against a demonstration, as
+    ``revdmp evaluate`` (the rollout at the demonstration's time stamps from
+    its start to its goal, at constant speed > 0).
+
+    Returns {"dofs": [{name, range, rmse, max, end, rmse_pct, max_pct,
+    end_pct}] (units of each DOF and % of its range), "orientation": None, or
+    for a pose model {name, rmse_deg, max_deg, end_deg}: the angle of
+    q_demo^-1 q per sample [deg]}. Orientation columns of the demonstration
+    are made continuous first (rotation-vector flips at pi, quaternion signs).
+    """
+    return _revdmp._evaluate(model, demo, speed, integrator, **integrator_options)
 
 
 def _system(self: Model, goal=None, start=None, integrator: str = "rk4", t0: float = 0.0, **integrator_options) -> System:

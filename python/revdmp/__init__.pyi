@@ -136,6 +136,8 @@ def rollout_trajectory(model: Model, dt: float, duration: Optional[float] = ...,
                        start: Optional[ArrayLike] = ..., speed: SpeedLike = ..., integrator: str = ..., *,
                        speed_interpolation: str = ..., output_times: Optional[ArrayLike] = ...,
                        **integrator_options: Union[int, float, str]) -> Trajectory: ...
+def evaluate(model: Model, demo: Demonstration, speed: float = ..., integrator: str = ...,
+             **integrator_options: Union[int, float, str]) -> Dict[str, Any]: ...
 def tune(demo: Demonstration, vmax: ArrayLike, amax: Optional[ArrayLike] = ..., solver: str = ...,
          free: Union[str, Sequence[str]] = ..., *, goals: Optional[ArrayLike] = ...,
          bounds: Optional[Dict[str, Tuple[float, float]]] = ..., reverse: bool = ..., allow_slowdown: bool = ...,

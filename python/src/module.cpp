@@ -10,7 +10,9 @@
 #include "revdmp/io/demo_io.hpp"
 #include "revdmp/models/model_json.hpp"
 #include "revdmp/solvers/cvode_integrator.hpp"
+#include "revdmp/orientation.hpp"
 #include "revdmp/workflow/memory_policy.hpp"
+#include "revdmp/workflow/metrics.hpp"
 #include "revdmp/workflow/prepare.hpp"
 #include "revdmp/workflow/rollout.hpp"
 
@@ -474,6 +476,53 @@ immutable; the model files of `revdmp learn` (load_model / save).)doc")
   m.def("_rollout_trajectory", &RunRollout, py::arg("model"), py::arg("dt"), py::arg("duration") = py::none(),
         py::arg("goal") = py::none(), py::arg("start") = py::none(), py::arg("speed") = 1.0,
         py::arg("speed_interpolation") = "step", py::arg("output_times") = py::none(), py::arg("integrator") = "cvode");
+
+  m.def("_evaluate", [](const ModelPtr& model, py::handle demo_in, double speed, const std::string& integrator,
+                        py::kwargs kwargs) {
+          if (!model) throw InputError("model is None");
+          // As `revdmp evaluate` after loading: orientation columns made continuous.
+          std::vector<Demonstration> demos = DemosOf(demo_in);
+          if (demos.size() != 1) throw InputError("demo: evaluate takes one demonstration, got " + std::to_string(demos.size()));
+          Demonstration demo = WithContinuousOrientation(std::move(demos.front()), nullptr);
+          if (demo.dofs() != static_cast<int>(model->dof_names().size()))
+            throw InputError("the demonstration has " + std::to_string(demo.dofs()) + " DOFs; the model has " +
+                             std::to_string(model->dof_names().size()));
+          RolloutOptions o;
+          ApplyIntegratorOptions(integrator, ToOptions(kwargs), &o);
+          Reproduction r;
+          {
+            py::gil_scoped_release release;
+            auto sys = model->MakeSystem();
+            r = Reproduce(*sys, demo, o, speed);
+          }
+          py::list dofs;
+          for (const DofErrors& e : r.dofs) {
+            py::dict d;
+            d["name"] = e.name;
+            d["range"] = e.range;
+            d["rmse"] = e.rmse;
+            d["max"] = e.max_abs;
+            d["end"] = e.end_abs;
+            d["rmse_pct"] = e.rmse_pct();
+            d["max_pct"] = e.max_pct();
+            d["end_pct"] = e.end_pct();
+            dofs.append(d);
+          }
+          py::dict out;
+          out["dofs"] = dofs;
+          if (r.orientation) {
+            py::dict d;
+            d["name"] = r.orientation->name;
+            d["rmse_deg"] = r.orientation->rmse_deg;
+            d["max_deg"] = r.orientation->max_deg;
+            d["end_deg"] = r.orientation->end_deg;
+            out["orientation"] = d;
+          } else {
+            out["orientation"] = py::none();
+          }
+          return out;
+        },
+        py::arg("model"), py::arg("demo"), py::arg("speed") = 1.0, py::arg("integrator") = "cvode");
 
   py::class_<SteppingSystem>(m, "System", R"doc(
 A model's execution system with its integrator, for control loops: set
