@@ -276,6 +276,11 @@ TEST(PoseWorkflow, ExperimentsSelectPoseOrPositionData) {
   EXPECT_NE(acc_notes.find("data/pose_crossing_pi.csv#0 skipped: orientation columns"), std::string::npos) << acc_notes;
   EXPECT_NE(acc_notes.find("data/pose_return.csv#0 skipped: orientation columns"), std::string::npos) << acc_notes;
   EXPECT_NE(acc_notes.find("demonstrations: 2"), std::string::npos) << acc_notes;
+  // `revdmp demo` (the main job's per-file table) lists the poses as skipped, not failed.
+  const testing::CliResult demo = testing::RunCli("demo " + testing::SourcePath("data"));
+  EXPECT_EQ(demo.code, 0) << demo.out;
+  EXPECT_NE(demo.out.find("pose_return.csv: skipped: orientation columns"), std::string::npos) << demo.out;
+  EXPECT_NE(demo.out.find("pick_place.csv                     rdmp"), std::string::npos) << demo.out;
   const std::string ori_notes = ReadFile(dir + "/ori/notes.txt");
   EXPECT_NE(ori_notes.find("data/pick_place.csv#0 skipped: no orientation columns"), std::string::npos) << ori_notes;
   EXPECT_NE(ori_notes.find("demonstrations: 2"), std::string::npos) << ori_notes;
