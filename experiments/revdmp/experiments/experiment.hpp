@@ -113,6 +113,10 @@ struct ExperimentKind {
   /// Libraries the kind uses beyond the framework's (name, version): added to
   /// provenance.json's "libraries" (optional; e.g. recovery_mujoco's MuJoCo).
   std::function<std::vector<std::pair<std::string, std::string>>()> libraries;
+  /// Takes the demonstrations with an orientation (columns qw,qx,qy,qz or
+  /// rx,ry,rz: poses, for the pose models) instead of the position-only
+  /// ones; the others are skipped with a note.
+  bool poses = false;
 };
 
 /// Adds a kind; throws std::invalid_argument if the name is taken, it has
