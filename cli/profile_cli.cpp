@@ -20,7 +20,7 @@ namespace revdmp {
 namespace {
 
 struct ProfileArgs {
-  std::string model, output, vmax, amax, direction = "forward", goal, start;
+  std::string model, output, vmax, amax, direction = "forward", goal, start, check_geometry = "rollout";
   double from_phase = std::numeric_limits<double>::quiet_NaN();
   double max_speed = std::numeric_limits<double>::infinity();
   double initial_speed = 0.0;
@@ -108,6 +108,8 @@ int RunProfile(const ProfileArgs& a) {
   SpeedProfileOptions so;
   so.intervals = a.intervals;
   so.check_subdivisions = a.check;
+  if (!FromString(a.check_geometry, &so.check_geometry))
+    throw InputError("--check-geometry: '" + a.check_geometry + "' (valid: rollout, interpolated)");
   so.max_speed = a.max_speed;
   SpeedProfilePlanner planner(model, so);
   RdmpSystem& sys = planner.system();
@@ -224,6 +226,10 @@ void AddProfileCommand(CLI::App& app, SubcommandHooks* hooks) {
   c->add_option("--max-speed", args->max_speed, "Largest |lambda| (1 = never faster than demonstrated; default: none)");
   c->add_option("--intervals", args->intervals, "Grid intervals along the phase")->capture_default_str();
   c->add_option("--check", args->check, "Check points per interval of the dense limit check (1 = grid only)")->capture_default_str();
+  c->add_option("--check-geometry", args->check_geometry,
+                "Geometry between grid points for the check: rollout (on the fine grid) or interpolated (the online "
+                "setting; rolled out only where the interpolation error estimate is too large)")
+      ->capture_default_str();
   hooks->commands.emplace_back(c, [args] { return RunProfile(*args); });
 }
 

@@ -88,6 +88,21 @@ void Peaks(const PathGeometry& g, Eigen::VectorXd* vpeak, Eigen::VectorXd* apeak
   *apeak = g.ddy.middleRows(M / 20, M - M / 10).cwiseAbs().colwise().maxCoeff().transpose();
 }
 
+// Limits at fractions of the nominal path's peaks (Peaks) in `direction`;
+// leaves them set on the planner.
+ProfileLimits PeakLimits(SpeedProfilePlanner& planner, ProfileDirection direction, double vf, double af) {
+  ProfileLimits lim;
+  lim.vmax = Eigen::VectorXd::Constant(planner.system().dofs(), 1e9);
+  planner.SetLimits(lim);
+  planner.Plan(direction);
+  Eigen::VectorXd vpeak, apeak;
+  Peaks(planner.geometry(), &vpeak, &apeak);
+  lim.vmax = vf * vpeak;
+  lim.amax = af * apeak;
+  planner.SetLimits(lim);
+  return lim;
+}
+
 // Executes a profile densely with CVODE (lambda(t) piecewise linear, as the
 // profile is) and returns the largest |v| / vmax and |a| / amax over the
 // output samples; a = lambda_dot ybar' + lambda^2 ybar'' from the model's
@@ -95,7 +110,7 @@ void Peaks(const PathGeometry& g, Eigen::VectorXd* vpeak, Eigen::VectorXd* apeak
 std::pair<double, double> DenseRatios(const RdmpModel& model, const SpeedProfile& p, const ProfileLimits& lim,
                                       double dt, Trajectory* out = nullptr) {
   std::vector<std::pair<double, double>> knots;
-  for (int i = 0; i < p.points(); ++i) knots.emplace_back(p.time(i), p.lambda(i));
+  for (int i = 0; i <= p.end_point; ++i) knots.emplace_back(p.time(i), p.lambda(i));
   RolloutOptions o = testing::TightCvode(1e-11);
   o.schedule = SpeedSchedule(knots, SpeedSchedule::Interpolation::kLinear);
   o.initial_state = p.start_state;
@@ -126,7 +141,13 @@ std::pair<double, double> DenseRatios(const RdmpModel& model, const SpeedProfile
       if (lim.amax.size() && lim.amax(j) < 1e300)
         for (int side = 0; side < 2; ++side) {
           if ((side == 0 && k == 0) || (side == 1 && k + 1 == tr.t.size())) continue;
-          ra = std::max(ra, std::abs(slopes[side] * f(1 + j) + l * l * dd(1 + j)) / lim.amax(j));
+          {
+            const double r = std::abs(slopes[side] * f(1 + j) + l * l * dd(1 + j)) / lim.amax(j);
+            if (r > ra && getenv("REVDMP_PROFILE_VERBOSE") && r > 1.0 + 1e-6)
+              std::printf("  excess %.3g at t = %.6f (of %.6f), DOF %d, side %d, z = %.6f\n", r - 1.0, t,
+                          p.traversal_time, j, side, std::tanh(x(0)));
+            ra = std::max(ra, r);
+          }
         }
     }
   }
@@ -176,10 +197,11 @@ TEST(SpeedProfile, VelocityLimitedProfileIsTheDemonstratedTimingCapped) {
 // With 4 check points the parabolic estimates missed up to 2e-3 near the
 // phase's ends, where the gating's onset varies fastest (docs/formulation.md §12).
 
-void ExpectDenseLimits(const RdmpModel& model, double tolerance) {
+void ExpectDenseLimits(const RdmpModel& model, double tolerance, CheckGeometry geometry = CheckGeometry::kRollout) {
   for (ProfileDirection dir : {ProfileDirection::kForward, ProfileDirection::kBackward}) {
     SpeedProfileOptions so;
     so.intervals = 300;
+    so.check_geometry = geometry;
     SpeedProfilePlanner planner(model, so);
     ProfileLimits lim;
     lim.vmax = Eigen::VectorXd::Constant(2, 1e9);
@@ -197,6 +219,9 @@ void ExpectDenseLimits(const RdmpModel& model, double tolerance) {
     EXPECT_GT(p.acceleration_ratio.maxCoeff(), 1.0 - 1e-9);
     Trajectory tr;
     const auto [rv, ra] = DenseRatios(model, p, lim, p.traversal_time / 3000.0, &tr);
+    if (getenv("REVDMP_PROFILE_VERBOSE"))
+      std::printf("%s %s: rv-1 %.3g ra-1 %.3g tightenings %d rolled out %d of %d\n", ToString(geometry).c_str(),
+                  ToString(dir).c_str(), rv - 1.0, ra - 1.0, p.tightenings, p.rolled_out_intervals, so.intervals);
     EXPECT_LE(rv, 1.0 + tolerance) << ToString(dir);
     EXPECT_LE(ra, 1.0 + tolerance) << ToString(dir);
     EXPECT_GT(rv, 0.999) << "the velocity limit is reached in the rollout";
@@ -210,20 +235,60 @@ TEST(SpeedProfile, DenseCvodeRolloutRespectsEveryLimit) { ExpectDenseLimits(Mono
 
 TEST(SpeedProfile, DenseCvodeRolloutAcrossStabilisationKinks) { ExpectDenseLimits(TwoDofModel(), kLimitTolerance); }
 
+// The online setting: the check's geometry interpolated between grid points
+// (rolled out only where the error estimate is too large) gives the same
+// guarantee.
+TEST(SpeedProfile, InterpolatedCheckRespectsEveryLimit) {
+  ExpectDenseLimits(MonotoneTwoDof(), kLimitTolerance, CheckGeometry::kInterpolated);
+}
+TEST(SpeedProfile, InterpolatedCheckAcrossStabilisationKinks) {
+  ExpectDenseLimits(TwoDofModel(), kLimitTolerance, CheckGeometry::kInterpolated);
+}
+
+// Re-plans for a cycle of goals reusing the previous tightening: every plan
+// passes the check with far fewer tightening passes, and the traversal time
+// stays within 5e-4 of a fresh plan's (measured: at most 1.9e-4 slower; the
+// reused factors only shrink over the cycle; a fresh plan's own tightening
+// can overshoot, so a reused plan may also be faster by ~1e-6).
+TEST(SpeedProfile, ReusedTighteningStaysWithinTheFreshPlansTime) {
+  const RdmpModel model = TwoDofModel();
+  SpeedProfileOptions so;
+  so.intervals = 300;
+  so.check_geometry = CheckGeometry::kInterpolated;
+  SpeedProfileOptions sr = so;
+  sr.reuse_tightening = true;
+  SpeedProfilePlanner fresh(model, so), reuse(model, sr);
+  reuse.SetLimits(PeakLimits(fresh, ProfileDirection::kForward, 0.7, 0.5));
+  const Eigen::VectorXd g0 = fresh.system().goal();
+  int fresh_tightenings = 0, reused_tightenings = 0;
+  double worst_loss = 0.0;
+  for (int k = 0; k < 30; ++k) {
+    Eigen::VectorXd goal = g0;
+    goal(0) = g0(0) * (1.0 + 0.01 * (k % 10));
+    fresh.system().SetGoal(goal);
+    reuse.system().SetGoal(goal);
+    const SpeedProfile& pf = fresh.Plan(ProfileDirection::kForward);
+    const SpeedProfile& pr = reuse.Plan(ProfileDirection::kForward);
+    ASSERT_EQ(pf.status, ProfileStatus::kOptimal) << pf.message;
+    ASSERT_EQ(pr.status, ProfileStatus::kOptimal) << pr.message;
+    if (k >= 10) {
+      fresh_tightenings += pf.tightenings;
+      reused_tightenings += pr.tightenings;
+    }
+    worst_loss = std::max(worst_loss, std::abs(pr.traversal_time / pf.traversal_time - 1.0));
+  }
+  if (getenv("REVDMP_PROFILE_VERBOSE"))
+    std::printf("tightenings fresh %d reused %d, worst loss %.3g\n", fresh_tightenings, reused_tightenings, worst_loss);
+  EXPECT_LT(worst_loss, 5e-4);
+  EXPECT_LT(reused_tightenings * 10, fresh_tightenings);
+}
+
 TEST(SpeedProfile, ReversalRetracesTheForwardPathInTheSameTime) {
   const RdmpModel model = MonotoneTwoDof();
   SpeedProfileOptions so;
   so.intervals = 200;
   SpeedProfilePlanner fwd(model, so), bwd(model, so);
-  ProfileLimits lim;
-  lim.vmax = Eigen::VectorXd::Constant(2, 1e9);
-  fwd.SetLimits(lim);
-  fwd.Plan(ProfileDirection::kForward);
-  Eigen::VectorXd vpeak, apeak;
-  Peaks(fwd.geometry(), &vpeak, &apeak);
-  lim.vmax = 0.8 * vpeak;
-  lim.amax = 0.6 * apeak;
-  fwd.SetLimits(lim);
+  const ProfileLimits lim = PeakLimits(fwd, ProfileDirection::kForward, 0.8, 0.6);
   bwd.SetLimits(lim);
   const SpeedProfile& pf = fwd.Plan(ProfileDirection::kForward);
   ASSERT_TRUE(pf.ok()) << pf.message;
@@ -360,6 +425,104 @@ TEST(SpeedProfile, FollowerSwapsMidRunWithoutAllocationAndContinuousSpeed) {
   }
   EXPECT_NEAR(rk4.state()(2), planner.geometry().state(planner.geometry().state.rows() - 1, 2), 1e-4);
   EXPECT_EQ(follower.SpeedAt(t), 0.0);
+}
+
+// A reversal triggered mid-run (say by a force threshold): the fastest stop
+// from the current state and speed, then the backward profile from where it
+// stops, chained in the follower. Allocation-free, the speed continuous at
+// the swap and at the chain point, the braking within the limits densely,
+// and the backward run retraces the forward path back to its start.
+TEST(SpeedProfile, FollowerReversesMidRunByBrakingThenRetracing) {
+  const RdmpModel model = MonotoneTwoDof();
+  SpeedProfileOptions so;
+  so.intervals = 400;
+  SpeedProfilePlanner planner(model, so), back(model, so);
+  const ProfileLimits lim = PeakLimits(planner, ProfileDirection::kForward, 0.7, 0.5);
+  back.SetLimits(lim);
+  const SpeedProfile& p = planner.Plan(ProfileDirection::kForward);
+  ASSERT_EQ(p.status, ProfileStatus::kOptimal) << p.message;
+  const Eigen::MatrixXd forward_path = planner.geometry().state;  // phase, positions
+  RdmpSystem sys(model);
+  ProfileFollower follower(sys, so.intervals + 1);
+  const double dt = 0.002;
+  FixedStepIntegrator rk4(FixedStepMethod::kRk4, dt);
+  Eigen::VectorXd x(3);
+  sys.InitialState(x);
+  rk4.Reset(follower, 0.0, x);
+  follower.Swap(p, 0.0, x(0));
+  double t = 0.0;
+  while (t + dt <= 0.4 * p.traversal_time) {
+    ASSERT_TRUE(rk4.Step(dt));
+    t += dt;
+  }
+  const double l_before = follower.SpeedAt(t);
+  ASSERT_GT(l_before, 0.0);
+  g_profile_news = 0;
+  g_profile_counting = true;
+  const SpeedProfile& brake = planner.PlanStop(ProfileDirection::kForward, rk4.state(), l_before);
+  const bool brake_ok = brake.status == ProfileStatus::kOptimal;  // ok for the start's own excess
+  if (brake_ok) follower.Swap(brake, t, rk4.state()(0));
+  const SpeedProfile& bwd = back.Plan(ProfileDirection::kBackward, brake.end_state, 0.0);
+  const bool back_ok = bwd.status == ProfileStatus::kOptimal;
+  if (brake_ok && back_ok) follower.Chain(bwd);
+  const double l_after = follower.SpeedAt(t);
+  for (int k = 0; k < 50; ++k) rk4.Step(dt);
+  g_profile_counting = false;
+  ASSERT_TRUE(brake_ok) << brake.message;
+  ASSERT_TRUE(back_ok) << bwd.message;
+  EXPECT_EQ(g_profile_news.load(), 0);
+  EXPECT_NEAR(l_after, l_before, 1e-12 * l_before);
+  // The stop comes before the path's end, at rest, within the limits.
+  EXPECT_LT(brake.end_point, so.intervals);
+  EXPECT_GT(brake.traversal_time, 0.0);
+  EXPECT_EQ(brake.lambda(brake.end_point), 0.0);
+  // The velocity limit holds within the tolerance, or within the excess the
+  // run had when braking began (RK4 at 2 ms executing the forward profile's
+  // knots: measured 3.8e-5), which braking only reduces.
+  double start_ratio = 0.0;
+  for (int j = 0; j < 2; ++j)
+    start_ratio = std::max(start_ratio, l_before * std::abs(brake.velocity_ratio(0, j)) / std::abs(brake.lambda(0)));
+  const auto [rv, ra] = DenseRatios(model, brake, lim, brake.traversal_time / 1000.0);
+  if (getenv("REVDMP_PROFILE_VERBOSE")) std::printf("braking: start ratio %.9f, rv %.9f ra %.9f\n", start_ratio, rv, ra);
+  EXPECT_LE(rv, std::max(1.0, start_ratio) + kLimitTolerance);
+  EXPECT_LE(ra, 1.0 + kLimitTolerance);
+  EXPECT_GT(ra, 0.999) << "braking as hard as an acceleration limit allows";
+  // Continuous at the chain point (rest on both sides).
+  const double t_stop = t + brake.traversal_time;
+  EXPECT_LE(std::abs(follower.SpeedAt(t_stop - 1e-9)), 1e-6 * l_before);
+  EXPECT_LE(std::abs(follower.SpeedAt(t_stop + 1e-9)), 1e-6 * l_before);
+  // Run the rest; after the stop the speed is <= 0 and the positions retrace
+  // the forward path (at the same phase, interpolated on its fine grid: the
+  // single-term model is exactly reversible inside [y0, g]).
+  t += 50 * dt;
+  double worst = 0.0, max_back_speed = 0.0;
+  const Eigen::Index M = forward_path.rows();
+  const double s0 = forward_path(0, 0), ds = (forward_path(M - 1, 0) - s0) / (M - 1);
+  while (t < t_stop + bwd.traversal_time + 0.1) {
+    ASSERT_TRUE(rk4.Step(dt));
+    t += dt;
+    const double l = follower.SpeedAt(t);
+    if (t > t_stop + dt) {
+      EXPECT_LE(l, 0.0);
+      max_back_speed = std::max(max_back_speed, -l);
+      const double q = std::min(std::max((rk4.state()(0) - s0) / ds, 0.0), M - 1.0);
+      const Eigen::Index k = std::min<Eigen::Index>(M - 2, static_cast<Eigen::Index>(q));
+      const double th = q - k;
+      const Eigen::Vector2d y = (1 - th) * forward_path.row(k).tail(2) + th * forward_path.row(k + 1).tail(2);
+      worst = std::max(worst, (rk4.state().tail(2) - y).norm());
+    }
+  }
+  if (getenv("REVDMP_PROFILE_VERBOSE"))
+    std::printf("stop at point %d after %.4f s; retrace error %.3g\n", brake.end_point, brake.traversal_time, worst);
+  EXPECT_GT(max_back_speed, 0.1);
+  // Reversibility itself is exact here; the follower's RK4 at 2 ms steps
+  // meets the knots of lambda(t) (kinks in time) inside its steps, O(dt^2)
+  // each: measured 3.3e-6 of a range of 2.
+  EXPECT_LT(worst, 1e-5);
+  EXPECT_LT((rk4.state().tail(2) - forward_path.row(0).tail(2).transpose()).norm(), 1e-5) << "back at the start";
+  EXPECT_EQ(follower.SpeedAt(t), 0.0);
+  // Chain() refuses a profile that does not start where the current one ends.
+  EXPECT_THROW(follower.Chain(p), InputError);
 }
 
 TEST(SpeedProfile, IpoptTranscriptionAgreesWithReachability) {

@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -394,6 +395,65 @@ TEST_F(TuneCli, FeasibleWritesModelThatRolloutExecutes) {
   ASSERT_TRUE(Exists(out));
   r = RunCli("rollout " + out + " -o " + Path("r.csv") + " --dt 0.01");
   EXPECT_EQ(r.code, 0) << r.out;
+}
+
+// The documented workflow (docs/profile.md): gains tuned first (the model
+// then respects the velocity limit at the demonstrated timing), the speed
+// profile second, on the tuned model, through the command line. Under the
+// same limit and lambda <= 1 the profile is the demonstrated timing: lambda
+// = 1 at every grid point but the two rest points (whose intervals take 2h
+// instead of h); under a tighter limit and an acceleration limit the profile's
+// executed trajectory stays within both.
+TEST_F(TuneCli, TunedModelThenProfileOnTheTunedPath) {
+  const std::string tuned = Path("tuned.json"), p1 = Path("p1.json"), p2 = Path("p2.json"), tr = Path("t.csv");
+  CliResult r = RunCli("tune " + Path("demo.csv") + " -o " + tuned + " --vmax 0.45,0.45 --free alpha_z,m,alpha_y,lambda");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const int n = 400;
+  r = RunCli("profile " + tuned + " -o " + p1 + " --vmax 0.45,0.45 --max-speed 1 --intervals " + std::to_string(n));
+  ASSERT_EQ(r.code, 0) << r.out;
+  const nlohmann::json j1 = ReadJson(p1);
+  const double length = j1.at("length").get<double>(), h = length / n;
+  const std::vector<double> lambda = j1.at("lambda").get<std::vector<double>>();
+  ASSERT_EQ(lambda.size(), static_cast<size_t>(n + 1));
+  double lmin = 1.0;
+  for (int i = 1; i < n; ++i) lmin = std::min(lmin, lambda[static_cast<size_t>(i)]);
+  // tune's limit holds within its own dense check's tolerance (1e-6).
+  EXPECT_GT(lmin, 1.0 - 1e-6);
+  EXPECT_NEAR(j1.at("traversal_time").get<double>(), length + 2.0 * h, 1e-6 * length);
+
+  r = RunCli("profile " + tuned + " -o " + p2 + " --vmax 0.3,0.3 --amax 60% --intervals " + std::to_string(n));
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("acceleration limit binds at"), std::string::npos) << r.out;
+  const std::vector<double> amax = ReadJson(p2).at("limits").at("amax").get<std::vector<double>>();
+  ASSERT_EQ(amax.size(), 2u);
+  EXPECT_NE(r.out.find("time saved"), std::string::npos) << r.out;
+  r = RunCli("rollout " + tuned + " --speed-profile " + p2 + " -o " + tr + " --dt 0.001");
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::ifstream in(tr);
+  std::string line;
+  std::getline(in, line);
+  std::vector<std::array<double, 3>> rows;
+  while (std::getline(in, line)) {
+    std::array<double, 3> v{};
+    ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%lf,%lf", &v[0], &v[1], &v[2]), 3) << line;
+    rows.push_back(v);
+  }
+  ASSERT_GT(rows.size(), 100u);
+  // Central differences of the executed positions: within the limits to
+  // their O(dt^2) error (and the CSV's 10 significant digits).
+  double vpeak = 0.0, aratio = 0.0;
+  for (size_t k = 1; k + 1 < rows.size(); ++k)
+    for (int c = 1; c <= 2; ++c) {
+      // The last sample is at the traversal time: its spacing is shorter.
+      const double d1 = rows[k][0] - rows[k - 1][0], d2 = rows[k + 1][0] - rows[k][0];
+      vpeak = std::max(vpeak, std::abs(rows[k + 1][c] - rows[k - 1][c]) / (d1 + d2));
+      const double a = 2.0 * ((rows[k + 1][c] - rows[k][c]) / d2 - (rows[k][c] - rows[k - 1][c]) / d1) / (d1 + d2);
+      aratio = std::max(aratio, std::abs(a) / amax[static_cast<size_t>(c - 1)]);
+    }
+  EXPECT_LT(vpeak, 0.3 * (1.0 + 1e-3));
+  EXPECT_GT(vpeak, 0.3 * (1.0 - 1e-2)) << "the velocity limit binds";
+  EXPECT_LT(aratio, 1.0 + 1e-2);
+  EXPECT_GT(aratio, 1.0 - 5e-2) << "the acceleration limit binds";
 }
 
 // --dry-run: the default gains against the limits, nothing solved or written

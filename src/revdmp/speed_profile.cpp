@@ -2,6 +2,8 @@
 // and docs/formulation.md §12 (derivation of the constraints).
 #include "revdmp/speed_profile.hpp"
 
+#include <Eigen/LU>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdarg>
@@ -18,12 +20,26 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // constrains the speed, e.g. the phase's start, where the path is at rest):
 // keeps the passes free of inf - inf.
 constexpr double kUnbounded = 1e200;
+// CheckGeometry::kInterpolated: intervals at each end of the path that are
+// always integrated in sub-steps and whose check geometry is rolled out:
+// ybar's derivatives are singular at the gating's onset, where no
+// interpolant from grid data is accurate (measured on Angle, n = 1000: the
+// quintic's error decays as (distance / h)^-6, 8e-8 of a limit 6 intervals in).
+constexpr int kOnsetIntervals = 6;
+constexpr double kMissLimit = 10.0;
 }  // namespace
 
 std::string ToString(ProfileDirection d) { return d == ProfileDirection::kForward ? "forward" : "backward"; }
 bool FromString(const std::string& s, ProfileDirection* d) {
   if (s == "forward") { *d = ProfileDirection::kForward; return true; }
   if (s == "backward") { *d = ProfileDirection::kBackward; return true; }
+  return false;
+}
+
+std::string ToString(CheckGeometry g) { return g == CheckGeometry::kRollout ? "rollout" : "interpolated"; }
+bool FromString(const std::string& s, CheckGeometry* g) {
+  if (s == "rollout") { *g = CheckGeometry::kRollout; return true; }
+  if (s == "interpolated") { *g = CheckGeometry::kInterpolated; return true; }
   return false;
 }
 
@@ -93,13 +109,73 @@ SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProf
   if (D_ > 64) throw InputError("speed profiles: at most 64 DOFs, the model has " + std::to_string(D_));
   n_ = options.intervals;
   m_ = options.check_subdivisions;
-  const int M = n_ * m_ + 1;
+  stride_ = options.check_geometry == CheckGeometry::kRollout ? m_ : 1;
+  const int M = n_ * stride_ + 1;
   const int ns = 1 + D_;
   vmax_ = Eigen::VectorXd::Constant(D_, kInf);
   amax_ = Eigen::VectorXd::Constant(D_, kInf);
   geometry_.state.resize(M, ns);
   geometry_.dy.resize(M, D_);
   geometry_.ddy.resize(M, D_);
+  if (options.check_geometry == CheckGeometry::kInterpolated && m_ > 1) {
+    fdy_.resize(n_ * m_ + 1, D_);
+    fddy_.resize(n_ * m_ + 1, D_);
+    fine_state_.resize(n_);
+    kink_.resize(n_);
+    roots_.resize(system_.num_roots());
+    roots_next_.resize(system_.num_roots());
+    xprev_.resize(ns);
+    for (Eigen::VectorXd* v : {&tmp_, &k2_, &k3_, &k4_}) v->resize(ns);
+    // The quintic through (ybar', d ybar'/d theta) at theta = 0, 1/2, 1:
+    // cardinal weights of the six data at the check points, and of its
+    // derivative.
+    Eigen::MatrixXd A(6, 6);
+    const double nodes[3] = {0.0, 0.5, 1.0};
+    for (int c = 0; c < 3; ++c)
+      for (int q = 0; q < 6; ++q) {
+        A(c, q) = std::pow(nodes[c], q);
+        A(3 + c, q) = q == 0 ? 0.0 : q * std::pow(nodes[c], q - 1);
+      }
+    const Eigen::MatrixXd Ainv = A.inverse();
+    for (int a = 0; a < 3; ++a) {  // the cubic through grid points a'..a'+3 at t = a + k/m
+      lagrange_[a].resize(m_ + 1, 4);
+      for (int k = 0; k <= m_; ++k) {
+        const double t = a + static_cast<double>(k) / m_;
+        lagrange_[a].row(k) << -(t - 1) * (t - 2) * (t - 3) / 6, t * (t - 2) * (t - 3) / 2, -t * (t - 1) * (t - 3) / 2,
+            t * (t - 1) * (t - 2) / 6;
+      }
+    }
+    hermite_.resize(m_ + 1, 4);  // cubic Hermite: h00, h10, h01, h11
+    for (int k = 0; k <= m_; ++k) {
+      const double t = static_cast<double>(k) / m_, t2 = t * t, t3 = t2 * t;
+      hermite_.row(k) << 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2;
+    }
+    {
+      // The quartic through the same data without the midpoint's derivative:
+      // the weights of its derivative at the midpoint (the error indicator).
+      Eigen::Matrix<double, 5, 5> B;
+      for (int q = 0; q < 5; ++q) {
+        for (int c = 0; c < 3; ++c) B(c, q) = std::pow(nodes[c], q);
+        B(3, q) = q == 1 ? 1.0 : 0.0;
+        B(4, q) = q;
+      }
+      Eigen::Matrix<double, 1, 5> dv;
+      for (int q = 0; q < 5; ++q) dv(q) = q == 0 ? 0.0 : q * std::pow(0.5, q - 1);
+      quartic_mid_ = (dv * B.inverse()).transpose();
+    }
+    quintic_.resize(m_ + 1, 6);
+    dquintic_.resize(m_ + 1, 6);
+    for (int k = 0; k <= m_; ++k) {
+      const double t = static_cast<double>(k) / m_;
+      Eigen::Matrix<double, 1, 6> v, dv;
+      for (int q = 0; q < 6; ++q) {
+        v(q) = std::pow(t, q);
+        dv(q) = q == 0 ? 0.0 : q * std::pow(t, q - 1);
+      }
+      quintic_.row(k) = v * Ainv;
+      dquintic_.row(k) = dv * Ainv;
+    }
+  }
   for (Eigen::VectorXd* v : {&ubar_, &kmin_, &kmax_, &u_, &cv_, &ca_}) v->resize(n_ + 1);
   x_.resize(n_);
   xdot_.resize(ns);
@@ -110,6 +186,7 @@ SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProf
   SpeedProfile& p = profile_;
   p.alpha_z = model.options.alpha_z;
   p.start_state.resize(ns);
+  p.end_state.resize(ns);
   p.sigma.resize(n_ + 1);
   p.lambda.resize(n_ + 1);
   p.lambda_dot.resize(n_);
@@ -137,6 +214,7 @@ void SpeedProfilePlanner::SetLimits(const ProfileLimits& limits) {
   check(limits.amax, "amax", true);
   vmax_ = limits.vmax;
   if (limits.amax.size() == 0) amax_.setConstant(kInf); else amax_ = limits.amax;
+  have_factors_ = false;
 }
 
 void SpeedProfilePlanner::Fail(double sigma, const char* fmt, ...) {
@@ -162,8 +240,9 @@ bool SpeedProfilePlanner::ComputeGeometry(ProfileDirection direction, const Cons
          dir > 0.0 ? "end" : "start");
     return false;
   }
-  const int M = n_ * m_ + 1;
-  const double hf = length / (n_ * m_);
+  const int M = n_ * stride_ + 1;
+  const double hf = length / (n_ * stride_);
+  if (kink_.size()) kink_.setZero();
   geometry_.step = hf;
   h_ = length / n_;
   system_.SetSpeed(dir);
@@ -185,10 +264,70 @@ bool SpeedProfilePlanner::ComputeGeometry(ProfileDirection direction, const Cons
       Fail(k * hf, "the model's path is not finite at phase z = %.9g", std::tanh(xk(0)));
       return false;
     }
-    if (k + 1 < M && !rk4_.Step(hf)) {
+    if (k + 1 < M && !(kink_.size() ? StepResolvingKinks(k, hf) : rk4_.Step(hf))) {
       Fail(k * hf, "the model's path leaves the finite range after phase z = %.9g", std::tanh(xk(0)));
       return false;
     }
+  }
+  return true;
+}
+
+bool SpeedProfilePlanner::StepResolvingKinks(int k, double dt) {
+  // RK4 across a kink of the right-hand side (the stabilised LDE's, where
+  // a root of the system changes sign) is only O(dt^2) accurate: such a
+  // step is redone in m sub-steps, and the sub-step with the kink in m more
+  // (error O((dt / m^2)^2) of the jump in the derivative).
+  const int nk = 2 * D_;  // the LDE's kinks (the phase ends are the path's ends)
+  auto crossed = [&] {
+    for (int r = 0; r < nk; ++r)
+      if (roots_(r) * roots_next_(r) < 0.0) return true;
+    return false;
+  };
+  // The plain step is RK4 written out with k1 = the derivative at the grid
+  // point (xdot_, evaluated for ybar' already): the same arithmetic as
+  // FixedStepIntegrator::Step, one evaluation fewer.
+  xprev_ = rk4_.state();
+  system_.Roots(0.0, xprev_, roots_);
+  // The roots are also evaluated at the stages' states: a path that crosses
+  // a kink and comes back within one step (grazing y0 or g) is caught there.
+  // At the path's ends the gating's onset makes ybar's derivatives singular:
+  // there the step is always taken in sub-steps.
+  bool kink = k < kOnsetIntervals || k >= n_ - kOnsetIntervals;
+  if (!kink) {
+    const Eigen::Index ns = xprev_.size();
+    const double hh = 0.5 * dt, h6 = dt / 6.0;
+    for (Eigen::Index q = 0; q < ns; ++q) tmp_(q) = xprev_(q) + hh * xdot_(q);
+    system_.Roots(0.0, tmp_, roots_next_);
+    kink = kink || crossed();
+    system_.Derivatives(0.0, tmp_, k2_);
+    for (Eigen::Index q = 0; q < ns; ++q) tmp_(q) = xprev_(q) + hh * k2_(q);
+    system_.Roots(0.0, tmp_, roots_next_);
+    kink = kink || crossed();
+    system_.Derivatives(0.0, tmp_, k3_);
+    for (Eigen::Index q = 0; q < ns; ++q) tmp_(q) = xprev_(q) + dt * k3_(q);
+    system_.Derivatives(0.0, tmp_, k4_);
+    for (Eigen::Index q = 0; q < ns; ++q) tmp_(q) = xprev_(q) + h6 * (xdot_(q) + 2.0 * k2_(q) + 2.0 * k3_(q) + k4_(q));
+    if (!tmp_.allFinite()) return false;
+  }
+  if (!kink) {
+    system_.Roots(0.0, tmp_, roots_next_);
+    if (!crossed()) {
+      rk4_.Reset(system_, 0.0, tmp_);
+      return true;
+    }
+  }
+  kink_(k) = 1;
+  rk4_.Reset(system_, 0.0, xprev_);
+  const double ds = dt / m_;
+  for (int q = 0; q < m_; ++q) {
+    xprev_ = rk4_.state();
+    system_.Roots(0.0, xprev_, roots_);
+    if (!rk4_.Step(ds)) return false;
+    system_.Roots(0.0, rk4_.state(), roots_next_);
+    if (!crossed()) continue;
+    rk4_.Reset(system_, 0.0, xprev_);
+    for (int r = 0; r < m_; ++r)
+      if (!rk4_.Step(ds / m_)) return false;
   }
   return true;
 }
@@ -244,14 +383,14 @@ struct Stage {
 
 }  // namespace
 
-bool SpeedProfilePlanner::Reachability(double u0) {
+bool SpeedProfilePlanner::Reachability(double u0, bool stop) {
   const PathGeometry& g = geometry_;
   const double h = h_;
   const double ms2 = options_.max_speed < kInf ? options_.max_speed * options_.max_speed : kUnbounded;
   for (int i = 0; i <= n_; ++i) {
     double ub = ms2;
     for (int j = 0; j < D_; ++j) {
-      const double v = std::abs(g.dy(i * m_, j));
+      const double v = std::abs(g.dy(i * stride_, j));
       const double vm = vmax_(j) * cv_(i);
       if (v > 0.0 && vm < kInf) ub = std::min(ub, (vm / v) * (vm / v));
     }
@@ -263,7 +402,7 @@ bool SpeedProfilePlanner::Reachability(double u0) {
   auto build = [&](int i) {
     st.nl = st.nh = 0;
     st.u_cap = ubar_(i);
-    const int f0 = i * m_, f1 = (i + 1) * m_;
+    const int f0 = i * stride_, f1 = (i + 1) * stride_;
     for (int j = 0; j < D_; ++j) {
       if (!(amax_(j) < kInf)) continue;
       st.Add(g.dy(f0, j), g.ddy(f0, j), amax_(j) * ca_(i));
@@ -273,7 +412,7 @@ bool SpeedProfilePlanner::Reachability(double u0) {
     st.al[st.nl] = -0.5 / h; st.bl[st.nl++] = 0.5 * kmin_(i + 1) / h;
     st.ah[st.nh] = -0.5 / h; st.bh[st.nh++] = 0.5 * kmax_(i + 1) / h;
   };
-  const double end_cap = options_.end_at_rest ? 0.0 : ubar_(n_);
+  const double end_cap = options_.end_at_rest || stop ? 0.0 : ubar_(n_);
   kmin_(n_) = 0.0;
   kmax_(n_) = end_cap;
   for (int i = n_ - 1; i >= 0; --i) {
@@ -293,25 +432,47 @@ bool SpeedProfilePlanner::Reachability(double u0) {
     kmin_(i) = lo;
     kmax_(i) = hi;
   }
-  if (u0 > kmax_(0) * (1.0 + 1e-12) || u0 < kmin_(0) * (1.0 - 1e-12)) {
+  // A braking profile starts at the speed the motion has (a state between
+  // another profile's grid points, where that profile's check holds): the
+  // new grid's discrete constraints and tightening may cap K_0 below it
+  // (measured: 4e-5 to 1e-3 relative); it brakes from there.
+  if ((!stop && u0 > kmax_(0) * (1.0 + 1e-12)) || u0 < kmin_(0) * (1.0 - 1e-12)) {
     Fail(0.0, "the initial speed |lambda| = %.9g is outside the speeds from which the limits can be met "
          "(|lambda| in [%.9g, %.9g])", std::sqrt(u0), std::sqrt(kmin_(0)), std::sqrt(kmax_(0)));
     return false;
   }
-  u_(0) = std::min(std::max(u0, kmin_(0)), kmax_(0));
+  u_(0) = stop ? u0 : std::min(std::max(u0, kmin_(0)), kmax_(0));
+  profile_.end_point = n_;
   for (int i = 0; i < n_; ++i) {
+    if (stop && !(u_(i) > 0.0)) {
+      // At rest: the braking profile ends here.
+      profile_.end_point = i;
+      for (int k = i; k < n_; ++k) {
+        x_(k) = 0.0;
+        u_(k + 1) = 0.0;
+      }
+      return true;
+    }
     build(i);
-    double x = st.MaxX(u_(i));
-    x = std::max(x, st.MinX(u_(i)));  // only rounding can make them cross: u_i is in K_i
+    double x;
+    if (stop) {
+      // The hardest admissible deceleration, but not past rest.
+      x = std::max(st.MinX(u_(i)), -0.5 * u_(i) / h);
+      x = std::min(x, st.MaxX(u_(i)));
+    } else {
+      x = st.MaxX(u_(i));
+      x = std::max(x, st.MinX(u_(i)));  // only rounding can make them cross: u_i is in K_i
+    }
     double un = std::min(std::max(u_(i) + 2.0 * h * x, kmin_(i + 1)), kmax_(i + 1));
     un = std::max(0.0, un);
     x_(i) = (un - u_(i)) / (2.0 * h);
     u_(i + 1) = un;
+    if (stop) continue;
     if (!(u_(i) > 0.0) && !(un > 0.0)) {
       // lambda = 0 on a whole interval: the motion would never get through.
       int worst = -1;
       for (int j = 0; j < D_; ++j)
-        if (vmax_(j) == 0.0 && (g.dy(i * m_, j) != 0.0 || g.dy((i + 1) * m_, j) != 0.0)) worst = j;
+        if (vmax_(j) == 0.0 && (g.dy(i * stride_, j) != 0.0 || g.dy((i + 1) * stride_, j) != 0.0)) worst = j;
       if (worst >= 0)
         Fail(i * h, "the velocity limit of DOF '%s' is 0 where the path moves it (phase z = %.9g)",
              model_.dof_names[static_cast<size_t>(worst)].c_str(),
@@ -339,9 +500,9 @@ void SpeedProfilePlanner::Finish(ProfileDirection direction) {
     if (i < n_) {
       p.lambda_dot(i) = sgn * x_(i);
       const double a = std::sqrt(u_(i)), b = std::sqrt(u_(i + 1));
-      p.time(i + 1) = p.time(i) + 2.0 * h / (a + b);
+      p.time(i + 1) = i < p.end_point ? p.time(i) + 2.0 * h / (a + b) : p.time(i);
     }
-    const int f = i * m_;
+    const int f = i * stride_;
     for (int j = 0; j < D_; ++j) {
       p.velocity_ratio(i, j) = vmax_(j) < kInf ? std::sqrt(u_(i)) * std::abs(g.dy(f, j)) / vmax_(j) : 0.0;
       double ar = 0.0;
@@ -354,6 +515,7 @@ void SpeedProfilePlanner::Finish(ProfileDirection direction) {
     }
   }
   p.traversal_time = p.time(n_);
+  p.end_state = geometry_.state.row(p.end_point * stride_).transpose();
 }
 
 namespace {
@@ -377,7 +539,97 @@ double SampledMax(const double* r, int m) {
 }
 }  // namespace
 
+namespace {
+// The interpolation error estimates of kInterpolated are leading terms
+// (differences for derivatives); this factor covers the terms neglected.
+constexpr double kErrorSafety = 10.0;
+// Largest |cubic through 4 equispaced values| over [0, 1] relative to the
+// largest value (the Lebesgue constant of the nodes -1, 0, 1, 2 on [0, 1] is
+// 1.25; of 0..3 on [0, 1] 1.63), and the largest |Hermite basis h10, h11| (4/27).
+constexpr double kLebesgue = 1.64;
+constexpr double kHermiteSlope = 4.0 / 27.0;
+// The margin on the cheap interpolants' error estimates (each already
+// kErrorSafety times its leading term) when they decide that an interval
+// needs no exact geometry: their actual error was up to 10 times the
+// leading term away from the path's ends (Angle, n = 1000).
+constexpr double kSkipSafety = 10.0;
+
+}  // namespace
+
+void SpeedProfilePlanner::InterpolationError(int i, int j, double* e1, double* e2) const {
+  // Cubic Hermite of ybar' from (ybar', ybar''): error <= h^4 / 384 |ybar^(5)|,
+  // with h^3 ybar^(5) ~ the third difference of ybar''. The cubic through
+  // four grid values of ybar'': error <= h^4 / 24 |ybar^(6)| (node product
+  // <= 1 on the interval), h^4 ybar^(6) ~ the fourth difference.
+  const double* d = geometry_.ddy.col(j).data();
+  const int a = std::min(std::max(i - 1, 0), n_ - 3);
+  const int b = std::min(std::max(i - 2, 0), n_ - 4);
+  const double d3 = std::abs(d[a + 3] - 3.0 * d[a + 2] + 3.0 * d[a + 1] - d[a]);
+  const double d4 = std::abs(d[b + 4] - 4.0 * d[b + 3] + 6.0 * d[b + 2] - 4.0 * d[b + 1] + d[b]);
+  *e1 = kErrorSafety * h_ * d3 / 384.0;
+  *e2 = kErrorSafety * d4 / 24.0;
+}
+
+double SpeedProfilePlanner::InterpolateInterval(int i) {
+  double midpoint_error = 0.0;
+  // ybar' and ybar'' at the interval's midpoint from the right-hand side and
+  // Jacobian.
+  const PathGeometry& g = geometry_;
+  // The state at the midpoint: the cubic Hermite interpolant of the path
+  // through the grid states and their derivatives (ybar'; the phase is
+  // linear in sigma), error h^4 / 384 |y''''|: far below the tolerance.
+  xs_(0) = 0.5 * (g.state(i, 0) + g.state(i + 1, 0));
+  for (int j = 0; j < D_; ++j)
+    xs_(1 + j) = 0.5 * (g.state(i, 1 + j) + g.state(i + 1, 1 + j)) + 0.125 * h_ * (g.dy(i, j) - g.dy(i + 1, j));
+  system_.Derivatives(0.0, xs_, xdot_);
+  system_.Jacobian(0.0, xs_, jac_);
+  Eigen::Matrix<double, 6, 1> data;
+  for (int j = 0; j < D_; ++j) {
+    data << g.dy(i, j), xdot_(1 + j), g.dy(i + 1, j), h_ * g.ddy(i, j), h_ * jac_.row(1 + j).dot(xdot_),
+        h_ * g.ddy(i + 1, j);
+    for (int k = 0; k <= m_; ++k) {
+      fdy_(i * m_ + k, j) = quintic_.row(k).dot(data);
+      fddy_(i * m_ + k, j) = dquintic_.row(k).dot(data) / h_;
+    }
+    // The quartic without the midpoint's ybar'' misses it by about its own
+    // error, an upper estimate of the quintic's.
+    const double miss = std::abs(quartic_mid_(0) * data(0) + quartic_mid_(1) * data(1) + quartic_mid_(2) * data(2) +
+                                 quartic_mid_(3) * data(3) + quartic_mid_(4) * data(5) - data(4)) / h_;
+    midpoint_error = std::max(midpoint_error, amax_(j) < kInf ? miss / amax_(j) : 0.0);
+  }
+  fine_state_(i) = 1;
+  ++profile_.midpoint_intervals;
+  return midpoint_error;
+}
+
+void SpeedProfilePlanner::RollOutInterval(int i) {
+  const double hf = h_ / m_;
+  xs_ = geometry_.state.row(i).transpose();
+  rk4_.Reset(system_, 0.0, xs_);  // same size as at construction: no allocation
+  for (int k = 0; k <= m_; ++k) {
+    xs_ = rk4_.state();
+    system_.Derivatives(0.0, xs_, xdot_);
+    system_.Jacobian(0.0, xs_, jac_);
+    for (int j = 0; j < D_; ++j) {
+      fdy_(i * m_ + k, j) = xdot_(1 + j);
+      fddy_(i * m_ + k, j) = jac_.row(1 + j).dot(xdot_);
+    }
+    if (k < m_) rk4_.Step(hf);
+  }
+  // The grid points themselves keep the grid's values (the ratios there are
+  // those the passes constrained).
+  fdy_.row(i * m_) = geometry_.dy.row(i);
+  fddy_.row(i * m_) = geometry_.ddy.row(i);
+  fdy_.row((i + 1) * m_) = geometry_.dy.row(i + 1);
+  fddy_.row((i + 1) * m_) = geometry_.ddy.row(i + 1);
+  fine_state_(i) = 2;
+  ++profile_.rolled_out_intervals;
+}
+
 double SpeedProfilePlanner::DenseCheck(bool tighten) {
+  const bool interp = options_.check_geometry == CheckGeometry::kInterpolated;
+  const Eigen::MatrixXd& fdy = interp ? fdy_ : geometry_.dy;
+  const Eigen::MatrixXd& fddy = interp ? fddy_ : geometry_.ddy;
   const PathGeometry& g = geometry_;
   double worst = std::max(profile_.velocity_ratio.maxCoeff(), profile_.acceleration_ratio.maxCoeff());
   const double trigger = 1.0 + 0.1 * options_.tolerance;
@@ -386,15 +638,94 @@ double SpeedProfilePlanner::DenseCheck(bool tighten) {
   double* wa = ra_.data();
   for (int i = 0; i < n_; ++i) {
     double rv = 0.0, ra = 0.0;
-    for (int j = 0; j < D_; ++j) {
+    bool fine = !interp;  // sample the fine geometry (fdy, fddy)
+    if (interp) {
+      // Bounds of each ratio over the interval from the grid values, the
+      // interpolants' largest overshoot and the error estimates. Bounded below
+      // the limits: not sampled. Only a velocity ratio can exceed: sampled
+      // on the cubic Hermite interpolant of ybar' (grid data suffice). An
+      // acceleration ratio can: the midpoint's exact geometry and the
+      // quintic, or the rollout at the path's ends and at kinks.
+      const double umax = std::max(u_(i), u_(i + 1)), ua = std::sqrt(umax), xa = std::abs(x_(i));
+      const int a = std::min(std::max(i - 1, 0), n_ - 3);
+      const bool edge = kink_(i) || i < kOnsetIntervals || i >= n_ - kOnsetIntervals || n_ < 4;
+      bool exact = false, vsample = false;
+      for (int j = 0; j < D_; ++j) {
+        const bool hv = vmax_(j) < kInf, ha = amax_(j) < kInf;
+        if (!hv && !ha) continue;
+        double e1 = kInf, e2 = kInf;
+        if (n_ >= 4) InterpolationError(i, j, &e1, &e2);
+        const double vb = std::max(std::abs(g.dy(i, j)), std::abs(g.dy(i + 1, j))) +
+                          kHermiteSlope * h_ * (std::abs(g.ddy(i, j)) + std::abs(g.ddy(i + 1, j))) + e1;
+        if (hv && ua * vb / vmax_(j) > trigger) {
+          // The sampled ratio may be off by its error: with the tightening's
+          // trigger at tolerance / 10 the error may use 0.3 of the tolerance
+          // (the estimate's actual/estimated ratio was <= 2.1 away from the
+          // path's ends: the result stays within 0.73 tolerance).
+          if (edge || ua * e1 / vmax_(j) > 0.3 * options_.tolerance) exact = true; else vsample = true;
+        }
+        if (ha && !exact) {
+          double db = 0.0;
+          for (int q = 0; q < 4 && n_ >= 3; ++q) db = std::max(db, std::abs(g.ddy(a + q, j)));
+          db = db * kLebesgue + e2;
+          if ((xa * vb + umax * db) / amax_(j) > trigger) {
+            // The loose bound does not decide: sample the cheap interpolants
+            // (cubic Hermite ybar', the cubic through four grid values of
+            // ybar'') with a margin of kSkipSafety times their error estimate.
+            if (edge) {
+              exact = true;
+            } else {
+              const Eigen::MatrixXd& L = lagrange_[i - a];
+              const double p0 = g.dy(i, j), p1 = g.dy(i + 1, j), m0 = h_ * g.ddy(i, j), m1 = h_ * g.ddy(i + 1, j);
+              const double* d = g.ddy.col(j).data() + a;
+              for (int k = 0; k <= m_; ++k) {
+                const double th = static_cast<double>(k) / m_;
+                const double u = std::max(0.0, (1.0 - th) * u_(i) + th * u_(i + 1));
+                const double v = hermite_(k, 0) * p0 + hermite_(k, 1) * m0 + hermite_(k, 2) * p1 + hermite_(k, 3) * m1;
+                const double dd = L(k, 0) * d[0] + L(k, 1) * d[1] + L(k, 2) * d[2] + L(k, 3) * d[3];
+                wa[k] = std::abs(x_(i) * v + u * dd);
+              }
+              const double est = SampledMax(wa, m_) + kSkipSafety * (xa * e1 + umax * e2);
+              if (est / amax_(j) > trigger) exact = true;
+            }
+          }
+        }
+      }
+      if (!exact && !vsample) continue;
+      fine = exact;
+      if (exact) {
+        if (edge) {
+          if (fine_state_(i) != 2) RollOutInterval(i);
+        } else if (fine_state_(i) == 0) {
+          // The indicator in ratio units (times u at most umax); too large:
+          // the rollout.
+          if (umax * InterpolateInterval(i) > kMissLimit * options_.tolerance) RollOutInterval(i);
+        }
+      } else {
+        for (int j = 0; j < D_; ++j) {
+          if (!(vmax_(j) < kInf)) continue;
+          const double p0 = g.dy(i, j), p1 = g.dy(i + 1, j), m0 = h_ * g.ddy(i, j), m1 = h_ * g.ddy(i + 1, j);
+          const double s2 = 1.0 / (vmax_(j) * vmax_(j));
+          for (int k = 0; k <= m_; ++k) {
+            const double th = static_cast<double>(k) / m_;
+            const double u = std::max(0.0, (1.0 - th) * u_(i) + th * u_(i + 1));
+            const double v = hermite_(k, 0) * p0 + hermite_(k, 1) * m0 + hermite_(k, 2) * p1 + hermite_(k, 3) * m1;
+            wv[k] = u * v * v * s2;  // the squared ratio (its maximum is the ratio's, squared)
+          }
+          rv = std::max(rv, std::sqrt(SampledMax(wv, m_)));
+        }
+      }
+    }
+    for (int j = 0; j < D_ && fine; ++j) {
       const bool hv = vmax_(j) < kInf, ha = amax_(j) < kInf;
       if (!hv && !ha) continue;
+      const double* dy = fdy.col(j).data() + i * m_;
+      const double* ddy = fddy.col(j).data() + i * m_;
       for (int k = 0; k <= m_; ++k) {
-        const int f = i * m_ + k;
         const double th = static_cast<double>(k) / m_;
         const double u = std::max(0.0, (1.0 - th) * u_(i) + th * u_(i + 1));
-        wv[k] = hv ? std::sqrt(u) * std::abs(g.dy(f, j)) / vmax_(j) : 0.0;
-        wa[k] = ha ? std::abs(x_(i) * g.dy(f, j) + u * g.ddy(f, j)) / amax_(j) : 0.0;
+        wv[k] = hv ? std::sqrt(u) * std::abs(dy[k]) / vmax_(j) : 0.0;
+        wa[k] = ha ? std::abs(x_(i) * dy[k] + u * ddy[k]) / amax_(j) : 0.0;
       }
       if (hv) rv = std::max(rv, SampledMax(wv, m_));
       if (ha) ra = std::max(ra, SampledMax(wa, m_));
@@ -403,7 +734,7 @@ double SpeedProfilePlanner::DenseCheck(bool tighten) {
     if (tighten) {
       // Tightened limits scale u at the interval's ends by 1/r^2 (velocity)
       // or (u, x) by 1/r (acceleration): the interior follows to first order.
-      if (rv > trigger) {
+      if (rv > trigger && rv > start_ratio_ * trigger) {
         const double c = 1.0 / rv;
         cv_(i) *= c;
         cv_(i + 1) *= c;
@@ -425,6 +756,15 @@ const SpeedProfile& SpeedProfilePlanner::Plan(ProfileDirection direction) {
 }
 
 const SpeedProfile& SpeedProfilePlanner::Plan(ProfileDirection direction, const ConstVecRef& x_from, double initial_speed) {
+  return Run(direction, x_from, initial_speed, false);
+}
+
+const SpeedProfile& SpeedProfilePlanner::PlanStop(ProfileDirection direction, const ConstVecRef& x_from, double speed) {
+  return Run(direction, x_from, speed, true);
+}
+
+const SpeedProfile& SpeedProfilePlanner::Run(ProfileDirection direction, const ConstVecRef& x_from, double initial_speed,
+                                             bool stop) {
   if (x_from.size() != 1 + D_)
     throw InputError("speed profile: start state expected " + std::to_string(1 + D_) + " values, got " +
                      std::to_string(x_from.size()));
@@ -436,19 +776,35 @@ const SpeedProfile& SpeedProfilePlanner::Plan(ProfileDirection direction, const 
   p.start_state = x_from;
   p.failed_phase = std::numeric_limits<double>::quiet_NaN();
   p.tightenings = 0;
+  p.rolled_out_intervals = 0;
+  p.midpoint_intervals = 0;
   p.max_violation = 0.0;
   p.traversal_time = 0.0;
+  if (fine_state_.size()) fine_state_.setZero();
   if (!ComputeGeometry(direction, x_from)) return p;
-  cv_.setOnes();
-  ca_.setOnes();
+  if (!options_.reuse_tightening || !have_factors_ || factor_direction_ != direction) {
+    cv_.setOnes();
+    ca_.setOnes();
+  }
+  have_factors_ = true;
+  factor_direction_ = direction;
   const double u0 = initial_speed * initial_speed;
   const double trigger = 1.0 + 0.1 * options_.tolerance;
+  // A braking profile starts at the motion's own speed, which no tightening
+  // can change: the check measures the limits against the larger of 1 and
+  // the velocity ratio there (the motion's, not the plan's; e.g. a
+  // follower's fixed-step execution of its previous profile).
+  start_ratio_ = 0.0;
+  if (stop)
+    for (int j = 0; j < D_; ++j)
+      if (vmax_(j) < kInf) start_ratio_ = std::max(start_ratio_, initial_speed * std::abs(geometry_.dy(0, j)) / vmax_(j));
+  const double accept = std::max(trigger, start_ratio_ * trigger);
   for (;;) {
-    if (!Reachability(u0)) return p;
+    if (!Reachability(u0, stop)) return p;
     Finish(direction);
     const bool more = p.tightenings < options_.max_tightenings;
     p.max_violation = DenseCheck(more);
-    if (p.max_violation <= trigger) {
+    if (p.max_violation <= accept) {
       p.status = ProfileStatus::kOptimal;
       p.message.assign("optimal");
       return p;
@@ -468,9 +824,28 @@ const SpeedProfile& SpeedProfilePlanner::Plan(ProfileDirection direction, const 
 
 ProfileFollower::ProfileFollower(RdmpSystem& system, int capacity) : system_(system), capacity_(capacity) {
   if (capacity < 2) throw InputError("profile follower: capacity = " + std::to_string(capacity) + ". Violated constraint: >= 2");
-  time_.resize(capacity);
-  lambda_.resize(capacity);
-  lambda_dot_.resize(capacity);
+  for (Slot* s : {&current_, &next_}) {
+    s->time.resize(capacity);
+    s->lambda.resize(capacity);
+    s->lambda_dot.resize(capacity);
+  }
+}
+
+void ProfileFollower::Slot::Copy(const SpeedProfile& p) {
+  n = p.end_point + 1;
+  time.head(n) = p.time.head(n);
+  lambda.head(n) = p.lambda.head(n);
+  lambda_dot.head(n - 1) = p.lambda_dot.head(n - 1);
+  end_phase = p.PhaseStateAt(p.end_point);
+}
+
+double ProfileFollower::Slot::SpeedAt(double tp) const {
+  const int last = n - 1;
+  if (!(tp > 0.0) || last < 1) return lambda(0);
+  if (tp >= time(last)) return lambda(last);
+  const double* b = time.data();
+  const int i = std::max(0, static_cast<int>(std::upper_bound(b, b + last + 1, tp) - b) - 1);
+  return lambda(i) + lambda_dot(i) * (tp - time(i));
 }
 
 void ProfileFollower::Swap(const SpeedProfile& p, double t_now, double s_now) {
@@ -478,16 +853,14 @@ void ProfileFollower::Swap(const SpeedProfile& p, double t_now, double s_now) {
   const int n = p.points();
   if (n > capacity_)
     throw InputError("profile follower: the profile has " + std::to_string(n) + " points; capacity " + std::to_string(capacity_));
-  time_.head(n) = p.time;
-  lambda_.head(n) = p.lambda;
-  lambda_dot_.head(n - 1) = p.lambda_dot;
-  n_ = n;
+  current_.Copy(p);
+  chained_ = false;
   // The profile time at which the path reaches phase s_now: on interval i,
   // sigma - sigma_i = |l_i| tau + |x_i| tau^2 / 2 (the stable root).
   const double dir = p.direction == ProfileDirection::kForward ? 1.0 : -1.0;
   const double h = p.length / (n - 1);
-  const double sg = std::min(std::max(dir * (s_now - p.start_state(0)) / p.alpha_z, 0.0), p.length);
-  const int i = std::min(n - 2, static_cast<int>(sg / h));
+  const double sg = std::min(std::max(dir * (s_now - p.start_state(0)) / p.alpha_z, 0.0), p.end_point * h);
+  const int i = std::max(0, std::min(p.end_point - 1, static_cast<int>(sg / h)));
   const double ds = std::max(0.0, sg - i * h);
   const double l = dir * p.lambda(i), x = dir * p.lambda_dot(i);  // |lambda| and its rate
   const double den = l + std::sqrt(std::max(0.0, l * l + 2.0 * x * ds));
@@ -496,15 +869,28 @@ void ProfileFollower::Swap(const SpeedProfile& p, double t_now, double s_now) {
   active_ = true;
 }
 
+void ProfileFollower::Chain(const SpeedProfile& p) {
+  if (!active_) throw InputError("profile follower: Chain() needs a current profile (Swap() first)");
+  if (!p.ok()) throw InputError("profile follower: the chained profile is " + ToString(p.status) + ": " + p.message);
+  if (p.points() > capacity_)
+    throw InputError("profile follower: the profile has " + std::to_string(p.points()) + " points; capacity " +
+                     std::to_string(capacity_));
+  const double l_end = current_.lambda(current_.n - 1), s0 = p.start_state(0);
+  if (std::abs(p.lambda(0) - l_end) > 1e-12 * std::max(1.0, std::abs(l_end)) ||
+      std::abs(s0 - current_.end_phase) > 1e-9 * std::max(1.0, std::abs(s0)))
+    throw InputError("profile follower: the chained profile starts at phase state " + std::to_string(s0) +
+                     " and speed " + std::to_string(p.lambda(0)) + "; the current one ends at " +
+                     std::to_string(current_.end_phase) + " and " + std::to_string(l_end));
+  next_.Copy(p);
+  chained_ = true;
+}
+
 double ProfileFollower::SpeedAt(double t) const {
   if (!active_) return system_.speed();
   const double tp = t - t_offset_;
-  const int n = n_ - 1;
-  if (!(tp > 0.0)) return lambda_(0);
-  if (tp >= time_(n)) return lambda_(n);
-  const double* b = time_.data();
-  const int i = std::max(0, static_cast<int>(std::upper_bound(b, b + n + 1, tp) - b) - 1);
-  return lambda_(i) + lambda_dot_(i) * (tp - time_(i));
+  const double t_end = current_.time(current_.n - 1);
+  if (chained_ && tp >= t_end) return next_.SpeedAt(tp - t_end);
+  return current_.SpeedAt(tp);
 }
 
 void ProfileFollower::Derivatives(double t, const ConstVecRef& x, VecRef xdot) {

@@ -39,6 +39,25 @@ enum class ProfileStatus {
 };
 std::string ToString(ProfileStatus s);
 
+/// Where the dense check's geometry between grid points comes from
+/// (docs/formulation.md §12.6).
+enum class CheckGeometry {
+  /// The RK4 rollout runs on the fine grid h / c: exact, c times the
+  /// grid-only cost. The off-line default.
+  kRollout,
+  /// The online setting: the rollout runs on the grid; between grid points
+  /// ybar' is the cubic Hermite interpolant of (ybar', ybar'') and ybar'' the
+  /// cubic through the four nearest grid values. An interval whose
+  /// interpolation error estimate (from the grid's third and fourth
+  /// differences, times a safety factor) could move a ratio by more than
+  /// tolerance / 10 is rolled out on the fine grid from its grid point
+  /// instead (the gating's onset, the stabilised LDE's kinks); an interval
+  /// whose ratios are bounded below the limits is not sampled at all.
+  kInterpolated,
+};
+std::string ToString(CheckGeometry g);
+bool FromString(const std::string& s, CheckGeometry* g);
+
 struct SpeedProfileOptions {
   /// Grid intervals n (n + 1 points, uniform in phase time). Constraint: n >= 2.
   int intervals = 1000;
@@ -53,6 +72,15 @@ struct SpeedProfileOptions {
   int check_subdivisions = 16;
   double tolerance = 1e-6;  // relative, of every limit; > 0
   int max_tightenings = 30;
+  CheckGeometry check_geometry = CheckGeometry::kRollout;
+  /// Plan() starts from the limits as the previous Plan() tightened them
+  /// (same grid) instead of the given ones: a re-plan for a nearby goal then
+  /// rarely needs another tightening pass. The factors only shrink (each
+  /// plan still passes the dense check), so the profile can be slower than a
+  /// fresh plan's (measured: at most 1.9e-4 relative over a cycle of ten
+  /// goals; test ReusedTighteningStaysWithinTheFreshPlansTime). SetLimits()
+  /// and a change of direction start afresh.
+  bool reuse_tightening = false;
   /// Largest |lambda| (1 = never faster than demonstrated); inf = none.
   double max_speed = std::numeric_limits<double>::infinity();
   /// Rest at the path's end (lambda = 0), or free (any admissible speed).
@@ -85,6 +113,11 @@ struct SpeedProfile {
   Eigen::VectorXd lambda_dot;   // n: d|lambda|/dt on each interval, signed like lambda
   Eigen::VectorXd time;         // time stamp of each grid point, time(0) = 0
   double traversal_time = 0.0;
+  /// The last grid point the profile traverses: the path's end (points() - 1),
+  /// or where a braking profile (PlanStop) comes to rest; lambda is 0 and
+  /// the time constant after it.
+  int end_point = 0;
+  Eigen::VectorXd end_state;  // x at end_point
   /// Per grid point (rows) and DOF (columns): |v| / vmax and |a| / amax (the
   /// larger of the two sides of the point); 1 where the limit binds.
   Eigen::MatrixXd velocity_ratio, acceleration_ratio;
@@ -92,6 +125,12 @@ struct SpeedProfile {
   /// times the limits were tightened to bring it within tolerance.
   double max_violation = 0.0;
   int tightenings = 0;
+  /// kInterpolated: intervals whose check geometry was rolled out on the fine
+  /// grid (interpolation not accurate enough there).
+  int rolled_out_intervals = 0;
+  /// kInterpolated: intervals whose check geometry is the quintic through
+  /// the exact midpoint (the others needed no exact geometry).
+  int midpoint_intervals = 0;
 
   bool ok() const { return status == ProfileStatus::kOptimal || status == ProfileStatus::kInexact; }
   int points() const { return static_cast<int>(sigma.size()); }
@@ -114,8 +153,9 @@ struct SpeedProfileFile {
   SpeedProfile profile;
 };
 
-/// The path x(sigma) on the fine grid (n * check_subdivisions + 1 points):
-/// states, ybar' and ybar'' per DOF (rows: points).
+/// The path x(sigma): states, ybar' and ybar'' per DOF (rows: points), on the
+/// fine grid (n * check_subdivisions + 1 points) with CheckGeometry::kRollout,
+/// on the grid (n + 1 points) with kInterpolated.
 struct PathGeometry {
   Eigen::MatrixXd state, dy, ddy;
   double step = 0.0;  // fine spacing in sigma
@@ -144,15 +184,35 @@ class SpeedProfilePlanner {
   /// From rest at the path's beginning: InitialState() forward, FinalState()
   /// backward.
   const SpeedProfile& Plan(ProfileDirection direction);
+  /// The fastest stop: from x_from at |lambda| = speed, the largest
+  /// admissible deceleration at every grid point until lambda = 0 (on the
+  /// path to the phase's end; infeasible if the limits cannot stop the
+  /// motion before it). The profile ends at end_point, in end_state; a
+  /// reversal plans the backward profile from there (Plan(backward,
+  /// end_state)) and the follower chains the two (ProfileFollower::Chain).
+  /// Same checks and guarantees as Plan(); allocation-free.
+  const SpeedProfile& PlanStop(ProfileDirection direction, const ConstVecRef& x_from, double speed);
 
   const SpeedProfile& profile() const { return profile_; }
   const PathGeometry& geometry() const { return geometry_; }
 
  private:
   bool ComputeGeometry(ProfileDirection direction, const ConstVecRef& x_from);
-  bool Reachability(double u0);
+  bool StepResolvingKinks(int k, double dt);
+  const SpeedProfile& Run(ProfileDirection direction, const ConstVecRef& x_from, double initial_speed, bool stop);
+  bool Reachability(double u0, bool stop);
   void Finish(ProfileDirection direction);
   double DenseCheck(bool tighten);
+  // kInterpolated: the fine geometry of interval i (rows i m .. (i + 1) m of
+  // fdy_, fddy_) by the quintic through the grid points' and the midpoint's
+  // (ybar', ybar''), or by the RK4 rollout from grid point i.
+  // Returns the error indicator: |the quartic's ybar'' at the midpoint -
+  // the exact| / amax (largest over the DOFs).
+  double InterpolateInterval(int i);
+  void RollOutInterval(int i);
+  // Estimated largest interpolation error of interval i in ybar' (e1) and
+  // ybar'' (e2) of DOF j.
+  void InterpolationError(int i, int j, double* e1, double* e2) const;
   void Fail(double sigma, const char* fmt, ...);
 
   const RdmpModel& model_;
@@ -160,8 +220,22 @@ class SpeedProfilePlanner {
   RdmpSystem system_;
   FixedStepIntegrator rk4_;
   int D_, n_, m_;
+  int stride_;  // geometry rows per interval: m_ (kRollout) or 1
   Eigen::VectorXd vmax_, amax_;
   PathGeometry geometry_;
+  // kInterpolated: the check geometry on the fine grid, filled per interval
+  // (fine_state_: 0 not yet, 1 interpolated, 2 rolled out), and the
+  // interpolation weights at the m + 1 check points: the cubic Hermite of
+  // ybar' from the grid points, the cubics through four grid values of
+  // ybar'' (for an interval at the start, inside, at the end), the quintic through the grid points' and
+  // the midpoint's (ybar', ybar'') and its derivative.
+  Eigen::MatrixXd fdy_, fddy_, hermite_, lagrange_[3], quintic_, dquintic_;
+  Eigen::Matrix<double, 5, 1> quartic_mid_;
+  Eigen::VectorXi fine_state_, kink_;  // kink_: a root of the system (a kink of its right-hand side) in interval i
+  Eigen::VectorXd roots_, roots_next_, xprev_, tmp_, k2_, k3_, k4_;
+  bool have_factors_ = false;
+  double start_ratio_ = 0.0;  // PlanStop: the velocity ratio at the start (the motion's)
+  ProfileDirection factor_direction_ = ProfileDirection::kForward;
   // Workspace of the reachability passes (sizes n + 1).
   Eigen::VectorXd ubar_, kmin_, kmax_, u_, x_, cv_, ca_;
   Eigen::VectorXd xdot_, xs_;  // state derivative and state scratch
@@ -179,7 +253,10 @@ class SpeedProfilePlanner {
 /// continuous. Following by time rather than by phase feedback
 /// (lambda = sqrt(u(sigma(x)))) because a start from rest has the spurious
 /// solution sigma = 0 for ever under phase feedback (u(0) = 0).
-/// Swap() copies into storage sized at construction: allocation-free.
+/// A reversal mid-run: Swap() a braking profile (PlanStop), then Chain() the
+/// backward profile planned from its end state: the follower runs the second
+/// when the first has come to rest. Swap() and Chain() copy into storage
+/// sized at construction: allocation-free.
 class ProfileFollower final : public OdeSystem {
  public:
   /// capacity: the most grid points a profile may have.
@@ -187,7 +264,12 @@ class ProfileFollower final : public OdeSystem {
 
   /// Throws InputError if the profile is not ok() or has more points than
   /// the capacity. t_now: the integrator's time; s_now: the phase state.
+  /// Drops a chained profile.
   void Swap(const SpeedProfile& profile, double t_now, double s_now);
+  /// The profile to run when the current one ends: it must start at the
+  /// phase and speed where the current one ends (InputError otherwise,
+  /// e.g. a backward profile not planned from a braking profile's end_state).
+  void Chain(const SpeedProfile& next);
   double SpeedAt(double t) const;
 
   int state_size() const override { return system_.state_size(); }
@@ -200,11 +282,19 @@ class ProfileFollower final : public OdeSystem {
   std::string CheckState(double t, const ConstVecRef& x) const override { return system_.CheckState(t, x); }
 
  private:
+  // One profile's knots (the points up to its end_point) and where it ends.
+  struct Slot {
+    Eigen::VectorXd time, lambda, lambda_dot;
+    int n = 0;  // points
+    double end_phase = 0.0;
+    void Copy(const SpeedProfile& p);
+    double SpeedAt(double tp) const;
+  };
   RdmpSystem& system_;
-  int capacity_, n_ = 0;  // points of the current profile
-  Eigen::VectorXd time_, lambda_, lambda_dot_;
+  int capacity_;
+  Slot current_, next_;
   double t_offset_ = 0.0;  // profile time = t - t_offset_
-  bool active_ = false;
+  bool active_ = false, chained_ = false;
 };
 
 }  // namespace revdmp

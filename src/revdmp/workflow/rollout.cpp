@@ -259,6 +259,7 @@ SpeedProfileFile LoadSpeedProfile(const std::string& path) {
     if (!(dt > 0.0)) throw InputError(path + ": time must increase (entry " + std::to_string(i + 2) + ")");
     p.lambda_dot(i) = (p.lambda(i + 1) - p.lambda(i)) / dt;
   }
+  p.end_point = static_cast<int>(n - 1);  // a file holds a whole traversal
   return f;
 }
 
