@@ -5,7 +5,8 @@
 # peak speed on the nominal path, forwards and backwards, with lambda free and
 # capped at 1 (never faster than demonstrated). Writes
 # results/profile/profile_table.csv and results/profile/profile_table.md
-# (docs/profile.md quotes it).
+# (docs/profile.md quotes it), and the figure of one profile
+# (results/profile/fig_profile.png, analysis/profile_figure.py).
 #
 # usage: scripts/profile_report.sh
 # Environment:
@@ -83,3 +84,10 @@ with open(f"{OUT}/profile_table.md", "w") as fh:
     fh.write(f"\n{len(rows)} rows; {len(bad)} not optimal: " + ", ".join(f"{r['demo']} {r['level_pct']} % {r['direction']} ({r.get('status_free')}/{r.get('status_capped')})" for r in bad) + "\n")
 print(open(f"{OUT}/profile_table.md").read())
 PY
+# The figure of one profile: Angle (LASA), velocity limits at 70 %, acceleration
+# limits at 50 % of the path's peaks (docs/profile.md, paper Fig. profile).
+"$BIN" learn "$REVDMP_DATA_DIR/lasa/Angle.mat" -o "$WORK/angle.json" > /dev/null
+"$BIN" profile "$WORK/angle.json" -o "$WORK/angle_profile.json" --vmax 70% --amax 50% > "$OUT/angle_profile.txt"
+"$BIN" rollout "$WORK/angle.json" --speed-profile "$WORK/angle_profile.json" -o "$WORK/angle_traj.csv" --dt 0.001 > /dev/null
+/usr/bin/python3 analysis/profile_figure.py "$WORK/angle_profile.json" "$WORK/angle_traj.csv" "$OUT"
+echo "profile_report.sh: $OUT/fig_profile.png"
