@@ -590,7 +590,18 @@ TEST(SpeedProfile, CliWritesAProfileThatRolloutExecutesAndRefusesInfeasibleLimit
   EXPECT_LT(vpeak, 0.8 * (1.0 + 1e-3));
   EXPECT_GT(vpeak, 0.8 * (1.0 - 1e-2));
 
+  // The online check: the same problem, a profile as fast within the two
+  // paths' difference (RK4 at h against h / 16; measured 8e-5 on Angle).
+  const std::string pi = dir + "/pi.json";
+  r = testing::RunCli("profile " + m + " -o " + pi + " --vmax 0.8,0.8 --amax 4 --intervals 200 --check-geometry interpolated");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NEAR(LoadSpeedProfile(pi).profile.traversal_time, f.profile.traversal_time, 1e-3 * f.profile.traversal_time);
+
   const std::string bad = dir + "/bad.json";
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1 --check-geometry fine");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("--check-geometry: 'fine'"), std::string::npos) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
   r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 0.8,0");
   EXPECT_EQ(r.code, 5) << r.out;
   EXPECT_NE(r.out.find("phase z = "), std::string::npos) << r.out;
