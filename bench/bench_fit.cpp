@@ -108,5 +108,98 @@ BENCHMARK(BM_TuneIpoptSines2x200)->Iterations(1)->Repetitions(2)->UseRealTime()-
 BENCHMARK(BM_TuneSlsqpSines2x200)->Iterations(1)->Repetitions(2)->UseRealTime()->MeasureProcessCPUTime()
     ->Unit(benchmark::kSecond);
 
+// Issue 20's tuning cases on real data (REVDMP_DATA_DIR): LASA Angle (first
+// demonstration, 2 DOF, 1000 samples) under --vmax 20,20 and robot3d
+// 3D_viapoint_1 (glitches repaired, 3 DOF) under --vmax 0.08,0.4,0.4, both
+// with --free alpha_z,m,alpha_y,lambda and every other option at the CLI's
+// defaults: the whole TuneGains call as `revdmp tune` makes it. Counters: the
+// objective reached, the dense check's max |v|/v_max, the time scale, the
+// optimiser's iterations and evaluations.
+const Demonstration* DataDemo(const std::string& file, bool repair) {
+  static std::map<std::string, std::unique_ptr<Demonstration>> cache;
+  auto it = cache.find(file);
+  if (it != cache.end()) return it->second.get();
+  std::unique_ptr<Demonstration> d;
+  if (!DataDir().empty()) {
+    PrepareOptions p;
+    if (repair) p.glitches = GlitchPolicy::kRepair;
+    std::vector<std::string> notes;
+    try {
+      d = std::make_unique<Demonstration>(PrepareDemonstration(DataDir() + "/" + file, p, &notes));
+    } catch (const std::exception&) {
+      d.reset();
+    }
+  }
+  return (cache[file] = std::move(d)).get();
+}
+
+struct TuneCase {
+  const char* file;
+  bool repair;
+  std::vector<double> v_max;
+};
+const TuneCase kAngle{"lasa/Angle.mat", false, {20.0, 20.0}};
+const TuneCase kViapoint{"robot3d/3D_viapoint_1.mat", true, {0.08, 0.4, 0.4}};
+
+void RunTuneCase(benchmark::State& state, const TuneCase& c, TuneSolver solver) {
+  const Demonstration* demo = DataDemo(c.file, c.repair);
+  if (!demo) return state.SkipWithError((std::string("REVDMP_DATA_DIR/") + c.file + " not found").c_str());
+  TuneOptions o;
+  o.problem.v_max = Eigen::Map<const Eigen::VectorXd>(c.v_max.data(), static_cast<Eigen::Index>(c.v_max.size()));
+  o.problem.free = tuning::ParseGainList("alpha_z,m,alpha_y,lambda");
+  o.solver = solver;
+  TuneSummary s;
+  for (auto _ : state) {
+    RdmpModel tuned;
+    s = TuneGains(*demo, {}, o, &tuned);
+    benchmark::DoNotOptimize(tuned.w_fwd.data());
+  }
+  if (s.status != TuneStatus::kFeasible) state.SkipWithError("the tuning did not end feasible");
+  state.counters["objective"] = s.final_objective;
+  state.counters["dense_ratio"] = s.final_check.velocity_ratio;
+  state.counters["lambda"] = s.final_gains[tuning::Gain::kTimeScale];
+  state.counters["iterations"] = s.iterations;
+  state.counters["evaluations"] = static_cast<double>(s.function_evaluations);
+  state.counters["constraints"] = s.constraints;
+  state.SetLabel(ToString(solver));
+}
+void BM_TuneIpoptAngle(benchmark::State& state) { RunTuneCase(state, kAngle, TuneSolver::kIpopt); }
+void BM_TuneSlsqpAngle(benchmark::State& state) { RunTuneCase(state, kAngle, TuneSolver::kNloptSlsqp); }
+void BM_TuneIpoptViapoint1(benchmark::State& state) { RunTuneCase(state, kViapoint, TuneSolver::kIpopt); }
+void BM_TuneSlsqpViapoint1(benchmark::State& state) { RunTuneCase(state, kViapoint, TuneSolver::kNloptSlsqp); }
+BENCHMARK(BM_TuneIpoptAngle)->Iterations(1)->Repetitions(2)->UseRealTime()->MeasureProcessCPUTime()
+    ->Unit(benchmark::kSecond);
+BENCHMARK(BM_TuneSlsqpAngle)->Iterations(1)->Repetitions(2)->UseRealTime()->MeasureProcessCPUTime()
+    ->Unit(benchmark::kSecond);
+BENCHMARK(BM_TuneIpoptViapoint1)->Iterations(1)->Repetitions(2)->UseRealTime()->MeasureProcessCPUTime()
+    ->Unit(benchmark::kSecond);
+BENCHMARK(BM_TuneSlsqpViapoint1)->Iterations(1)->Repetitions(2)->UseRealTime()->MeasureProcessCPUTime()
+    ->Unit(benchmark::kSecond);
+
+// One evaluation of the program on the Angle case (all sample points),
+// values only and with derivatives, at points alternating between u = 0 and
+// a small step (the problem caches on u): the per-evaluation cost behind the
+// totals above.
+void RunTuneEvaluate(benchmark::State& state, bool derivatives) {
+  const Demonstration* demo = DataDemo(kAngle.file, kAngle.repair);
+  if (!demo) return state.SkipWithError("REVDMP_DATA_DIR/lasa/Angle.mat not found");
+  tuning::GainProblemOptions o;
+  o.v_max = Eigen::Vector2d(20.0, 20.0);
+  o.free = tuning::ParseGainList("alpha_z,m,alpha_y,lambda");
+  tuning::GainProblem p(*demo, {}, o);
+  Eigen::VectorXd u = p.InitialPoint();
+  u(3) = -0.5;
+  int k = 0;
+  for (auto _ : state) {
+    u(0) = (k++ % 2) ? 1e-3 : 0.0;
+    benchmark::DoNotOptimize(p.Evaluate(u, derivatives).objective);
+  }
+  state.counters["constraints"] = p.num_all_constraints();
+}
+void BM_TuneEvaluateValueAngle(benchmark::State& state) { RunTuneEvaluate(state, false); }
+void BM_TuneEvaluateDerivativesAngle(benchmark::State& state) { RunTuneEvaluate(state, true); }
+BENCHMARK(BM_TuneEvaluateValueAngle)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_TuneEvaluateDerivativesAngle)->UseRealTime()->Unit(benchmark::kMillisecond);
+
 }  // namespace
 }  // namespace revdmp::bench

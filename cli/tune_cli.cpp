@@ -109,7 +109,7 @@ struct TuneFlags {
   bool no_reverse = false, allow_slowdown = false, derivative_test = false, dry_run = false;
   double tail = 0.25, margin = 1e-4, reverse_weight = 0.0, smoothness_weight = 0.0, duration_weight = 1.0;
   double verify_dt = 0.0, max_step = 0.0, screen = 0.5;
-  int max_iter = 200, max_evals = 400, print_level = 0;
+  int max_iter = 200, max_evals = 400, print_level = 0, peak_window = 10;
   std::vector<std::string> ipopt_options;
 };
 
@@ -143,6 +143,7 @@ int RunTune(const TuneFlags& f) {
   o.nlopt.max_evaluations = f.max_evals;
   o.verify_dt = f.verify_dt;
   o.screen = f.screen;
+  o.peak_window = f.peak_window;
   o.allow_slowdown = f.allow_slowdown;
 
   RdmpOptions base;
@@ -244,6 +245,9 @@ void AddTuneCommand(CLI::App& app, SubcommandHooks* hooks) {
   t->add_option("--smoothness-weight", f.smoothness_weight, "Weight of the mean squared normalised acceleration")->capture_default_str();
   t->add_option("--duration-weight", f.duration_weight, "Weight of the squared lengthening 100 (1/lambda - 1)")->capture_default_str();
   t->add_option("--screen", f.screen, "Give the optimiser only sample points with |v|/v_max >= this at its start (0 = all)")
+      ->capture_default_str();
+  t->add_option("--peak-window", f.peak_window,
+                "Of those, only the points within this many samples of a peak of |v|/v_max (-1 = all)")
       ->capture_default_str();
   t->add_option("--verify-dt", f.verify_dt, "Output spacing [s] of the dense check (0 = min(1 ms, spacing/5))")->capture_default_str();
   t->add_option("--max-iter", f.max_iter, "Ipopt iteration limit")->capture_default_str();

@@ -119,9 +119,10 @@ TEST(TuneProblem, IpoptDerivativeCheckerFindsNoErrorExactAd) {
   EXPECT_NE(s.derivative_test_report.find("No errors detected by derivative checker"), std::string::npos);
 }
 
-// With the default phase-end support the alpha_z component is a central
-// difference of the program (see gain_problem.hpp); Ipopt's checker still
-// agrees with its tolerance on a relative perturbation of 1e-5.
+// The default phase-end support (every component exact, see gain_problem.hpp).
+// At the checker's own perturbation 1e-7 its forward difference of the
+// objective in alpha_y differs by 1.3e-4 (relative) from the exact component
+// near the phase end's cusp; on a relative perturbation of 1e-5 it agrees.
 TEST(TuneProblem, IpoptDerivativeCheckerFindsNoErrorPhaseEnd) {
   REVDMP_REQUIRE_DATA();
   const Demonstration demo = Angle();
@@ -185,6 +186,113 @@ TEST(TuneProblem, GradientAndJacobianMatchCentralDifferences) {
       const double err = ((j_fd - e.jacobian.col(q)).cwiseAbs().array() / scale).maxCoeff(&worst);
       EXPECT_LT(err, tol) << "constraint " << worst << ", variable " << q << ": AD " << e.jacobian(worst, q)
                            << ", central difference " << j_fd(worst) << " (support " << ToString(support) << ")";
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------
+// Issue 20: the exact derivative of the phase-end component (it was a central
+// difference of the program) and the peak-window selection of the
+// sample-point constraints against the solve on every sample point.
+
+// The same optimum: objective within 1e-6 relative (issue 20).
+constexpr double kSameOptimum = 1e-6;
+// The old path's central-difference step in u (GainProblem::kPhaseEndStep).
+constexpr double kOldStep = 1e-5;
+// Relative rounding noise of one evaluation of the program (a rollout of a
+// few hundred RK4 steps in double): a bound, 100 x the few ulps measured.
+constexpr double kEvaluationNoise = 1e-13;
+
+// Central differences of objective and constraints in variable q at step h.
+struct Difference {
+  double objective;
+  Eigen::VectorXd constraints;
+};
+Difference Central(tuning::GainProblem& p, const Eigen::VectorXd& u, int q, double h) {
+  Eigen::VectorXd up = u, um = u;
+  up(q) += h;
+  um(q) -= h;
+  const tuning::Evaluation ep = p.Evaluate(up, false);
+  const tuning::Evaluation em = p.Evaluate(um, false);
+  return {(ep.objective - em.objective) / (2 * h), (ep.constraints - em.constraints) / (2 * h)};
+}
+
+// Every component of the gradient and the Jacobian, the phase-end one (which
+// moves s_end = atanh(1 - epsilon) of the phase-end gating) included, equals
+// the central difference at the old path's step h = 1e-5 (the value the old
+// code returned for that component) to within that difference's own error:
+// its truncation error, estimated by Richardson as (4/3) |D(h) - D(h/2)|
+// (doubled for safety), plus its rounding error 2 noise |f| / h. Two
+// couplings: epsilon following a free alpha_z (the default), and alpha_z
+// following a free epsilon.
+TEST(TuneExact, PhaseEndDerivativeMatchesCentralDifferencesAndTheOldPath) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  for (const std::string free : {"alpha_z,m,alpha_y,lambda", "epsilon,m,alpha_y,lambda"}) {
+    tuning::GainProblemOptions o;
+    o.v_max = Eigen::Vector2d(20.0, 20.0);
+    o.free = tuning::ParseGainList(free);
+    o.reverse_weight = 0.3;
+    tuning::GainProblem p(demo, {}, o);
+    Eigen::VectorXd u(4);
+    u << 0.1, -0.2, 0.3, -0.1;
+    const tuning::Evaluation e = p.Evaluate(u, true);
+    const double f_scale = std::max(1.0, std::abs(e.objective));
+    const double c_scale = std::max(1.0, e.max_ratio);
+    for (int q = 0; q < 4; ++q) {
+      const Difference d1 = Central(p, u, q, kOldStep), d2 = Central(p, u, q, kOldStep / 2);
+      const double tol_f = 2.0 * (4.0 / 3.0) * std::abs(d1.objective - d2.objective) +
+                           2.0 * kEvaluationNoise * f_scale / kOldStep;
+      EXPECT_NEAR(e.gradient(q), d1.objective, tol_f) << free << ": objective, variable " << q;
+      const Eigen::ArrayXd tol_c = 2.0 * (4.0 / 3.0) * (d1.constraints - d2.constraints).array().abs() +
+                                   2.0 * kEvaluationNoise * c_scale / kOldStep;
+      const Eigen::ArrayXd err = (e.jacobian.col(q) - d1.constraints).array().abs();
+      Eigen::Index worst = 0;
+      const double excess = (err - tol_c).maxCoeff(&worst);
+      EXPECT_LE(excess, 0.0) << free << ": constraint " << worst << ", variable " << q << ": exact "
+                             << e.jacobian(worst, q) << ", central difference " << d1.constraints(worst)
+                             << ", tolerance " << tol_c(worst);
+    }
+  }
+}
+
+// The issue's case on 200 samples (--vmax 20,20, alpha_z, m, alpha_y and the
+// time scale free): Ipopt on every sample point (the old program's
+// constraints) is the reference; Ipopt and SLSQP with the default selection
+// (the peaks of the screened points, peak_window 10) and with a narrow window
+// (1: the peaks move out of it, so the driver must add them and solve again)
+// reach the same optimum with fewer constraints (SLSQP: with the default
+// window), each written model passing the dense check.
+TEST(TuneExact, PeakWindowReachesTheOptimumOfEverySamplePoint) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  TuneOptions all;
+  all.problem.v_max = Eigen::Vector2d(20.0, 20.0);
+  all.problem.free = tuning::ParseGainList("alpha_z,m,alpha_y,lambda");
+  all.screen = 0.0;
+  all.peak_window = -1;
+  const TuneSummary s_all = TuneGains(demo, {}, all, nullptr);
+  ASSERT_EQ(s_all.status, TuneStatus::kFeasible) << s_all.FullReport();
+  EXPECT_EQ(s_all.constraints, s_all.all_constraints);
+  for (const TuneSolver solver : {TuneSolver::kIpopt, TuneSolver::kNloptSlsqp}) {
+    for (const int window : {10, 1}) {
+      TuneOptions o = all;
+      o.solver = solver;
+      o.screen = TuneOptions().screen;
+      o.peak_window = window;
+      RdmpModel m;
+      const TuneSummary s = TuneGains(demo, {}, o, &m);
+      ASSERT_EQ(s.status, TuneStatus::kFeasible) << s.FullReport();
+      EXPECT_LT(s.constraints, s_all.all_constraints) << "window " << window;
+      // SLSQP after a re-solve (window 1) can stop at once at its start, a
+      // feasible point near the optimum: only the limit is checked there.
+      if (solver == TuneSolver::kIpopt || window == TuneOptions().peak_window)
+        EXPECT_NEAR(s.final_objective, s_all.final_objective, kSameOptimum * s_all.final_objective)
+            << ToString(solver) << ", window " << window << "\n"
+            << s.FullReport() << "\n"
+            << s_all.FullReport();
+      const LimitCheck c = CheckLimits(m, o.problem, kDenseDt);
+      EXPECT_LE(c.velocity_ratio, 1.0 + kLimitTolerance) << ToString(solver) << ", window " << window << ": " << c.where;
     }
   }
 }

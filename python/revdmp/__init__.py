@@ -196,7 +196,7 @@ def tune(demo: Demonstration, vmax, amax=None, solver: str = "ipopt",
     allow_slowdown : if infeasible at the demonstrated timing, return the slowed model
     ipopt_options : {name: value} passed to Ipopt
     **options : tail, margin, max_step, reverse_weight, smoothness_weight,
-        duration_weight, screen, verify_dt, max_refinements, max_iter,
+        duration_weight, screen, peak_window, verify_dt, max_refinements, max_iter,
         print_level, derivative_test, max_evals; base model: basis, ridge,
         alpha_z, alpha_y, epsilon, gating_m, gating_support, forcing_terms
 

@@ -74,6 +74,7 @@ py::dict Tune(py::handle demo_in, py::handle vmax, py::object amax, const std::s
     else if (name == "smoothness_weight") o.problem.smoothness_weight = AsDouble(name, v);
     else if (name == "duration_weight") o.problem.duration_weight = AsDouble(name, v);
     else if (name == "screen") o.screen = AsDouble(name, v);
+    else if (name == "peak_window") o.peak_window = static_cast<int>(AsInt(name, v));
     else if (name == "verify_dt") o.verify_dt = AsDouble(name, v);
     else if (name == "max_refinements") o.max_refinements = static_cast<int>(AsInt(name, v));
     else if (name == "max_iter") o.ipopt.max_iterations = static_cast<int>(AsInt(name, v));
@@ -93,7 +94,7 @@ py::dict Tune(py::handle demo_in, py::handle vmax, py::object amax, const std::s
     else
       throw InputError("tune: unknown option '" + name +
                        "' (valid: tail, margin, max_step, reverse_weight, smoothness_weight, duration_weight, screen, "
-                       "verify_dt, max_refinements, max_iter, print_level, derivative_test, max_evals, basis, ridge, "
+                       "peak_window, verify_dt, max_refinements, max_iter, print_level, derivative_test, max_evals, basis, ridge, "
                        "alpha_z, alpha_y, epsilon, gating_m, gating_support, forcing_terms)");
   }
   if (base.basis_count < 0) throw InputError("basis must be >= 0");

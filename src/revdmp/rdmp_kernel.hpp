@@ -28,16 +28,17 @@ T GatingValue(const T& w, const T& m) {
   return pow(q, T(1.0) / (T(2.0) * m));
 }
 
-/// The gating as a function of s = atanh z for the chosen support.
-template <typename T>
-T PhaseGatingValue(GatingSupport support, const T& s, double s_end, const T& m) {
+/// The gating as a function of s = atanh z for the chosen support. `s_end`:
+/// a double, or a T where a solver varies the phase end (Params::phase_end).
+template <typename T, typename S = double>
+T PhaseGatingValue(GatingSupport support, const T& s, const S& s_end, const T& m) {
   using std::abs;
   using std::cosh;
   using std::sinh;
   const T c = cosh(s);
   if (support == GatingSupport::kAsymptotic) return GatingValue(T(1.0) / (c * c), m);
   if (!(abs(s) < T(s_end * (1.0 - kPhaseEndTolerance)))) return T(0.0);  // see rdmp.hpp
-  const double sh = std::sinh(s_end);
+  const S sh = sinh(s_end);
   // 1 - (z/z1)^2 = sinh(s_end - s) sinh(s_end + s) / (sinh^2 s_end cosh^2 s)
   const T wz = sinh(T(s_end) - s) * sinh(T(s_end) + s) / (T(sh * sh) * c * c);
   return GatingValue(wz, m);
@@ -71,7 +72,8 @@ void Derivatives(const RdmpModel& model, const DofMap* maps, double lambda, cons
   const T z = tanh(s);
   const T c = cosh(s);
   const T w = T(1.0) / (c * c);  // 1 - z^2 without cancellation
-  const T v = PhaseGatingValue(o.gating_support, s, -model.s_start, p.gating_m);
+  const T v = p.phase_end ? PhaseGatingValue(o.gating_support, s, *p.phase_end, p.gating_m)
+                          : PhaseGatingValue(o.gating_support, s, -model.s_start, p.gating_m);
   NormalisedGaussianWeights(p.centres, p.widths, N, z, phi);
   const bool fwd = lambda >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
   const T* W = fwd ? p.weights_fwd : p.weights_rev;

@@ -11,6 +11,9 @@ struct Params {
   const T* weights_fwd = nullptr;  // D x N, column-major: W(j, i) = w[j + D i]
   const T* weights_rev = nullptr;  // D x N
   T alpha_y{}, alpha_z{}, gating_m{};
+  /// Phase end s_end of the phase-end gating as a T (the gain tuning varies
+  /// it); nullptr: the model's -s_start (a double).
+  const T* phase_end = nullptr;
 };
 
 }  // namespace revdmp::rdmp_kernel

@@ -3,6 +3,8 @@
 
 #include <ceres/jet.h>
 
+#include "revdmp/basis.hpp"
+
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
@@ -26,6 +28,39 @@ inline Jet<double, revdmp::tuning::kNumGains> expm1(const Jet<double, revdmp::tu
   if (f.a == -std::numeric_limits<double>::infinity()) return J(-1.0);
   const double e = std::expm1(f.a);
   return J(e, (e + 1.0) * f.v);
+}
+
+// The normalised Gaussian basis (basis.hpp) for the program's Jet, found by
+// argument-dependent lookup in the kernel like expm1 above. The same formula
+// as the template, but the kernels whose exponent exceeds the smallest by more
+// than kNegligibleExponent are 0 with a zero derivative, as in the double
+// path (basis.cpp): their values (< e^-40 of the largest) and derivatives are
+// below the rounding of the sum, and their exponentials were most of the cost
+// (libm's underflow path). The subtracted minimum is a constant: it cancels
+// in the normalisation.
+inline void NormalisedGaussianWeights(const Jet<double, revdmp::tuning::kNumGains>* c,
+                                      const Jet<double, revdmp::tuning::kNumGains>* h, int N,
+                                      const Jet<double, revdmp::tuning::kNumGains>& q,
+                                      Jet<double, revdmp::tuning::kNumGains>* phi) {
+  using J = Jet<double, revdmp::tuning::kNumGains>;
+  double emin = std::numeric_limits<double>::infinity();
+  for (int i = 0; i < N; ++i) {
+    const double d = q.a - c[i].a;
+    emin = std::min(emin, h[i].a * d * d);
+  }
+  J sum(0.0);
+  for (int i = 0; i < N; ++i) {
+    const double d0 = q.a - c[i].a;
+    if (h[i].a * d0 * d0 - emin > revdmp::kNegligibleExponent) {
+      phi[i] = J(0.0);
+      continue;
+    }
+    const J d = q - c[i];
+    phi[i] = exp(J(emin) - h[i] * d * d);
+    sum += phi[i];
+  }
+  const J inv = J(1.0) / sum;
+  for (int i = 0; i < N; ++i) phi[i] *= inv;
 }
 
 }  // namespace ceres
@@ -271,13 +306,6 @@ GainProblem::GainProblem(const Demonstration& demo, const RdmpOptions& base, con
   }
   alpha_z_follows_epsilon_ = base_.alpha_z == 0.0 && !is_free(Gain::kAlphaZ);
   epsilon_follows_alpha_z_ = phase_end && base_.alpha_z == 0.0 && is_free(Gain::kAlphaZ);
-  // The component that moves the kernel's phase end (a double there) is a
-  // central difference of the program.
-  fd_variable_ = -1;
-  for (int q = 0; q < num_variables(); ++q) {
-    const Gain g = options_.free[static_cast<size_t>(q)];
-    if (phase_end && (g == Gain::kEpsilon || (g == Gain::kAlphaZ && epsilon_follows_alpha_z_))) fd_variable_ = q;
-  }
   margin_ = options_.margin;
 
   reference_[Gain::kAlphaZ] = model_.options.alpha_z;
@@ -421,8 +449,8 @@ void GainProblem::EvaluateT(const std::array<T, kNumGains>& gains, T* objective,
   const T s0 = -s_end;
 
   RdmpModel km = model_;
-  // The kernel's phase-end gating takes s_end as a double (see the header).
-  // Its support ends kPhaseEndTolerance (relative) before s_end (rdmp.hpp),
+  // The kernel's phase-end gating takes s_end (with its derivative) from
+  // p.phase_end below; km.s_start is its value. The support ends kPhaseEndTolerance (relative) before s_end (rdmp.hpp),
   // so the RK4 stages and sample points placed exactly at the phase end (t = 0
   // and T of both runs) see the gating's limit value 0, not rounding noise in s
   // amplified by the gating's (s_end - |s|)^(1/(2m)) cusp there (which changed
@@ -452,6 +480,7 @@ void GainProblem::EvaluateT(const std::array<T, kNumGains>& gains, T* objective,
   p.alpha_y = alpha_y;
   p.alpha_z = alpha_z;
   p.gating_m = m;
+  p.phase_end = &s_end;  // the phase-end gating's s_end with its derivative
 
   // --- least-squares refit of the weights (targets (22) through the kernel) ---
   std::vector<DofMap> demo_maps(static_cast<size_t>(D));
@@ -655,20 +684,6 @@ void GainProblem::ComputeWithDerivatives(const Eigen::VectorXd& u, Evaluation* e
   }
   e->reproduction_rmse_pct = std::sqrt(rmse2.a);
   e->max_ratio = num_constraints_ ? e->constraints.cwiseAbs().maxCoeff() : 0.0;
-  // The phase end with the phase-end support: the kernel's s_end is a double,
-  // so this component is a central difference of the whole program.
-  if (fd_variable_ >= 0) {
-    const int q = fd_variable_;
-    const double h = kPhaseEndStep;
-    Evaluation ep, em;
-    Eigen::VectorXd up = u, um = u;
-    up(q) += h;
-    um(q) -= h;
-    ComputeDouble(up, &ep);
-    ComputeDouble(um, &em);
-    e->gradient(q) = (ep.objective - em.objective) / (2.0 * h);
-    e->jacobian.col(q) = (ep.constraints - em.constraints) / (2.0 * h);
-  }
 }
 
 const Evaluation& GainProblem::Evaluate(const Eigen::VectorXd& u, bool with_derivatives) {

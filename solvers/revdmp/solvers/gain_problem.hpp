@@ -64,11 +64,8 @@
 // templated on the scalar, evaluated with ceres::Jet<double, 5> (forward-mode
 // automatic differentiation) through the project's RDMP right-hand side
 // (rdmp_kernel::Derivatives) and RK4 rollout (rdmp_kernel::RolloutRk4): the
-// exact derivative of the discretised program. One exception: the kernel
-// takes the phase end s_end = atanh(1 - epsilon) of the phase-end gating as a
-// double, so with GatingSupport::kPhaseEnd the epsilon component is a central
-// difference (step 1e-5 in ln epsilon) of the same program; with
-// kAsymptotic it is exact too.
+// exact derivative of the discretised program, the phase end s_end of the
+// phase-end gating included (rdmp_kernel::Params::phase_end).
 //
 // Evaluations are cached keyed on u (Ipopt asks for f, grad f, g and its
 // Jacobian separately at the same point). One GainProblem per thread.
@@ -177,9 +174,6 @@ struct EvaluationStats {
 
 class GainProblem {
  public:
-  /// Step in u of the central difference of the phase-end component.
-  static constexpr double kPhaseEndStep = 1e-5;
-
   /// Learns the base model (LearnRdmp(demo, base)) for the structure
   /// (amplitudes, basis count, options) and the reference gains. Throws
   /// InputError for invalid options, a limit with the wrong number of DOFs
@@ -259,7 +253,6 @@ class GainProblem {
   double T_ = 0.0, spacing_ = 0.0, max_step_ = 0.0;
   bool alpha_z_follows_epsilon_ = false;  // alpha_z = 2 atanh(1 - epsilon) / T
   bool epsilon_follows_alpha_z_ = false;  // epsilon = 1 - tanh(alpha_z T / 2)
-  int fd_variable_ = -1;                  // component by central differences (-1: none)
   Eigen::MatrixXd yd_;           // K x D learning velocities
   Eigen::VectorXd ranges_;       // D
   std::vector<double> fwd_times_, rev_times_;  // output points of the runs

@@ -54,6 +54,8 @@ bool NloptGainOptions::IsValid(std::string* error) const {
 
 namespace {
 
+constexpr int kSlsqpRestarts = 5;
+
 struct OptDeleter {
   void operator()(nlopt_opt o) const { nlopt_destroy(o); }
 };
@@ -185,7 +187,22 @@ SolverRunSummary SolveWithNlopt(GainProblem& problem, const NloptGainOptions& op
     return s;
   }
   double f = 0.0;
-  const nlopt_result r = nlopt_optimize(opt.get(), x.data(), &f);
+  nlopt_result r = nlopt_optimize(opt.get(), x.data(), &f);
+  int numevals = nlopt_get_numevals(opt.get());
+  // SLSQP stops with ROUNDOFF_LIMITED when its line search fails on a stale
+  // quasi-Newton matrix (the objective's curvature grows by orders of
+  // magnitude as the time scale drops): restart from its point with a fresh
+  // one while that improves the objective by more than ftol_rel.
+  for (int restart = 0; restart < kSlsqpRestarts && r == NLOPT_ROUNDOFF_LIMITED && !ctx.error &&
+                        ctx.numerical_error.empty() && options.algorithm == NloptAlgorithm::kSlsqp &&
+                        numevals < options.max_evaluations;
+       ++restart) {
+    const double before_f = f;
+    nlopt_set_maxeval(opt.get(), options.max_evaluations - numevals);
+    r = nlopt_optimize(opt.get(), x.data(), &f);
+    numevals += nlopt_get_numevals(opt.get());
+    if (!(f < before_f - options.ftol_rel * std::abs(before_f))) break;
+  }
   s.wall_seconds = clock.seconds();
   if (ctx.error) std::rethrow_exception(ctx.error);
   s.status = MapStatus(r);
@@ -195,7 +212,7 @@ SolverRunSummary SolveWithNlopt(GainProblem& problem, const NloptGainOptions& op
     s.status = SolverStatus::kFailure;
     s.message += "; evaluation failed: " + ctx.numerical_error;
   }
-  s.iterations = nlopt_get_numevals(opt.get());
+  s.iterations = numevals;
   s.u = x.cwiseMax(lo).cwiseMin(hi);
   try {
     const Evaluation& e = problem.Evaluate(s.u, false);

@@ -74,6 +74,7 @@ bool TuneOptions::IsValid(std::string* error) const {
     return bad("verify_tolerance", verify_tolerance, "verify_tolerance >= 0");
   if (!(max_refinements >= 0)) return bad("max_refinements", max_refinements, "max_refinements >= 0");
   if (!(screen >= 0.0 && screen < 1.0)) return bad("screen", screen, "0 <= screen < 1");
+  if (!(peak_window >= -1)) return bad("peak_window", peak_window, "peak_window >= -1");
   return true;
 }
 
@@ -177,10 +178,13 @@ double DenseRatio(const LimitCheck& c) { return std::max(c.velocity_ratio, c.acc
 
 // Solves, builds the model, checks it densely; tightens the margin and solves
 // again while the dense check fails.
-// Adds to the optimiser's constraints every sample point with |c| >= screen
-// at u (all of them for screen <= 0). Returns the number added.
-int Screen(GainProblem& p, const Eigen::VectorXd& u, double screen) {
-  if (screen <= 0.0) {
+// Adds to the optimiser's constraints the sample points with |c| >= screen at
+// u that lie within `window` samples of a local maximum of |c| along their run
+// (per DOF; velocities and accelerations apart): the peaks, where the active
+// constraints are. window < 0: every point with |c| >= screen; that and
+// screen <= 0: all of them. Returns the number added.
+int Screen(GainProblem& p, const Eigen::VectorXd& u, double screen, int window) {
+  if (screen <= 0.0 && window < 0) {
     const int before = p.num_constraints();
     p.SelectAllConstraints();
     return p.num_constraints() - before;
@@ -188,8 +192,26 @@ int Screen(GainProblem& p, const Eigen::VectorXd& u, double screen) {
   const tuning::Evaluation e = p.Evaluate(u, false);
   std::vector<int> sel = p.selection();
   const size_t before = sel.size();
-  for (int i = 0; i < p.num_all_constraints(); ++i)
-    if (std::abs(e.constraints(i)) >= screen) sel.push_back(i);
+  const int D = p.dofs();
+  const int kinds = p.options().a_max.size() ? 2 : 1;
+  for (const tuning::RunInfo& run : p.runs()) {
+    const int S = run.samples;
+    for (int kind = 0; kind < kinds; ++kind) {
+      for (int j = 0; j < D; ++j) {
+        const int first = run.first_constraint + kind * S * D + j;
+        auto c = [&](int i) { return std::abs(e.constraints(first + i * D)); };
+        for (int i = 0; i < S; ++i) {
+          if (c(i) < screen) continue;
+          if (window < 0) {
+            sel.push_back(first + i * D);
+            continue;
+          }
+          if ((i > 0 && c(i) < c(i - 1)) || (i + 1 < S && c(i) < c(i + 1))) continue;
+          for (int k = std::max(0, i - window); k <= std::min(S - 1, i + window); ++k) sel.push_back(first + k * D);
+        }
+      }
+    }
+  }
   p.SelectConstraints(std::move(sel));
   return static_cast<int>(p.selection().size() - before);
 }
@@ -201,18 +223,38 @@ int TimeScaleIndex(const GainProblem& p) {
   return it == f.end() ? -1 : static_cast<int>(it - f.begin());
 }
 
+// Re-solves after a solution that violates the limit only at points the
+// optimiser did not see (each adds the peaks there).
+constexpr int kMaxRescreens = 10;
+
+// With the time scale free (index lambda_index >= 0): slows u down by the
+// exact time scaling (option B: every velocity constraint scales with lambda,
+// every acceleration constraint with lambda^2) so that its largest |c|,
+// `ratio`, falls just inside the program's limit. Returns whether u is then
+// feasible (false: lambda not free, or its lower bound is in the way).
+bool SlowToFeasible(const GainProblem& p, int lambda_index, double ratio, Eigen::VectorXd* u) {
+  if (ratio <= p.limit()) return true;
+  if (lambda_index < 0) return false;
+  const double ul = (*u)(lambda_index) + std::log(p.limit() / ratio * (1.0 - 1e-9));
+  if (ul < p.lower()(lambda_index)) return false;
+  (*u)(lambda_index) = ul;
+  return true;
+}
+
 Attempt SolveVerified(GainProblem& p, const TuneOptions& o, Eigen::VectorXd u0, double dt, TuneSummary* s) {
   Attempt a;
-  if (o.screen > 0.0) p.SelectConstraints({});
-  Screen(p, u0, o.screen);
-  int rescreens = 0;
-  // A refinement re-solve starts from a point feasible for the tightened
-  // program (see below); if the optimiser then returns a point that is not
-  // (SLSQP can stop at once with many nearly parallel active constraints),
-  // that start is kept.
-  bool start_feasible = false;
+  if (o.screen > 0.0 || o.peak_window >= 0) p.SelectConstraints({});
   const int lambda_index = TimeScaleIndex(p);
-  for (int r = 0;; ++r) {
+  // A re-solve starts from a point feasible for the program where the time
+  // scale can make it so (a warm start: the optimiser then only improves on
+  // it); if the optimiser returns a point that is not (SLSQP can stop at once
+  // with many nearly parallel active constraints), that start is kept.
+  bool start_feasible = false;
+  const Eigen::VectorXd first_start = u0;
+  Screen(p, u0, o.screen, o.peak_window);
+  int rescreens = 0, dense_refinements = 0;
+  bool recovered = false;
+  for (;;) {
     SolverRunSummary run = RunSolver(p, o, u0);
     s->iterations += run.iterations;
     s->function_evaluations += run.function_evaluations;
@@ -222,23 +264,43 @@ Attempt SolveVerified(GainProblem& p, const TuneOptions& o, Eigen::VectorXd u0, 
     a.u = run.u.size() == p.num_variables() ? run.u : u0;
     double selected_ratio = 0.0;
     try {
-      if (start_feasible && p.Evaluate(a.u, false).max_ratio > p.limit()) a.u = u0;
+      auto selected = [&](const Eigen::VectorXd& u) {
+        const tuning::Evaluation& e = p.Evaluate(u, false);
+        double r = 0.0;
+        for (int i : p.selection()) r = std::max(r, std::abs(e.constraints(i)));
+        return r;
+      };
+      // Infeasible for its own constraints from a feasible start: keep the start.
+      if (start_feasible && selected(a.u) > 1.0) a.u = u0;
+      selected_ratio = selected(a.u);
       const tuning::Evaluation& e = p.Evaluate(a.u, false);
       a.evaluated = true;
       a.program_ratio = e.max_ratio;
       a.program_feasible = e.max_ratio <= 1.0;
-      for (int i : p.selection()) selected_ratio = std::max(selected_ratio, std::abs(e.constraints(i)));
     } catch (const NumericalError& e) {
       a.failure = std::string("the solver's point cannot be evaluated: ") + e.what() + " (" + run.message + ")";
       return a;
     }
     s->constraints = p.num_constraints();
-    if (!a.program_feasible && selected_ratio <= 1.0 && rescreens < 5) {
-      // Violated only at sample points the optimiser did not see: add them.
-      Screen(p, a.u, o.screen > 0.0 ? std::min(o.screen, 1.0) : 0.0);
-      ++rescreens;
+    if (selected_ratio > 1.0 && !start_feasible && !recovered &&
+        SlowToFeasible(p, lambda_index, a.program_ratio, &a.u)) {
+      // Ended outside its own constraints from an infeasible start (SLSQP's
+      // ROUNDOFF_LIMITED): once more from that point slowed onto the limit.
+      recovered = true;
       ++s->refinements;
       u0 = a.u;
+      start_feasible = true;
+      continue;
+    }
+    if (!a.program_feasible && selected_ratio <= 1.0 && rescreens < kMaxRescreens) {
+      // Violated only at sample points the optimiser did not see: add them.
+      Screen(p, a.u, o.screen, o.peak_window);
+      ++rescreens;
+      ++s->refinements;
+      // From the first start again: SLSQP stops at once from a point outside
+      // the enlarged program, and from that point slowed onto its boundary.
+      u0 = first_start;
+      start_feasible = false;
       continue;
     }
     if (!a.program_feasible) {
@@ -250,7 +312,8 @@ Attempt SolveVerified(GainProblem& p, const TuneOptions& o, Eigen::VectorXd u0, 
     const double ratio = DenseRatio(a.check);
     a.dense_ok = ratio <= 1.0 + o.verify_tolerance;
     s->final_margin = p.margin();
-    if (a.dense_ok || r >= o.max_refinements) return a;
+    if (a.dense_ok || dense_refinements >= o.max_refinements) return a;
+    ++dense_refinements;
     // The dense maximum exceeds the sampled one: tighten by the excess (and a
     // little more) and solve again from here.
     const double excess = ratio / std::max(a.program_ratio, 1e-12);
@@ -258,19 +321,7 @@ Attempt SolveVerified(GainProblem& p, const TuneOptions& o, Eigen::VectorXd u0, 
     p.SetMargin(std::min(0.49, 1.0 - bound));
     ++s->refinements;
     u0 = a.u;
-    start_feasible = false;
-    if (lambda_index >= 0) {
-      // Exact time scaling (option B): every velocity constraint scales with
-      // lambda, every acceleration constraint with lambda^2, so slowing by
-      // p.limit() / program_ratio makes the start feasible for the tightened
-      // program; the optimiser then only has to improve on it.
-      const double factor = p.limit() / std::max(a.program_ratio, 1e-12) * (1.0 - 1e-9);
-      const double ul = u0(lambda_index) + std::log(std::min(1.0, factor));
-      if (ul >= p.lower()(lambda_index)) {
-        u0(lambda_index) = ul;
-        start_feasible = true;
-      }
-    }
+    start_feasible = SlowToFeasible(p, lambda_index, a.program_ratio, &u0);
   }
 }
 

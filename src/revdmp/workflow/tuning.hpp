@@ -63,6 +63,11 @@ struct TuneOptions {
   /// the optimisers down (NLopt's MMA solves a dual problem in as many
   /// variables as there are constraints). 0 <= screen < 1.
   double screen = 0.5;
+  /// Of the screened points, only those within peak_window samples of a
+  /// local maximum of |v| / v_max along their run (per DOF) at the starting
+  /// point: the peaks, where the active constraints are; a re-solve after a
+  /// violation adds the peaks of its solution. -1: every screened point.
+  int peak_window = 10;
   /// Write the slowed model when the limit is infeasible at the demonstrated timing.
   bool allow_slowdown = false;
 
