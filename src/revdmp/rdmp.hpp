@@ -171,18 +171,25 @@ void PhaseOfState(const T& s, T* z, T* w) {
   PhaseFromExpm1(s, expm1(T(-2.0) * (s < T(0.0) ? -s : s)), z, w);
 }
 
-/// The gating's support: where it ends (z_end = 1 for the asymptotic support).
-struct GatingEnd {
+/// The gating's support: where it ends (z_end = 1 for the asymptotic
+/// support). S: double, or a solver's scalar where it varies the phase end.
+template <typename S>
+struct BasicGatingEnd {
   bool asymptotic = true;
-  double s_end = 1.0, z_end = 1.0, inv_z_end_sq = 1.0, inv_sinh_end_sq = 1.0;
+  S s_end{1.0}, z_end{1.0}, inv_z_end_sq{1.0}, inv_sinh_end_sq{1.0};
 };
-inline GatingEnd MakeGatingEnd(GatingSupport support, double s_end) {
-  GatingEnd e;
+using GatingEnd = BasicGatingEnd<double>;
+template <typename S>
+BasicGatingEnd<S> MakeGatingEnd(GatingSupport support, const S& s_end) {
+  using std::sinh;
+  using std::tanh;
+  BasicGatingEnd<S> e;
   e.asymptotic = support == GatingSupport::kAsymptotic;
   e.s_end = s_end;
-  e.z_end = e.asymptotic ? 1.0 : std::tanh(s_end);
-  e.inv_z_end_sq = 1.0 / (e.z_end * e.z_end);
-  e.inv_sinh_end_sq = 1.0 / (std::sinh(s_end) * std::sinh(s_end));
+  e.z_end = e.asymptotic ? S(1.0) : tanh(s_end);
+  e.inv_z_end_sq = S(1.0) / (e.z_end * e.z_end);
+  const S sh = sinh(s_end);
+  e.inv_sinh_end_sq = S(1.0) / (sh * sh);
   return e;
 }
 

@@ -31,8 +31,8 @@ constexpr double kGatingArgumentSinhBelow = 1e-4;
 /// near its end the same as sinh(s_end - |s|) sinh(s_end + |s|) w / sinh^2 s_end.
 /// false where the gating is 0 (outside the phase-end support,
 /// kPhaseEndTolerance).
-template <typename T>
-bool GatingArgument(const GatingEnd& e, const T& s, const T& z, const T& w, T* wz) {
+template <typename T, typename S>
+bool GatingArgument(const BasicGatingEnd<S>& e, const T& s, const T& z, const T& w, T* wz) {
   using std::sinh;
   if (e.asymptotic) {
     *wz = w;
@@ -90,8 +90,8 @@ inline double GatingDerivative(double v, double q, double z, double w, double m,
 
 /// The gating at phase state s (z, w from PhaseOfState(s)) for the options'
 /// support, with m of type T (as a constant integer exponent for T = double).
-template <typename T>
-T GatingAt(const GatingEnd& e, const T& s, const T& z, const T& w, const T& m) {
+template <typename T, typename S>
+T GatingAt(const BasicGatingEnd<S>& e, const T& s, const T& z, const T& w, const T& m) {
   int im = 0;
   if constexpr (std::is_same_v<T, double>) im = IntegerExponent(m);
   T wz;
@@ -165,7 +165,8 @@ void Derivatives(const RdmpModel& model, const DofMap* maps, double lambda, cons
   const T s = x[0];
   T z, w;
   PhaseOfState(s, &z, &w);
-  const T v = GatingAt(MakeGatingEnd(o.gating_support, -model.s_start), s, z, w, p.gating_m);
+  const T v = p.phase_end ? GatingAt(MakeGatingEnd(o.gating_support, *p.phase_end), s, z, w, p.gating_m)
+                          : GatingAt(MakeGatingEnd(o.gating_support, -model.s_start), s, z, w, p.gating_m);
   NormalisedGaussianWeights(p.centres, p.widths, N, z, phi);
   const bool fwd = lambda >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
   const T* W = fwd ? p.weights_fwd : p.weights_rev;
