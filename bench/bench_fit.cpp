@@ -47,11 +47,25 @@ const Demonstration& Sines() {
   return demo;
 }
 
-void RunFit(benchmark::State& state, const Demonstration& demo, FitMethod method) {
+/// Variants of the fit (the second argument of the variant benchmarks).
+enum Variant { kDefault = 0, kJets = 1, kDenseNormalCholesky = 2, kDenseQr = 3 };
+const char* VariantName(int v) {
+  switch (v) {
+    case kJets: return "jet sensitivities";
+    case kDenseNormalCholesky: return "DENSE_NORMAL_CHOLESKY";
+    case kDenseQr: return "DENSE_QR";
+    default: return "default";
+  }
+}
+
+void RunFit(benchmark::State& state, const Demonstration& demo, FitMethod method, int variant = kDefault) {
   RdmpOptions o;
   o.basis_count = 50;
   CeresFitOptions fo;
   fo.num_threads = static_cast<int>(state.range(0));
+  if (variant == kJets) fo.jet_sensitivities = true;
+  if (variant == kDenseNormalCholesky) fo.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
+  if (variant == kDenseQr) fo.linear_solver_type = ceres::DENSE_QR;
   CeresFitSummary s;
   for (auto _ : state) {
     RdmpModel m = FitRdmp(demo, o, method, fo, &s);
@@ -63,7 +77,8 @@ void RunFit(benchmark::State& state, const Demonstration& demo, FitMethod method
   state.counters["converged"] = s.converged ? 1 : 0;
   state.counters["rms_pct_start"] = s.initial_error_pct;
   state.counters["rms_pct_final"] = s.final_error_pct;
-  state.SetLabel(ToString(method));
+  state.counters["cost_final"] = s.final_cost;
+  state.SetLabel(ToString(method) + (variant == kDefault ? "" : std::string(", ") + VariantName(variant)));
 }
 
 void BM_FitTrajectorySines3x1000N50(benchmark::State& state) { RunFit(state, Sines(), FitMethod::kCeresTrajectory); }
@@ -78,6 +93,13 @@ BENCHMARK(BM_FitTrajectorySines3x1000N50)->ArgName("threads")->Arg(1)->Arg(2)->I
     ->UseRealTime()->MeasureProcessCPUTime()->Unit(benchmark::kSecond);
 BENCHMARK(BM_FitTrajectoryRobot3dN50)->ArgName("threads")->Arg(1)->Arg(2)->Iterations(1)->Repetitions(2)
     ->UseRealTime()->MeasureProcessCPUTime()->Unit(benchmark::kSecond);
+// The alternatives compared in docs/benchmarks.md (issue 20): derivative path and linear solver.
+void BM_FitTrajectorySinesVariant(benchmark::State& state) {
+  RunFit(state, Sines(), FitMethod::kCeresTrajectory, static_cast<int>(state.range(1)));
+}
+BENCHMARK(BM_FitTrajectorySinesVariant)->ArgNames({"threads", "variant"})->Args({1, kJets})
+    ->Args({1, kDenseNormalCholesky})->Args({1, kDenseQr})->Iterations(1)->UseRealTime()->MeasureProcessCPUTime()
+    ->Unit(benchmark::kSecond);
 BENCHMARK(BM_FitLsSines3x1000N50)->ArgName("threads")->Arg(1)->UseRealTime()->Unit(benchmark::kMillisecond);
 
 void RunTune(benchmark::State& state, TuneSolver solver) {

@@ -157,38 +157,81 @@ TEST_F(GradientCheck, TrajectoryResidualForwardAndBackwardWithSubsteps) {
   CheckGradient(cost, {p_.wf.data(), p_.wr.data(), p_.u.data(), p_.ell.data()}, "forward and backward rollout");
 }
 
-// The windowed production Jacobian equals the plain automatic derivative of
-// the reference functor (every parameter a Jet direction).
-TEST_F(GradientCheck, ProductionJacobianEqualsPlainAutodiff) {
-  const int N = model_.basis.size();
-  const ceres_fit::RdmpDofCost cost(ceres_fit::RdmpDofCost::Kind::kTrajectory, pb_, false, 0.0);
-  auto* functor = new ceres_fit::RdmpTrajectoryFunctor(pb_, false, 0.0);
-  ceres::DynamicAutoDiffCostFunction<ceres_fit::RdmpTrajectoryFunctor, 8> reference(functor);
-  for (int b = 0; b < 3; ++b) reference.AddParameterBlock(N);
-  reference.SetNumResiduals(functor->num_residuals());
-  const int R = functor->num_residuals();
-  ASSERT_EQ(cost.num_residuals(), R);
-  const std::vector<double*> blocks = {p_.wf.data(), p_.u.data(), p_.ell.data()};
-  std::vector<double> r1(static_cast<size_t>(R)), r2(r1.size());
-  std::vector<std::vector<double>> J1(3, std::vector<double>(static_cast<size_t>(R * N))), J2 = J1;
-  double* j1[3] = {J1[0].data(), J1[1].data(), J1[2].data()};
-  double* j2[3] = {J2[0].data(), J2[1].data(), J2[2].data()};
-  ASSERT_TRUE(cost.Evaluate(blocks.data(), r1.data(), j1));
-  ASSERT_TRUE(reference.Evaluate(blocks.data(), r2.data(), j2));
-  // Residuals: the same formula, in double (production) and in the value part
-  // of Jets (reference), whose functions (pow of two Jets) round differently:
-  // a few ulps of the largest residual after ~150 steps. Jacobians: the window
-  // leaves out terms below 1e-17 relative (kWindowExponent); summation order
-  // differs.
+// Jacobian of `cost` at `blocks` (one row-major R x N matrix per block) and
+// its residuals.
+struct Evaluated {
+  std::vector<double> r;
+  std::vector<std::vector<double>> J;
+};
+Evaluated EvaluateCost(const ceres::CostFunction& cost, const std::vector<double*>& blocks, int R, int N) {
+  Evaluated e;
+  e.r.resize(static_cast<size_t>(R));
+  e.J.assign(blocks.size(), std::vector<double>(static_cast<size_t>(R * N)));
+  std::vector<double*> jp;
+  for (auto& j : e.J) jp.push_back(j.data());
+  EXPECT_TRUE(cost.Evaluate(blocks.data(), e.r.data(), jp.data()));
+  return e;
+}
+
+// The forward-sensitivity Jacobian of RdmpDofCost (the default) equals the
+// plain automatic derivative of the reference functor (every parameter a Jet
+// direction) and the windowed Jets of each RK4 step (the earlier path), for
+// the forward rollout and for forward and backward with sub-steps.
+// Residuals: the same formula, in double (production) and in the value part
+// of Jets (reference), whose functions (pow of two Jets) round differently:
+// a few ulps of the largest residual after ~150-600 steps. Jacobians: the
+// window leaves out terms below 1e-17 relative (kWindowExponent), and the
+// summation order differs: round-off of the chain over the steps. With 3
+// sub-steps per sample (max_step 0.004) an RK4 stage lands on the phase
+// centre s = 0 (t = T/2); there the Jet paths evaluate every derivative part
+// of that stage at s = +-kPhaseGuard (KernelDerivatives' guard), the
+// sensitivities only dF/dy and dF/df: one stage differs by O(kPhaseGuard)
+// relative, 1.2e-10 of the largest entry here, hence the looser tolerance.
+TEST_F(GradientCheck, SensitivityJacobianEqualsPlainAutodiffAndJets) {
   constexpr double kResidualTolerance = 1e-13;
   constexpr double kJacobianTolerance = 1e-10;
-  const double rmax = Eigen::Map<Eigen::VectorXd>(r2.data(), R).cwiseAbs().maxCoeff();
-  ASSERT_GT(rmax, 0.0);
-  for (int k = 0; k < R; ++k)
-    EXPECT_NEAR(r1[static_cast<size_t>(k)], r2[static_cast<size_t>(k)], kResidualTolerance * rmax) << k;
-  for (int b = 0; b < 3; ++b) {
-    const Eigen::Map<Eigen::VectorXd> a(J1[static_cast<size_t>(b)].data(), R * N), c(J2[static_cast<size_t>(b)].data(), R * N);
-    EXPECT_LE((a - c).cwiseAbs().maxCoeff(), kJacobianTolerance * c.cwiseAbs().maxCoeff()) << "block " << b;
+  constexpr double kGuardStageTolerance = 1e-9;
+  const int N = model_.basis.size();
+  struct Case {
+    bool backward;
+    double max_step, tolerance;
+  };
+  for (const Case& cs : {Case{false, 0.0, kJacobianTolerance}, Case{true, 0.002, kJacobianTolerance},
+                         Case{true, 0.004, kGuardStageTolerance}}) {
+    const bool backward = cs.backward;
+    const double max_step = cs.max_step;
+    const double kJacobianTol = cs.tolerance;
+    const ceres_fit::RdmpDofCost cost(ceres_fit::RdmpDofCost::Kind::kTrajectory, pb_, backward, max_step);
+    ceres_fit::RdmpDofCost jets(ceres_fit::RdmpDofCost::Kind::kTrajectory, pb_, backward, max_step);
+    jets.UseJetSensitivities(true);
+    auto* functor = new ceres_fit::RdmpTrajectoryFunctor(pb_, backward, max_step);
+    ceres::DynamicAutoDiffCostFunction<ceres_fit::RdmpTrajectoryFunctor, 8> reference(functor);
+    const int nb = cost.layout().num_blocks();
+    ASSERT_EQ(nb, backward ? 4 : 3);
+    for (int b = 0; b < nb; ++b) reference.AddParameterBlock(N);
+    reference.SetNumResiduals(functor->num_residuals());
+    const int R = functor->num_residuals();
+    ASSERT_EQ(cost.num_residuals(), R);
+    std::vector<double*> blocks = {p_.wf.data()};
+    if (backward) blocks.push_back(p_.wr.data());
+    blocks.push_back(p_.u.data());
+    blocks.push_back(p_.ell.data());
+    const Evaluated a = EvaluateCost(cost, blocks, R, N), j = EvaluateCost(jets, blocks, R, N),
+                    ref = EvaluateCost(reference, blocks, R, N);
+    const double rmax = Eigen::Map<const Eigen::VectorXd>(ref.r.data(), R).cwiseAbs().maxCoeff();
+    ASSERT_GT(rmax, 0.0);
+    for (int k = 0; k < R; ++k) {
+      EXPECT_NEAR(a.r[static_cast<size_t>(k)], ref.r[static_cast<size_t>(k)], kResidualTolerance * rmax) << k;
+      EXPECT_EQ(a.r[static_cast<size_t>(k)], j.r[static_cast<size_t>(k)]) << k;  // the same double rollout
+    }
+    for (int b = 0; b < nb; ++b) {
+      const Eigen::Map<const Eigen::VectorXd> va(a.J[static_cast<size_t>(b)].data(), R * N),
+          vj(j.J[static_cast<size_t>(b)].data(), R * N), vr(ref.J[static_cast<size_t>(b)].data(), R * N);
+      const double scale = vr.cwiseAbs().maxCoeff();
+      ASSERT_GT(scale, 0.0) << "block " << b;
+      EXPECT_LE((va - vr).cwiseAbs().maxCoeff(), kJacobianTol * scale) << "max_step " << max_step << " block " << b;
+      EXPECT_LE((va - vj).cwiseAbs().maxCoeff(), kJacobianTol * scale) << "max_step " << max_step << " block " << b;
+    }
   }
 }
 
@@ -311,6 +354,40 @@ TEST(CeresFit, SummaryIsRecordedAndCostsDecrease) {
     EXPECT_GT(fi.time_seconds, 0.0);
     EXPECT_EQ(fi.stages.size(), s.stages.size());
   }
+}
+
+// The benchmark's demonstration (bench_common.hpp SineDemo: 3 DOF, sums of
+// sines), smaller: K = 300, N = 15. The default fit (forward sensitivities)
+// takes the iterates of the Jet path it replaced: the same iteration count
+// and the same cost to the round-off of the derivatives (relative 1e-9 of
+// the cost). (Like the benchmark case, the joint stage still reaches the
+// 100-iteration limit, gaining ~1 % per 10 iterations: not converged.)
+TEST(CeresFit, SensitivityFitReachesTheJetPathsCost) {
+  Demonstration d;
+  d.source = "synthetic sines";
+  const int K = 300, D = 3;
+  d.t.resize(K);
+  d.y.resize(K, D);
+  for (int j = 0; j < D; ++j) d.dof_names.push_back("q" + std::to_string(j));
+  for (int k = 0; k < K; ++k) {
+    const double u = static_cast<double>(k) / (K - 1);
+    d.t(k) = 2.45 * u;
+    for (int j = 0; j < D; ++j) {
+      double y = (1.0 + 0.1 * j) * u;
+      for (int r = 1; r <= 3; ++r) y += 0.3 / r * (std::sin(M_PI * r * u + 0.7 * r + 1.3 * j) - std::sin(0.7 * r + 1.3 * j));
+      d.y(k, j) = y;
+    }
+  }
+  const RdmpOptions o = WithBasis(15);
+  CeresFitOptions fo;
+  CeresFitSummary s, sj;
+  FitRdmp(d, o, FitMethod::kCeresTrajectory, fo, &s);
+  fo.jet_sensitivities = true;
+  FitRdmp(d, o, FitMethod::kCeresTrajectory, fo, &sj);
+  EXPECT_TRUE(s.usable) << s.FullReport();
+  EXPECT_EQ(s.iterations, sj.iterations) << s.FullReport() << sj.FullReport();
+  EXPECT_LT(s.final_cost, 0.01 * s.initial_cost) << s.FullReport();
+  EXPECT_LE(s.final_cost, sj.final_cost * (1.0 + 1e-9)) << s.FullReport() << sj.FullReport();
 }
 
 TEST(CeresFit, IterationLimitGivesBestModelMarkedNotConverged) {

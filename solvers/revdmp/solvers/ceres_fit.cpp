@@ -236,7 +236,9 @@ class FitCallback final : public ceres::IterationCallback {
   FitCallback(const NonFiniteLog* log, double tolerance, int window) : log_(log), tolerance_(tolerance), window_(window) {}
   ceres::CallbackReturnType operator()(const ceres::IterationSummary& it) override {
     if (log_->IsSet()) return ceres::SOLVER_ABORT;
-    costs_.push_back(it.cost);
+    // The objective at the current point: Ceres reports the rejected
+    // candidate's cost for an unsuccessful step, the point stays where it was.
+    costs_.push_back(it.step_is_successful || costs_.empty() ? it.cost : costs_.back());
     const size_t n = costs_.size();
     if (tolerance_ > 0.0 && window_ > 0 && n > static_cast<size_t>(window_)) {
       const double before = costs_[n - 1 - static_cast<size_t>(window_)];
@@ -333,11 +335,11 @@ double DataCost(ceres::Problem& p, const std::vector<ceres::ResidualBlockId>& bl
 ceres::Solver::Options SolverOptions(const CeresFitOptions& o, int threads) {
   ceres::Solver::Options s;
   s.minimizer_type = ceres::TRUST_REGION;
-  s.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
   s.linear_solver_type = o.linear_solver_type;
   if (s.linear_solver_type == ceres::SPARSE_NORMAL_CHOLESKY &&
       !ceres::IsSparseLinearAlgebraLibraryTypeAvailable(s.sparse_linear_algebra_library_type))
     s.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;  // Ceres built without a sparse library
+  s.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
   s.max_num_iterations = o.max_num_iterations;
   s.function_tolerance = o.function_tolerance;
   s.gradient_tolerance = o.gradient_tolerance;
@@ -609,6 +611,7 @@ class RdmpFitter {
     ceres_fit::BlockLayout layout;
     if (!o_.reference_autodiff) {
       auto* c = new ceres_fit::RdmpDofCost(ceres_fit::RdmpDofCost::Kind::kTrajectory, std::move(pb), st.backward, o_.max_step);
+      c->UseJetSensitivities(o_.jet_sensitivities);
       layout = c->layout();
       cost = c;
     } else {

@@ -189,6 +189,12 @@ struct CeresFitOptions {
   /// derivatives to ~1e-12.
   bool reference_autodiff = false;
 
+  /// ceres-trajectory: differentiate each RK4 step with windowed Jets over
+  /// all of its seeds (the path before the forward sensitivities; kept for
+  /// benchmarks and tests) instead of RdmpDofCost's forward sensitivities.
+  /// Same derivatives to round-off, several times slower.
+  bool jet_sensitivities = false;
+
   /// Print Ceres' per-iteration progress.
   bool minimizer_progress_to_stdout = false;
 

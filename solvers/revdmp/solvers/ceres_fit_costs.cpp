@@ -272,6 +272,81 @@ void RdmpDofCost::DerivsChunk(bool step, double lambda, const DofMap& map, const
   }
 }
 
+void RdmpDofCost::StepSensitivity(double lambda, const DofMap& map, const double* c, const double* h, const double* w,
+                                  const std::vector<Seed>& seeds, double dt, double x[2], double* A, double* B) const {
+  using J2 = ceres::Jet<double, 2>;
+  const RdmpModel& sub = *pb_.sub;
+  const RdmpModel& shell = *shells_[0];  // one basis function: phi = 1, so its forcing is exactly W[0] = f
+  const int N = pb_.basis.N;
+  const int n = static_cast<int>(seeds.size());
+  thread_local std::vector<double> phi, Bq, Bprev;
+  phi.resize(static_cast<size_t>(N));
+  Bq.resize(static_cast<size_t>(n));
+  Bprev.assign(static_cast<size_t>(n), 0.0);
+  const J2 c1(0.0), h1(shell.basis.widths()(0));
+  rdmp_kernel::Params<J2> P;
+  P.centres = &c1;
+  P.widths = &h1;
+  P.alpha_y = J2(sub.options.alpha_y);
+  P.alpha_z = J2(sub.options.alpha_z);
+  P.gating_m = J2(sub.options.gating_m);
+  // RK4 with FixedStepIntegrator's arithmetic; stage q: k_q = F(s_q, y_q).
+  // With a_q = dF/dy and b_q = dF/df at the stage (the kernel in Jets on the
+  // one-function shell, seeded with y and f), and g_q = df/dtheta (the basis,
+  // analytic), dk_q/dtheta = a_q dy_q/dtheta + b_q g_q. Writing dk_q = A_q sigma + B_q:
+  //   dy_1 = sigma, dy_2 = sigma + h/2 dk_1, dy_3 = sigma + h/2 dk_2, dy_4 = sigma + h dk_3
+  //   A = 1 + h/6 (A_1 + 2 A_2 + 2 A_3 + A_4),  B = h/6 (B_1 + 2 B_2 + 2 B_3 + B_4).
+  const double frac[4] = {0.0, 0.5, 0.5, 1.0};  // y_q = y + frac_q h k_{q-1}
+  const double wq[4] = {1.0, 2.0, 2.0, 1.0};
+  double s_stage = x[0], y_stage = x[1], Aprev = 0.0, Asum = 0.0;
+  double kq[4][2], z = 0.0, f = 0.0, s_prev = NAN;
+  std::fill(B, B + n, 0.0);
+  for (int q = 0; q < 4; ++q) {
+    if (q > 0) {
+      s_stage = x[0] + (frac[q] * dt) * kq[q - 1][0];
+      y_stage = x[1] + (frac[q] * dt) * kq[q - 1][1];
+    }
+    // Stages 2 and 3 share their phase (F's phase row is constant): phi and f are kept.
+    if (q != 2 || s_stage != s_prev) {
+      s_prev = s_stage;
+      z = std::tanh(s_stage);
+      NormalisedGaussianWeights(c, h, N, z, phi.data());
+      f = 0.0;
+      for (int i = 0; i < N; ++i) f += w[i] * phi[static_cast<size_t>(i)];
+    }
+    const J2 W1(f, 1);
+    P.weights_fwd = &W1;
+    P.weights_rev = &W1;
+    const J2 xs[2] = {J2(s_stage), J2(y_stage, 0)};
+    J2 xd[2], ph[1];
+    KernelDerivatives(shell, &map, lambda, P, xs, xd, ph);
+    kq[q][0] = xd[0].a;
+    kq[q][1] = xd[1].a;
+    const double a = xd[1].v[0], b = xd[1].v[1];
+    // dy_q = (1 + frac h A_{q-1}) sigma + frac h B_{q-1}
+    const double Aq = a * (1.0 + frac[q] * dt * Aprev);
+    for (int d = 0; d < n; ++d) {
+      const Seed& sd = seeds[static_cast<size_t>(d)];
+      const int i = sd.index;
+      const double p = phi[static_cast<size_t>(i)];
+      double g;  // df/dtheta: dPhi_i/dtheta_i = Phi_i (1 - Phi_i) dlog psi_i, the others -Phi_k Phi_i dlog psi_i
+      if (sd.kind == 0) g = p;
+      else {
+        const double dz = z - c[i];
+        g = p * (w[i] - f) * (sd.kind == 1 ? 2.0 * h[i] * dz : -dz * dz);
+      }
+      Bq[static_cast<size_t>(d)] = a * (frac[q] * dt) * Bprev[static_cast<size_t>(d)] + b * g;
+      B[d] += wq[q] * Bq[static_cast<size_t>(d)];
+    }
+    Asum += wq[q] * Aq;
+    Aprev = Aq;
+    std::swap(Bq, Bprev);
+  }
+  *A = 1.0 + (dt / 6.0) * Asum;
+  for (int d = 0; d < n; ++d) B[d] *= dt / 6.0;
+  for (int i = 0; i < 2; ++i) x[i] = x[i] + (dt / 6.0) * (kq[0][i] + 2.0 * kq[1][i] + 2.0 * kq[2][i] + kq[3][i]);
+}
+
 void RdmpDofCost::Derivs(bool step, double lambda, const DofMap& map, const double* c, const double* h,
                          const double* w, int lo, int hi, const std::vector<Seed>& seeds, double dt, const double x[2],
                          double* A, double* B) const {
@@ -397,12 +472,16 @@ bool RdmpDofCost::WithJacobian(const double* c, const double* h, const double* w
         Window(c, h, ph, 3, &lo, &hi);
         make_seeds(lo, hi, rev_set);
         double A;
-        Derivs(true, lambda, d.map, c, h, w, lo, hi, seeds, hs, x, &A, B.data());
+        if (jets_) {
+          Derivs(true, lambda, d.map, c, h, w, lo, hi, seeds, hs, x, &A, B.data());
+          double k1[2], k2[2], k3[2], k4[2], tmp[2];
+          Rk4Step(sub, &d.map, lambda, P, hs, x, k1, k2, k3, k4, tmp, phi.data());
+        } else {
+          StepSensitivity(lambda, d.map, c, h, w, seeds, hs, x, &A, B.data());  // advances x
+        }
         ++jet_steps;
         sens *= A;
         for (size_t q = 0; q < seeds.size(); ++q) sens(seeds[q].dir) += B[q];
-        double k1[2], k2[2], k3[2], k4[2], tmp[2];
-        Rk4Step(sub, &d.map, lambda, P, hs, x, k1, k2, k3, k4, tmp, phi.data());
       }
     };
     for (int k = 1; k < K; ++k) {

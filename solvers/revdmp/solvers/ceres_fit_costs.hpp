@@ -364,6 +364,11 @@ class RdmpDofCost final : public ceres::CostFunction {
   BlockLayout layout() const { return layout_; }
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override;
 
+  /// Trajectory derivatives by the windowed Jets of the RK4 step over every
+  /// seed (the earlier path, kept for comparison) instead of the forward
+  /// sensitivities of StepSensitivity. Same values and derivatives to round-off.
+  void UseJetSensitivities(bool on) { jets_ = on; }
+
   /// Statistics of the last Jacobian evaluation (for tests and tuning).
   struct Stats {
     int max_window = 0;
@@ -385,6 +390,12 @@ class RdmpDofCost final : public ceres::CostFunction {
   /// (trajectory) or of F (target) at x.
   void Derivs(bool step, double lambda, const DofMap& map, const double* c, const double* h, const double* w, int lo,
               int hi, const std::vector<Seed>& seeds, double dt, const double x[2], double* A, double* B) const;
+  /// One RK4 step of the trajectory from x (advanced in place) with A =
+  /// dy_{n+1}/dy_n and B (one per seed) = dy_{n+1}/dtheta at fixed y_n, by
+  /// forward sensitivities: the kernel's dF/dy and dF/df from Jets of size 2
+  /// on the one-function shell, df/dtheta of f = sum_i w_i Phi_i(z) analytic.
+  void StepSensitivity(double lambda, const DofMap& map, const double* c, const double* h, const double* w,
+                       const std::vector<Seed>& seeds, double dt, double x[2], double* A, double* B) const;
   template <int S>
   void DerivsChunk(bool step, double lambda, const DofMap& map, const double* c, const double* h, const double* w,
                    int lo, int hi, const Seed* seeds, int n, double dt, const double x[2], double* A, double* B) const;
@@ -395,6 +406,7 @@ class RdmpDofCost final : public ceres::CostFunction {
   bool reverse_;
   double max_step_;
   bool two_terms_;
+  bool jets_ = false;
   BlockLayout layout_;
   int num_res_ = 0;
   double weight_scale_ = 1.0;
