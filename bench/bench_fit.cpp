@@ -5,7 +5,9 @@
 // on the same demonstration for contrast. Demonstrations: the synthetic
 // sums of sines of bench_common.hpp (3 DOF, K = 1000, T = 2.45 s) and, with
 // REVDMP_DATA_DIR, the robot3d file 3D_viapoint_1.mat (first demonstration,
-// 3 DOF, glitches repaired; its own samples).
+// 3 DOF, glitches repaired; its own samples). BM_FitTrajectorySinesVariant:
+// the alternatives of docs/benchmarks.md §8 on the sines (variant 1: the
+// earlier Jet derivatives, 2: DENSE_NORMAL_CHOLESKY, 3: DENSE_QR).
 //
 // Gain tuning (src/revdmp/workflow/tuning.hpp, solvers/revdmp/solvers): the
 // synthetic 2-DOF sums of sines (K = 200), velocity limit 90 % of the

@@ -12,9 +12,9 @@
 //                      the basis and the gating. Reversible DMP and classic DMP.
 //   ceres-trajectory   minimises the error of the integrated rollout against
 //                      the demonstration's positions, all DOFs, at its time
-//                      stamps (reversible DMP). Derivatives by automatic
-//                      differentiation through a classic RK4 integration of
-//                      rdmp_kernel::Derivatives<ceres::Jet> (see below).
+//                      stamps (reversible DMP). Exact derivatives of a
+//                      classic RK4 integration of rdmp_kernel::Derivatives
+//                      by forward sensitivities (see below).
 //
 // Both Ceres objectives are the mean squared error in units of each DOF's
 // range (ceres_fit_costs.hpp), plus the regularisation
@@ -28,18 +28,18 @@
 // the phase, so they stay ordered and inside the phase interval; the widths
 // are exp(ell) in the same time-fraction domain, so they stay positive.
 //
-// Why automatic differentiation through RK4 rather than CVODES forward
+// Why the exact derivative of the RK4 rollout rather than CVODES forward
 // sensitivities: the fixed-step rollout at the demonstration's time stamps is
-// a smooth function of the parameters whose exact derivative Jets deliver, so
+// a smooth function of the parameters whose exact derivative the sensitivities
+// of its steps deliver (docs/formulation.md §8.6), so
 // Levenberg-Marquardt sees a consistent objective and gradient (an adaptive
 // integrator's step selection makes the computed objective a non-smooth
 // function of the parameters at the tolerance level, and its sensitivities
 // approximate the continuous problem's derivative, not the computed one's).
-// It uses rdmp_kernel::Derivatives - the formula execution uses - unchanged,
-// needs no right-hand-side derivatives with respect to the parameters (CVODES
-// would need them, or difference quotients), and its cost is predictable:
-// for K samples, one step each, 4K kernel evaluations per Jacobian, each
-// carrying as many derivative directions as the block has free parameters.
+// It uses rdmp_kernel::Derivatives - the formula execution uses - unchanged
+// (its dF/dy and dF/df by Jets of size 2), and its cost is predictable: for
+// K samples, one step each, 4K kernel evaluations per Jacobian plus the
+// basis derivatives of the active window.
 // The fit's RK4 step is at most the demonstration's sample spacing; with one
 // step per sample (the default) the discretisation error is far below the
 // fit error (checked: the report evaluates every model with CVODE, rtol 1e-8).
@@ -110,7 +110,7 @@ struct CeresFitOptions {
   /// far is returned, marked as not converged. The trajectory fit with a free
   /// basis usually reaches it (its tail keeps gaining ~1 % of the objective
   /// per 10 iterations): 100 iterations of a 3-DOF, 1000-sample fit with
-  /// N = 50 take ~10 s of CPU time (bench/bench_fit.cpp).
+  /// N = 50 take ~4 s of CPU time (bench/bench_fit.cpp, docs/benchmarks.md).
   int max_num_iterations = 100;
 
   /// Ceres' own test: convergence when one iteration decreases the

@@ -333,25 +333,27 @@ class DmpTargetFunctor {
 };
 
 /// Production cost of one DOF (target or trajectory residuals): the same
-/// residuals as RdmpTargetFunctor / RdmpTrajectoryFunctor, with the Jacobian
-/// computed by forward-mode automatic differentiation through the kernel,
-/// organised for speed:
+/// residuals as RdmpTargetFunctor / RdmpTrajectoryFunctor, with the exact
+/// Jacobian organised for speed:
 ///
 ///  - Values: the rollout (or target) in double with the full sub-model:
 ///    bit-identical to the reference functors at T = double.
-///  - Chain rule over steps: the DOF's sensitivity s_n = dy_n/dtheta obeys
-///    s_{n+1} = A_n s_n + B_n, A_n = dy_{n+1}/dy_n, B_n = dy_{n+1}/dtheta at
-///    fixed y_n. One Jet evaluation of the RK4 step (rdmp_kernel::Derivatives
-///    in Jets) seeded with y_n and the parameters acting in that step gives
-///    both; the recurrence is accumulated in double.
+///  - Chain rule over steps (trajectory): the DOF's sensitivity s_n =
+///    dy_n/dtheta obeys s_{n+1} = A_n s_n + B_n, A_n = dy_{n+1}/dy_n, B_n =
+///    dy_{n+1}/dtheta at fixed y_n, accumulated in double. A_n and B_n come
+///    from forward sensitivities of the RK4 stages (StepSensitivity; the
+///    equations in docs/formulation.md §8.6): the kernel's dF/dy and dF/df in
+///    Jets of size 2, df/dtheta of the normalised Gaussians analytic. With
+///    UseJetSensitivities, from one Jet evaluation of the whole RK4 step
+///    seeded with y_n and the parameters acting in that step (the earlier path).
+///  - Target: F's derivative by Jets of the kernel over the window's parameters.
 ///  - Active window: at phase z, basis function i contributes psi_i / max psi
 ///    = exp(emin - e_i), e_i = h_i (z - c_i)^2; those with e_i - emin >
-///    kWindowExponent (40: < 5e-18 relative) are left out of the Jet step,
-///    which then runs on a sub-model of the contiguous window [lo, hi] of the
-///    others (a few functions on each side of z, whatever N; last_stats()).
-///    The contributions so dropped are below 5e-18 of the largest (the tests
+///    kWindowExponent (40: < 5e-18 relative) are left out of the derivatives,
+///    which then cover the contiguous window [lo, hi] of the others (a few
+///    functions on each side of z, whatever N; last_stats()). The tests
 ///    compare with the plain autodiff Jacobian to 1e-10 of its largest entry
-///    and with GradientChecker's finite differences).
+///    and with GradientChecker's finite differences.
 ///  - Directions: the weights, centres and widths of the window (each only if
 ///    its block is not constant); derivatives with respect to u and ell follow
 ///    from the parametrisation's Jacobian (Jets of BasisParametrisation).
