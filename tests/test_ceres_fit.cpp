@@ -390,6 +390,32 @@ TEST(CeresFit, SensitivityFitReachesTheJetPathsCost) {
   EXPECT_LE(s.final_cost, sj.final_cost * (1.0 + 1e-9)) << s.FullReport() << sj.FullReport();
 }
 
+// The stall test looks at the objective at the current point: Ceres reports
+// a rejected step with the candidate's (higher) cost, which must neither stop
+// a fit that still decreases nor count as progress.
+TEST(CeresFit, StallTestIgnoresRejectedCandidates) {
+  ceres_fit::NonFiniteLog log;
+  ceres_fit::FitCallback cb(&log, 1e-3, 3);
+  auto step = [&](double cost, bool ok) {
+    ceres::IterationSummary it;
+    it.cost = cost;
+    it.step_is_successful = ok;
+    return cb(it);
+  };
+  EXPECT_EQ(step(10.0, true), ceres::SOLVER_CONTINUE);
+  EXPECT_EQ(step(9.0, true), ceres::SOLVER_CONTINUE);
+  EXPECT_EQ(step(8.0, true), ceres::SOLVER_CONTINUE);
+  // Rejected, candidate above the cost 3 iterations earlier: the point is at 8, 20 % below 10.
+  EXPECT_EQ(step(50.0, false), ceres::SOLVER_CONTINUE);
+  EXPECT_EQ(step(7.0, true), ceres::SOLVER_CONTINUE);
+  EXPECT_FALSE(cb.stalled());
+  // Rejected steps only: the point stays at 7, no progress over 3 iterations -> stalled.
+  EXPECT_EQ(step(60.0, false), ceres::SOLVER_CONTINUE);  // 8 three iterations earlier
+  EXPECT_EQ(step(60.0, false), ceres::SOLVER_CONTINUE);  // 8 three iterations earlier
+  EXPECT_EQ(step(60.0, false), ceres::SOLVER_TERMINATE_SUCCESSFULLY);  // 7 three iterations earlier
+  EXPECT_TRUE(cb.stalled());
+}
+
 TEST(CeresFit, IterationLimitGivesBestModelMarkedNotConverged) {
   const Demonstration d = OneDofDemo();
   const RdmpOptions o = WithBasis(8);

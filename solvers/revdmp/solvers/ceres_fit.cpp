@@ -228,37 +228,6 @@ class PriorCost final : public ceres::CostFunction {
   std::vector<double> centre_;
 };
 
-/// Stops Ceres once a residual reported a non-finite value (abort), or when
-/// the objective stalled: it decreased by less than `tolerance` of itself
-/// over the last `window` iterations (success).
-class FitCallback final : public ceres::IterationCallback {
- public:
-  FitCallback(const NonFiniteLog* log, double tolerance, int window) : log_(log), tolerance_(tolerance), window_(window) {}
-  ceres::CallbackReturnType operator()(const ceres::IterationSummary& it) override {
-    if (log_->IsSet()) return ceres::SOLVER_ABORT;
-    // The objective at the current point: Ceres reports the rejected
-    // candidate's cost for an unsuccessful step, the point stays where it was.
-    costs_.push_back(it.step_is_successful || costs_.empty() ? it.cost : costs_.back());
-    const size_t n = costs_.size();
-    if (tolerance_ > 0.0 && window_ > 0 && n > static_cast<size_t>(window_)) {
-      const double before = costs_[n - 1 - static_cast<size_t>(window_)];
-      if (before - it.cost < tolerance_ * before) {
-        stalled_ = true;
-        return ceres::SOLVER_TERMINATE_SUCCESSFULLY;
-      }
-    }
-    return ceres::SOLVER_CONTINUE;
-  }
-  bool stalled() const { return stalled_; }
-
- private:
-  const NonFiniteLog* log_;
-  double tolerance_;
-  int window_;
-  std::vector<double> costs_;
-  bool stalled_ = false;
-};
-
 /// A DynamicAutoDiffCostFunction whose Jet size suits `active` free parameters.
 template <typename F>
 ceres::CostFunction* MakeAutoDiffCost(F* functor, const std::vector<int>& block_sizes, int num_residuals, int active) {
@@ -371,7 +340,7 @@ StageResult RunStage(const std::string& name, int num_problems, const CeresFitOp
   const int inner_threads = num_problems == 1 ? o.num_threads : 1;
   ParallelFor(num_problems, o.num_threads, [&](int i) {
     ProblemSlot& s = *slots[static_cast<size_t>(i)];
-    FitCallback callback(log, o.stall_tolerance, o.stall_window);
+    ceres_fit::FitCallback callback(log, o.stall_tolerance, o.stall_window);
     ceres::Solver::Options so = SolverOptions(o, inner_threads);
     so.callbacks.push_back(&callback);
     s.initial_data_cost = DataCost(s.problem, s.data_blocks);

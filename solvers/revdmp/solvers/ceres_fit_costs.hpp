@@ -36,6 +36,7 @@
 #pragma once
 
 #include <ceres/cost_function.h>
+#include <ceres/iteration_callback.h>
 #include <ceres/jet.h>
 
 #include <Eigen/Core>
@@ -164,6 +165,38 @@ template <int M>
 bool IsFiniteScalar(const ceres::Jet<double, M>& v) {
   return std::isfinite(v.a) && v.v.allFinite();
 }
+
+/// Stops Ceres once a residual reported a non-finite value (abort), or when
+/// the objective stalled: it decreased by less than `tolerance` of itself
+/// over the last `window` iterations (success). (Used by ceres_fit.cpp;
+/// here for the tests.)
+class FitCallback final : public ceres::IterationCallback {
+ public:
+  FitCallback(const NonFiniteLog* log, double tolerance, int window) : log_(log), tolerance_(tolerance), window_(window) {}
+  ceres::CallbackReturnType operator()(const ceres::IterationSummary& it) override {
+    if (log_->IsSet()) return ceres::SOLVER_ABORT;
+    // The objective at the current point: Ceres reports the rejected
+    // candidate's cost for an unsuccessful step, the point stays where it was.
+    costs_.push_back(it.step_is_successful || costs_.empty() ? it.cost : costs_.back());
+    const size_t n = costs_.size();
+    if (tolerance_ > 0.0 && window_ > 0 && n > static_cast<size_t>(window_)) {
+      const double before = costs_[n - 1 - static_cast<size_t>(window_)];
+      if (before - costs_.back() < tolerance_ * before) {
+        stalled_ = true;
+        return ceres::SOLVER_TERMINATE_SUCCESSFULLY;
+      }
+    }
+    return ceres::SOLVER_CONTINUE;
+  }
+  bool stalled() const { return stalled_; }
+
+ private:
+  const NonFiniteLog* log_;
+  double tolerance_;
+  int window_;
+  std::vector<double> costs_;
+  bool stalled_ = false;
+};
 
 // ---------------------------------------------------------------------------
 // One DOF of one demonstration, as the residuals need it
