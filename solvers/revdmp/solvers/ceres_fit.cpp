@@ -228,35 +228,6 @@ class PriorCost final : public ceres::CostFunction {
   std::vector<double> centre_;
 };
 
-/// Stops Ceres once a residual reported a non-finite value (abort), or when
-/// the objective stalled: it decreased by less than `tolerance` of itself
-/// over the last `window` iterations (success).
-class FitCallback final : public ceres::IterationCallback {
- public:
-  FitCallback(const NonFiniteLog* log, double tolerance, int window) : log_(log), tolerance_(tolerance), window_(window) {}
-  ceres::CallbackReturnType operator()(const ceres::IterationSummary& it) override {
-    if (log_->IsSet()) return ceres::SOLVER_ABORT;
-    costs_.push_back(it.cost);
-    const size_t n = costs_.size();
-    if (tolerance_ > 0.0 && window_ > 0 && n > static_cast<size_t>(window_)) {
-      const double before = costs_[n - 1 - static_cast<size_t>(window_)];
-      if (before - it.cost < tolerance_ * before) {
-        stalled_ = true;
-        return ceres::SOLVER_TERMINATE_SUCCESSFULLY;
-      }
-    }
-    return ceres::SOLVER_CONTINUE;
-  }
-  bool stalled() const { return stalled_; }
-
- private:
-  const NonFiniteLog* log_;
-  double tolerance_;
-  int window_;
-  std::vector<double> costs_;
-  bool stalled_ = false;
-};
-
 /// A DynamicAutoDiffCostFunction whose Jet size suits `active` free parameters.
 template <typename F>
 ceres::CostFunction* MakeAutoDiffCost(F* functor, const std::vector<int>& block_sizes, int num_residuals, int active) {
@@ -333,11 +304,11 @@ double DataCost(ceres::Problem& p, const std::vector<ceres::ResidualBlockId>& bl
 ceres::Solver::Options SolverOptions(const CeresFitOptions& o, int threads) {
   ceres::Solver::Options s;
   s.minimizer_type = ceres::TRUST_REGION;
-  s.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
   s.linear_solver_type = o.linear_solver_type;
   if (s.linear_solver_type == ceres::SPARSE_NORMAL_CHOLESKY &&
       !ceres::IsSparseLinearAlgebraLibraryTypeAvailable(s.sparse_linear_algebra_library_type))
     s.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;  // Ceres built without a sparse library
+  s.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
   s.max_num_iterations = o.max_num_iterations;
   s.function_tolerance = o.function_tolerance;
   s.gradient_tolerance = o.gradient_tolerance;
@@ -369,7 +340,7 @@ StageResult RunStage(const std::string& name, int num_problems, const CeresFitOp
   const int inner_threads = num_problems == 1 ? o.num_threads : 1;
   ParallelFor(num_problems, o.num_threads, [&](int i) {
     ProblemSlot& s = *slots[static_cast<size_t>(i)];
-    FitCallback callback(log, o.stall_tolerance, o.stall_window);
+    ceres_fit::FitCallback callback(log, o.stall_tolerance, o.stall_window);
     ceres::Solver::Options so = SolverOptions(o, inner_threads);
     so.callbacks.push_back(&callback);
     s.initial_data_cost = DataCost(s.problem, s.data_blocks);
@@ -609,6 +580,7 @@ class RdmpFitter {
     ceres_fit::BlockLayout layout;
     if (!o_.reference_autodiff) {
       auto* c = new ceres_fit::RdmpDofCost(ceres_fit::RdmpDofCost::Kind::kTrajectory, std::move(pb), st.backward, o_.max_step);
+      c->UseJetSensitivities(o_.jet_sensitivities);
       layout = c->layout();
       cost = c;
     } else {

@@ -36,6 +36,7 @@
 #pragma once
 
 #include <ceres/cost_function.h>
+#include <ceres/iteration_callback.h>
 #include <ceres/jet.h>
 
 #include <Eigen/Core>
@@ -164,6 +165,38 @@ template <int M>
 bool IsFiniteScalar(const ceres::Jet<double, M>& v) {
   return std::isfinite(v.a) && v.v.allFinite();
 }
+
+/// Stops Ceres once a residual reported a non-finite value (abort), or when
+/// the objective stalled: it decreased by less than `tolerance` of itself
+/// over the last `window` iterations (success). (Used by ceres_fit.cpp;
+/// here for the tests.)
+class FitCallback final : public ceres::IterationCallback {
+ public:
+  FitCallback(const NonFiniteLog* log, double tolerance, int window) : log_(log), tolerance_(tolerance), window_(window) {}
+  ceres::CallbackReturnType operator()(const ceres::IterationSummary& it) override {
+    if (log_->IsSet()) return ceres::SOLVER_ABORT;
+    // The objective at the current point: Ceres reports the rejected
+    // candidate's cost for an unsuccessful step, the point stays where it was.
+    costs_.push_back(it.step_is_successful || costs_.empty() ? it.cost : costs_.back());
+    const size_t n = costs_.size();
+    if (tolerance_ > 0.0 && window_ > 0 && n > static_cast<size_t>(window_)) {
+      const double before = costs_[n - 1 - static_cast<size_t>(window_)];
+      if (before - costs_.back() < tolerance_ * before) {
+        stalled_ = true;
+        return ceres::SOLVER_TERMINATE_SUCCESSFULLY;
+      }
+    }
+    return ceres::SOLVER_CONTINUE;
+  }
+  bool stalled() const { return stalled_; }
+
+ private:
+  const NonFiniteLog* log_;
+  double tolerance_;
+  int window_;
+  std::vector<double> costs_;
+  bool stalled_ = false;
+};
 
 // ---------------------------------------------------------------------------
 // One DOF of one demonstration, as the residuals need it
@@ -333,25 +366,27 @@ class DmpTargetFunctor {
 };
 
 /// Production cost of one DOF (target or trajectory residuals): the same
-/// residuals as RdmpTargetFunctor / RdmpTrajectoryFunctor, with the Jacobian
-/// computed by forward-mode automatic differentiation through the kernel,
-/// organised for speed:
+/// residuals as RdmpTargetFunctor / RdmpTrajectoryFunctor, with the exact
+/// Jacobian organised for speed:
 ///
 ///  - Values: the rollout (or target) in double with the full sub-model:
 ///    bit-identical to the reference functors at T = double.
-///  - Chain rule over steps: the DOF's sensitivity s_n = dy_n/dtheta obeys
-///    s_{n+1} = A_n s_n + B_n, A_n = dy_{n+1}/dy_n, B_n = dy_{n+1}/dtheta at
-///    fixed y_n. One Jet evaluation of the RK4 step (rdmp_kernel::Derivatives
-///    in Jets) seeded with y_n and the parameters acting in that step gives
-///    both; the recurrence is accumulated in double.
+///  - Chain rule over steps (trajectory): the DOF's sensitivity s_n =
+///    dy_n/dtheta obeys s_{n+1} = A_n s_n + B_n, A_n = dy_{n+1}/dy_n, B_n =
+///    dy_{n+1}/dtheta at fixed y_n, accumulated in double. A_n and B_n come
+///    from forward sensitivities of the RK4 stages (StepSensitivity; the
+///    equations in docs/formulation.md §8.6): the kernel's dF/dy and dF/df in
+///    Jets of size 2, df/dtheta of the normalised Gaussians analytic. With
+///    UseJetSensitivities, from one Jet evaluation of the whole RK4 step
+///    seeded with y_n and the parameters acting in that step (the earlier path).
+///  - Target: F's derivative by Jets of the kernel over the window's parameters.
 ///  - Active window: at phase z, basis function i contributes psi_i / max psi
 ///    = exp(emin - e_i), e_i = h_i (z - c_i)^2; those with e_i - emin >
-///    kWindowExponent (40: < 5e-18 relative) are left out of the Jet step,
-///    which then runs on a sub-model of the contiguous window [lo, hi] of the
-///    others (a few functions on each side of z, whatever N; last_stats()).
-///    The contributions so dropped are below 5e-18 of the largest (the tests
+///    kWindowExponent (40: < 5e-18 relative) are left out of the derivatives,
+///    which then cover the contiguous window [lo, hi] of the others (a few
+///    functions on each side of z, whatever N; last_stats()). The tests
 ///    compare with the plain autodiff Jacobian to 1e-10 of its largest entry
-///    and with GradientChecker's finite differences).
+///    and with GradientChecker's finite differences.
 ///  - Directions: the weights, centres and widths of the window (each only if
 ///    its block is not constant); derivatives with respect to u and ell follow
 ///    from the parametrisation's Jacobian (Jets of BasisParametrisation).
@@ -363,6 +398,11 @@ class RdmpDofCost final : public ceres::CostFunction {
   RdmpDofCost(Kind kind, RdmpDofProblem problem, bool backward, double max_step, bool reverse = false);
   BlockLayout layout() const { return layout_; }
   bool Evaluate(double const* const* parameters, double* residuals, double** jacobians) const override;
+
+  /// Trajectory derivatives by the windowed Jets of the RK4 step over every
+  /// seed (the earlier path, kept for comparison) instead of the forward
+  /// sensitivities of StepSensitivity. Same values and derivatives to round-off.
+  void UseJetSensitivities(bool on) { jets_ = on; }
 
   /// Statistics of the last Jacobian evaluation (for tests and tuning).
   struct Stats {
@@ -385,6 +425,12 @@ class RdmpDofCost final : public ceres::CostFunction {
   /// (trajectory) or of F (target) at x.
   void Derivs(bool step, double lambda, const DofMap& map, const double* c, const double* h, const double* w, int lo,
               int hi, const std::vector<Seed>& seeds, double dt, const double x[2], double* A, double* B) const;
+  /// One RK4 step of the trajectory from x (advanced in place) with A =
+  /// dy_{n+1}/dy_n and B (one per seed) = dy_{n+1}/dtheta at fixed y_n, by
+  /// forward sensitivities: the kernel's dF/dy and dF/df from Jets of size 2
+  /// on the one-function shell, df/dtheta of f = sum_i w_i Phi_i(z) analytic.
+  void StepSensitivity(double lambda, const DofMap& map, const double* c, const double* h, const double* w,
+                       const std::vector<Seed>& seeds, double dt, double x[2], double* A, double* B) const;
   template <int S>
   void DerivsChunk(bool step, double lambda, const DofMap& map, const double* c, const double* h, const double* w,
                    int lo, int hi, const Seed* seeds, int n, double dt, const double x[2], double* A, double* B) const;
@@ -395,6 +441,7 @@ class RdmpDofCost final : public ceres::CostFunction {
   bool reverse_;
   double max_step_;
   bool two_terms_;
+  bool jets_ = false;
   BlockLayout layout_;
   int num_res_ = 0;
   double weight_scale_ = 1.0;
