@@ -319,8 +319,11 @@ def tab_escape(res):
 def tab_runs(res):
     t = TableWriter("tab_runs", ["experiment", "kind", "demonstrations", "run time [s]", "commit", "dirty"],
                     "The runs behind the tables (provenance.json of each results directory).")
-    for exp in ("figures", "accuracy", "reversibility", "generalisation", "perturbation", "speed", "recovery",
-                "orientation", "sweep_rdmp_gains", "sweep_sd_stiffness"):
+    # Every results directory with a provenance.json: the main job's in its order, then any other.
+    first = ("figures", "accuracy", "reversibility", "generalisation", "perturbation", "speed", "recovery",
+             "recovery_mujoco", "orientation")
+    others = sorted(d for d in os.listdir(res) if d not in first and os.path.isdir(os.path.join(res, d)))
+    for exp in first + tuple(others):
         if not exists(res, exp, "provenance.json"):
             continue
         r = load_results(os.path.join(res, exp))
