@@ -1,6 +1,8 @@
 // `revdmp tune`: flags, then the library's TuneGains (src/revdmp/workflow/tuning.hpp).
 #include "tune_cli.hpp"
 
+#include "parse.hpp"
+
 #include <unistd.h>
 
 #include <algorithm>
@@ -30,22 +32,9 @@ using tuning::GainProblemOptions;
 
 namespace {
 
+// Blanks around a value are allowed (goal files are written by hand).
 Eigen::VectorXd ParseValues(const std::string& what, const std::string& text) {
-  std::vector<double> v;
-  std::stringstream ss(text);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    const auto b = item.find_first_not_of(" \t\r");
-    const auto e = item.find_last_not_of(" \t\r");
-    item = b == std::string::npos ? std::string() : item.substr(b, e - b + 1);
-    char* end = nullptr;
-    const double d = std::strtod(item.c_str(), &end);
-    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(d))
-      throw InputError(what + ": '" + item + "' is not a finite number");
-    v.push_back(d);
-  }
-  if (v.empty()) throw InputError(what + ": no values given");
-  return Eigen::Map<Eigen::VectorXd>(v.data(), static_cast<Eigen::Index>(v.size()));
+  return ParseVector(what, text, /*trim_blanks=*/true);
 }
 
 // One goal per line, values comma-separated; '#' comments and blank lines ignored.
