@@ -7,7 +7,8 @@
 // REVDMP_DATA_DIR, the robot3d file 3D_viapoint_1.mat (first demonstration,
 // 3 DOF, glitches repaired; its own samples). BM_FitTrajectorySinesVariant:
 // the alternatives of docs/benchmarks.md §8 on the sines (variant 1: the
-// earlier Jet derivatives, 2: DENSE_NORMAL_CHOLESKY, 3: DENSE_QR).
+// earlier Jet derivatives, 2: DENSE_NORMAL_CHOLESKY, 3: DENSE_QR, 4: residual
+// blocks not compressed, the fit before the compression; also on robot3d).
 //
 // Gain tuning (src/revdmp/workflow/tuning.hpp, solvers/revdmp/solvers): the
 // synthetic 2-DOF sums of sines (K = 200), velocity limit 90 % of the
@@ -50,12 +51,13 @@ const Demonstration& Sines() {
 }
 
 /// Variants of the fit (the second argument of the variant benchmarks).
-enum Variant { kDefault = 0, kJets = 1, kDenseNormalCholesky = 2, kDenseQr = 3 };
+enum Variant { kDefault = 0, kJets = 1, kDenseNormalCholesky = 2, kDenseQr = 3, kUncompressed = 4 };
 const char* VariantName(int v) {
   switch (v) {
     case kJets: return "jet sensitivities";
     case kDenseNormalCholesky: return "DENSE_NORMAL_CHOLESKY";
     case kDenseQr: return "DENSE_QR";
+    case kUncompressed: return "uncompressed residual blocks";
     default: return "default";
   }
 }
@@ -68,6 +70,7 @@ void RunFit(benchmark::State& state, const Demonstration& demo, FitMethod method
   if (variant == kJets) fo.jet_sensitivities = true;
   if (variant == kDenseNormalCholesky) fo.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
   if (variant == kDenseQr) fo.linear_solver_type = ceres::DENSE_QR;
+  if (variant == kUncompressed) fo.compress_residuals = false;
   CeresFitSummary s;
   for (auto _ : state) {
     RdmpModel m = FitRdmp(demo, o, method, fo, &s);
@@ -89,6 +92,15 @@ void BM_FitTrajectoryRobot3dN50(benchmark::State& state) {
   if (!d) return state.SkipWithError("REVDMP_DATA_DIR/robot3d/3D_viapoint_1.mat not found");
   RunFit(state, *d, FitMethod::kCeresTrajectory);
 }
+// The robot3d case without the compression (issue 20's before/after in one binary).
+void BM_FitTrajectoryRobot3dVariant(benchmark::State& state) {
+  const Demonstration* d = RobotDemo();
+  if (!d) return state.SkipWithError("REVDMP_DATA_DIR/robot3d/3D_viapoint_1.mat not found");
+  RunFit(state, *d, FitMethod::kCeresTrajectory, static_cast<int>(state.range(1)));
+}
+BENCHMARK(BM_FitTrajectoryRobot3dVariant)->ArgNames({"threads", "variant"})->Args({1, kUncompressed})
+    ->Args({2, kUncompressed})->Iterations(1)->Repetitions(2)->UseRealTime()->MeasureProcessCPUTime()
+    ->Unit(benchmark::kSecond);
 void BM_FitLsSines3x1000N50(benchmark::State& state) { RunFit(state, Sines(), FitMethod::kLeastSquares); }
 
 BENCHMARK(BM_FitTrajectorySines3x1000N50)->ArgName("threads")->Arg(1)->Arg(2)->Iterations(1)->Repetitions(2)
@@ -100,7 +112,7 @@ void BM_FitTrajectorySinesVariant(benchmark::State& state) {
   RunFit(state, Sines(), FitMethod::kCeresTrajectory, static_cast<int>(state.range(1)));
 }
 BENCHMARK(BM_FitTrajectorySinesVariant)->ArgNames({"threads", "variant"})->Args({1, kJets})
-    ->Args({1, kDenseNormalCholesky})->Args({1, kDenseQr})->Iterations(1)->UseRealTime()->MeasureProcessCPUTime()
+    ->Args({1, kDenseNormalCholesky})->Args({1, kDenseQr})->Args({1, kUncompressed})->Args({2, kUncompressed})->Iterations(1)->UseRealTime()->MeasureProcessCPUTime()
     ->Unit(benchmark::kSecond);
 BENCHMARK(BM_FitLsSines3x1000N50)->ArgName("threads")->Arg(1)->UseRealTime()->Unit(benchmark::kMillisecond);
 

@@ -235,6 +235,60 @@ TEST_F(GradientCheck, SensitivityJacobianEqualsPlainAutodiffAndJets) {
   }
 }
 
+// CompressedCost hands Ceres R and Q^T r instead of J and r. What
+// Levenberg-Marquardt uses must be the same: the cost, the gradient J^T r and
+// the Gauss-Newton matrix J^T J, for every subset of free blocks Ceres may ask
+// for (all; the weights only, as in the separable stage; the basis only), and
+// the cost at a point evaluated without Jacobians. Householder QR is backward
+// stable: R is the exact factor of J + dJ with |dJ| <= c P eps |J| (P <= 32
+// columns here), so J^T J and J^T r agree to ~1e-14 of their largest entry;
+// kCompressionTolerance leaves two orders of margin.
+TEST_F(GradientCheck, CompressedCostKeepsCostGradientAndGaussNewtonMatrix) {
+  constexpr double kCompressionTolerance = 1e-12;
+  const int N = model_.basis.size();
+  auto* inner = new ceres_fit::RdmpDofCost(ceres_fit::RdmpDofCost::Kind::kTrajectory, pb_, true, 0.004);
+  const ceres_fit::RdmpDofCost& plain = *inner;
+  ASSERT_TRUE(ceres_fit::CompressedCost::Worthwhile(inner->num_residuals(), inner->parameter_block_sizes()));
+  const ceres_fit::CompressedCost compressed(inner);
+  const int K = plain.num_residuals(), nb = 4, P = nb * N;
+  ASSERT_EQ(compressed.num_residuals(), P + 1);
+  ASSERT_LT(compressed.num_residuals(), K);
+  std::vector<double*> blocks = {p_.wf.data(), p_.wr.data(), p_.u.data(), p_.ell.data()};
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  // Free blocks: all, the weights only, the basis only.
+  for (const std::vector<bool>& free : {std::vector<bool>{true, true, true, true}, std::vector<bool>{true, true, false, false},
+                                         std::vector<bool>{false, false, true, true}}) {
+    auto evaluate = [&](const ceres::CostFunction& c, int rows, Eigen::VectorXd* r, Eigen::MatrixXd* J) {
+      r->resize(rows);
+      std::vector<RowMat> jb(nb, RowMat::Zero(rows, N));
+      std::vector<double*> jp(nb, nullptr);
+      for (int b = 0; b < nb; ++b)
+        if (free[static_cast<size_t>(b)]) jp[static_cast<size_t>(b)] = jb[static_cast<size_t>(b)].data();
+      ASSERT_TRUE(c.Evaluate(blocks.data(), r->data(), jp.data()));
+      J->resize(rows, 0);
+      for (int b = 0; b < nb; ++b) {
+        if (!free[static_cast<size_t>(b)]) continue;
+        J->conservativeResize(rows, J->cols() + N);
+        J->rightCols(N) = jb[static_cast<size_t>(b)];
+      }
+    };
+    Eigen::VectorXd r, rc;
+    Eigen::MatrixXd J, Jc;
+    evaluate(plain, K, &r, &J);
+    evaluate(compressed, P + 1, &rc, &Jc);
+    EXPECT_NEAR(rc.squaredNorm(), r.squaredNorm(), kCompressionTolerance * r.squaredNorm());
+    const Eigen::VectorXd g = J.transpose() * r, gc = Jc.transpose() * rc;
+    const Eigen::MatrixXd H = J.transpose() * J, Hc = Jc.transpose() * Jc;
+    ASSERT_GT(g.cwiseAbs().maxCoeff(), 0.0);
+    EXPECT_LE((g - gc).cwiseAbs().maxCoeff(), kCompressionTolerance * g.cwiseAbs().maxCoeff());
+    EXPECT_LE((H - Hc).cwiseAbs().maxCoeff(), kCompressionTolerance * H.cwiseAbs().maxCoeff());
+    // Without Jacobians: the same cost.
+    Eigen::VectorXd r0(P + 1);
+    ASSERT_TRUE(compressed.Evaluate(blocks.data(), r0.data(), nullptr));
+    EXPECT_NEAR(r0.squaredNorm(), r.squaredNorm(), kCompressionTolerance * r.squaredNorm());
+  }
+}
+
 // At the phase centre s = 0 the gating's 1 - z^2 rounds to 1 and the Jet
 // derivative of log1p(-1) is 0 * inf = NaN although the phase carries no
 // derivative; KernelDerivatives must detect it (in the derivative parts:
@@ -362,10 +416,9 @@ TEST(CeresFit, SummaryIsRecordedAndCostsDecrease) {
 // and the same cost to the round-off of the derivatives (relative 1e-9 of
 // the cost). (Like the benchmark case, the joint stage still reaches the
 // 100-iteration limit, gaining ~1 % per 10 iterations: not converged.)
-TEST(CeresFit, SensitivityFitReachesTheJetPathsCost) {
+Demonstration SinesDemo(int K, int D) {
   Demonstration d;
   d.source = "synthetic sines";
-  const int K = 300, D = 3;
   d.t.resize(K);
   d.y.resize(K, D);
   for (int j = 0; j < D; ++j) d.dof_names.push_back("q" + std::to_string(j));
@@ -378,6 +431,11 @@ TEST(CeresFit, SensitivityFitReachesTheJetPathsCost) {
       d.y(k, j) = y;
     }
   }
+  return d;
+}
+
+TEST(CeresFit, SensitivityFitReachesTheJetPathsCost) {
+  const Demonstration d = SinesDemo(300, 3);
   const RdmpOptions o = WithBasis(15);
   CeresFitOptions fo;
   CeresFitSummary s, sj;
@@ -388,6 +446,25 @@ TEST(CeresFit, SensitivityFitReachesTheJetPathsCost) {
   EXPECT_EQ(s.iterations, sj.iterations) << s.FullReport() << sj.FullReport();
   EXPECT_LT(s.final_cost, 0.01 * s.initial_cost) << s.FullReport();
   EXPECT_LE(s.final_cost, sj.final_cost * (1.0 + 1e-9)) << s.FullReport() << sj.FullReport();
+}
+
+// Compressed residual blocks (the default) give the fit the iterates of the
+// uncompressed ones: cost, gradient and Gauss-Newton matrix agree to
+// round-off (test above), so the same iteration count and the same cost to
+// the round-off that ~100 Levenberg-Marquardt iterations amplify (1e-9
+// relative). The benchmark's sines again (K = 300, N = 15).
+TEST(CeresFit, CompressedResidualsTakeTheSameIterates) {
+  const Demonstration d = SinesDemo(300, 3);
+  const RdmpOptions o = WithBasis(15);
+  CeresFitOptions fo;
+  CeresFitSummary s, su;
+  FitRdmp(d, o, FitMethod::kCeresTrajectory, fo, &s);
+  fo.compress_residuals = false;
+  FitRdmp(d, o, FitMethod::kCeresTrajectory, fo, &su);
+  EXPECT_TRUE(s.usable) << s.FullReport();
+  EXPECT_EQ(s.iterations, su.iterations) << s.FullReport() << su.FullReport();
+  EXPECT_NEAR(s.final_cost, su.final_cost, 1e-9 * su.final_cost) << s.FullReport() << su.FullReport();
+  EXPECT_LT(s.final_cost, 0.01 * s.initial_cost) << s.FullReport();
 }
 
 // The stall test looks at the objective at the current point: Ceres reports

@@ -283,6 +283,13 @@ void ParallelFor(int n, int threads, const std::function<void(int)>& f) {
   if (error) std::rethrow_exception(error);
 }
 
+/// `cost`, compressed to P + 1 rows when the options ask for it and it pays.
+ceres::CostFunction* MaybeCompress(const CeresFitOptions& o, ceres::CostFunction* cost) {
+  if (!o.compress_residuals || !ceres_fit::CompressedCost::Worthwhile(cost->num_residuals(), cost->parameter_block_sizes()))
+    return cost;
+  return new ceres_fit::CompressedCost(cost);
+}
+
 /// One Ceres problem of a stage, with the ids of its data (non-prior) blocks.
 struct ProblemSlot {
   ceres::Problem problem;
@@ -570,7 +577,7 @@ class RdmpFitter {
           auto* f = new ceres_fit::RdmpTargetFunctor(pb, rev);
           cost = MakeAutoDiffCost(f, {N_, N_, N_}, f->num_residuals(), FreeCount(N_, w_free, false, st.centres, st.widths));
         }
-        slot->data_blocks.push_back(slot->problem.AddResidualBlock(cost, nullptr, std::vector<double*>{w, u, ell}));
+        slot->data_blocks.push_back(slot->problem.AddResidualBlock(MaybeCompress(o_, cost), nullptr, std::vector<double*>{w, u, ell}));
         if (w_free) prior(w);
         else slot->problem.SetParameterBlockConstant(w);
       }
@@ -593,7 +600,7 @@ class RdmpFitter {
     if (layout.has_rev) params.push_back(wr);
     params.push_back(u);
     params.push_back(ell);
-    slot->data_blocks.push_back(slot->problem.AddResidualBlock(cost, nullptr, params));
+    slot->data_blocks.push_back(slot->problem.AddResidualBlock(MaybeCompress(o_, cost), nullptr, params));
     if (st.w_fwd) prior(wf);
     else slot->problem.SetParameterBlockConstant(wf);
     if (layout.has_rev) {
@@ -940,7 +947,8 @@ DmpModel FitDmp(const Demonstration& demo, const DmpOptions& options, FitMethod 
         const int active = FreeCount(N, fo.free.weights, false, fo.free.centres, fo.free.widths);
         double* wj = w[static_cast<size_t>(j)].data();
         slot->data_blocks.push_back(slot->problem.AddResidualBlock(
-            MakeAutoDiffCost(f, {N, N, N}, f->num_residuals(), active), nullptr, std::vector<double*>{wj, up, lp}));
+            MaybeCompress(fo, MakeAutoDiffCost(f, {N, N, N}, f->num_residuals(), active)), nullptr,
+            std::vector<double*>{wj, up, lp}));
         if (fo.free.weights && fo.regularisation > 0.0)
           slot->problem.AddResidualBlock(
               new PriorCost(std::sqrt(fo.regularisation / (static_cast<double>(N) * D)), std::vector<double>(static_cast<size_t>(N), 0.0)),

@@ -195,6 +195,13 @@ struct CeresFitOptions {
   /// Same derivatives to round-off, several times slower.
   bool jet_sensitivities = false;
 
+  /// Hand Ceres each residual block compressed to P + 1 rows by a QR
+  /// factorisation of its Jacobian (ceres_fit_costs.hpp, CompressedCost):
+  /// the same cost, gradient and Gauss-Newton matrix, so the same
+  /// Levenberg-Marquardt iterates to round-off, with Ceres' J'J product on
+  /// P + 1 instead of K rows (K samples, P parameters of the block).
+  bool compress_residuals = true;
+
   /// Print Ceres' per-iteration progress.
   bool minimizer_progress_to_stdout = false;
 

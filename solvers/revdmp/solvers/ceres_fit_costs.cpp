@@ -1,10 +1,13 @@
 // Residuals of the Ceres fits: the non-template parts. See ceres_fit_costs.hpp.
 #include "revdmp/solvers/ceres_fit_costs.hpp"
 
+#include <Eigen/QR>
+
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <sstream>
+#include <stdexcept>
 
 #include "revdmp/error.hpp"
 
@@ -537,6 +540,78 @@ bool RdmpDofCost::Evaluate(double const* const* p, double* r, double** jacobians
     // h_i = exp(ell_i) / P'(theta_i)^2 and theta does not depend on ell.
     Eigen::Map<const Eigen::VectorXd> hv(h.data(), N);
     Eigen::Map<RowMat>(jacobians[il], num_res_, N) = Jm.middleCols(3 * N, N) * hv.asDiagonal();
+  }
+  return true;
+}
+
+
+// ---------------------------------------------------------------------------
+// CompressedCost
+// ---------------------------------------------------------------------------
+
+bool CompressedCost::Worthwhile(int num_residuals, const std::vector<int32_t>& block_sizes) {
+  int P = 0;
+  for (int32_t b : block_sizes) P += b;
+  return num_residuals > P + 1;
+}
+
+CompressedCost::CompressedCost(ceres::CostFunction* inner) : inner_(inner) {
+  for (int32_t b : inner_->parameter_block_sizes()) {
+    mutable_parameter_block_sizes()->push_back(b);
+    total_ += b;
+  }
+  if (!Worthwhile(inner_->num_residuals(), inner_->parameter_block_sizes()))
+    throw std::logic_error("CompressedCost: a block of " + std::to_string(inner_->num_residuals()) +
+                           " residuals and " + std::to_string(total_) + " parameters gains nothing");
+  set_num_residuals(total_ + 1);
+}
+
+bool CompressedCost::Evaluate(double const* const* p, double* r, double** jacobians) const {
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  const int K = inner_->num_residuals();
+  const std::vector<int32_t>& sizes = parameter_block_sizes();
+  const int nb = static_cast<int>(sizes.size());
+  Eigen::VectorXd full(K);
+  Eigen::Map<Eigen::VectorXd> out(r, total_ + 1);
+  bool any = false;
+  if (jacobians) for (int b = 0; b < nb; ++b) any = any || jacobians[b] != nullptr;
+  if (!any) {
+    if (!inner_->Evaluate(p, full.data(), nullptr)) return false;
+    out.setZero();
+    out(total_) = full.norm();
+    return true;
+  }
+  // The inner Jacobian blocks Ceres asks for, then their columns side by side.
+  std::vector<RowMat> blocks(static_cast<size_t>(nb));
+  std::vector<double*> inner_jac(static_cast<size_t>(nb), nullptr);
+  int cols = 0;
+  for (int b = 0; b < nb; ++b) {
+    if (!jacobians[b]) continue;
+    blocks[static_cast<size_t>(b)].resize(K, sizes[static_cast<size_t>(b)]);
+    inner_jac[static_cast<size_t>(b)] = blocks[static_cast<size_t>(b)].data();
+    cols += sizes[static_cast<size_t>(b)];
+  }
+  if (!inner_->Evaluate(p, full.data(), inner_jac.data())) return false;
+  Eigen::MatrixXd A(K, cols);
+  for (int b = 0, c = 0; b < nb; ++b) {
+    if (!jacobians[b]) continue;
+    const int w = sizes[static_cast<size_t>(b)];
+    A.middleCols(c, w) = blocks[static_cast<size_t>(b)];
+    c += w;
+  }
+  Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(A);  // in place: A holds R and the reflectors
+  full.applyOnTheLeft(qr.householderQ().transpose());
+  out.setZero();
+  out.head(cols) = full.head(cols);
+  out(total_) = full.tail(K - cols).norm();
+  for (int b = 0, c = 0; b < nb; ++b) {
+    if (!jacobians[b]) continue;
+    const int w = sizes[static_cast<size_t>(b)];
+    Eigen::Map<RowMat> J(jacobians[b], total_ + 1, w);
+    J.setZero();
+    // Column c + k of R: its entries above and on the diagonal (rows 0 .. c + k).
+    for (int k = 0; k < w; ++k) J.col(k).head(c + k + 1) = A.col(c + k).head(c + k + 1);
+    c += w;
   }
   return true;
 }
