@@ -5,9 +5,14 @@
 // 16 = the default dense check); arg 1: the check's geometry (0 = the
 // rollout on the fine grid, the off-line default; 1 = interpolated, the
 // online setting; 2 = interpolated and the previous plan's tightening
-// reused). Plan() includes the path
-// geometry (the RK4 rollout of the model's own right-hand side for the new
-// goal), the reachability passes and the check. Also the Ipopt
+// reused; 3 = as 2 and the reference path's geometry reused (the online
+// setting; formulation §12.6); 4 = the rollout on the fine grid with both
+// reused). Plan() includes the path geometry (the RK4 rollout of the model's
+// own right-hand side for the new goal, or with reuse_geometry the
+// reference path's mapped to it), the reachability passes and the check.
+// BM_ProfileReplanStart: a new start each plan instead; BM_ProfileColdPlan:
+// setting 3 with a key that never matches (a start off the path each plan:
+// a fresh rollout, stored as the new reference). Also the Ipopt
 // transcription of the same problem (grid only), for comparison.
 #include <benchmark/benchmark.h>
 
@@ -38,33 +43,62 @@ ProfileLimits LimitsFor(SpeedProfilePlanner& planner) {
   return lim;
 }
 
-void BM_ProfileReplan(benchmark::State& state) {
+SpeedProfileOptions ReplanOptions(int check_subdivisions, int setting) {
   SpeedProfileOptions so;
   so.intervals = 1000;
-  so.check_subdivisions = static_cast<int>(state.range(0));
-  so.check_geometry = state.range(1) == 0 ? CheckGeometry::kRollout : CheckGeometry::kInterpolated;
-  so.reuse_tightening = state.range(1) == 2;
+  so.check_subdivisions = check_subdivisions;
+  so.check_geometry = setting == 0 || setting == 4 ? CheckGeometry::kRollout : CheckGeometry::kInterpolated;
+  so.reuse_tightening = setting >= 2;
+  so.reuse_geometry = setting >= 3;
+  return so;
+}
+
+enum class Change { kGoal, kStart, kOffPath };
+
+// Plans once per iteration after `change` (a cycle of ten values: a new
+// path each time).
+void Replan(benchmark::State& state, const SpeedProfileOptions& so, Change change) {
   SpeedProfilePlanner planner(AngleModel(), so);
   planner.SetLimits(LimitsFor(planner));
-  const Eigen::VectorXd g0 = planner.system().goal();
-  Eigen::VectorXd goal = g0;
+  RdmpSystem& sys = planner.system();
+  const Eigen::VectorXd g0 = sys.goal(), y0 = sys.start();
+  Eigen::VectorXd goal = g0, start = y0, x(1 + sys.dofs());
   int k = 0;
-  double tightenings = 0.0, rolled_out = 0.0, midpoint = 0.0, plans = 0.0;
+  double tightenings = 0.0, rolled_out = 0.0, midpoint = 0.0, reused = 0.0, reused_intervals = 0.0, plans = 0.0;
   for (auto _ : state) {
-    goal(0) = g0(0) * (1.0 + 0.01 * (k++ % 10));  // a new goal each time: a new path
-    planner.system().SetGoal(goal);
-    const SpeedProfile& p = planner.Plan(ProfileDirection::kForward);
+    const double f = 0.01 * (k++ % 10);
+    if (change == Change::kGoal) {
+      goal(0) = g0(0) * (1.0 + f);
+      sys.SetGoal(goal);
+    } else {
+      start(0) = y0(0) + f * (g0(0) - y0(0));  // DOF 0 (scaled; DOF 1 is degenerate: Delta changes)
+      sys.SetStart(start);
+    }
+    sys.InitialState(x);
+    // Off the path: a start state 1e-6 of the displacement beside the
+    // start (the demonstration-frame start differs: the key never matches).
+    if (change == Change::kOffPath) x(1) += 1e-6 * (1.0 + k % 10) * (g0(0) - y0(0));
+    const SpeedProfile& p = planner.Plan(ProfileDirection::kForward, x, 0.0);
     if (p.status != ProfileStatus::kOptimal) state.SkipWithError(p.message.c_str());
     tightenings += p.tightenings;
     rolled_out += p.rolled_out_intervals;
     midpoint += p.midpoint_intervals;
+    reused += p.geometry_reused ? 1.0 : 0.0;
+    reused_intervals += p.reused_intervals;
     plans += 1.0;
     benchmark::DoNotOptimize(p.traversal_time);
   }
-  state.counters["tightenings"] = tightenings / std::max(1.0, plans);
-  state.counters["rolled_out"] = rolled_out / std::max(1.0, plans);
-  state.counters["midpoint"] = midpoint / std::max(1.0, plans);
+  const double np = std::max(1.0, plans);
+  state.counters["tightenings"] = tightenings / np;
+  state.counters["rolled_out"] = rolled_out / np;
+  state.counters["midpoint"] = midpoint / np;
+  state.counters["reused"] = reused / np;
+  state.counters["reused_intervals"] = reused_intervals / np;
   state.SetLabel(LasaDemo("Angle") ? "Angle, n=1000" : "synthetic 2-DOF (no REVDMP_DATA_DIR), n=1000");
+}
+
+void BM_ProfileReplan(benchmark::State& state) {
+  Replan(state, ReplanOptions(static_cast<int>(state.range(0)), static_cast<int>(state.range(1))), Change::kGoal);
 }
 BENCHMARK(BM_ProfileReplan)
     ->Args({1, 0})
@@ -72,7 +106,15 @@ BENCHMARK(BM_ProfileReplan)
     ->Args({16, 0})
     ->Args({16, 1})
     ->Args({16, 2})
+    ->Args({16, 3})
+    ->Args({16, 4})
     ->Unit(benchmark::kMicrosecond);
+
+void BM_ProfileReplanStart(benchmark::State& state) { Replan(state, ReplanOptions(16, 3), Change::kStart); }
+BENCHMARK(BM_ProfileReplanStart)->Unit(benchmark::kMicrosecond);
+
+void BM_ProfileColdPlan(benchmark::State& state) { Replan(state, ReplanOptions(16, 3), Change::kOffPath); }
+BENCHMARK(BM_ProfileColdPlan)->Unit(benchmark::kMicrosecond);
 
 void BM_ProfileIpopt(benchmark::State& state) {
   SpeedProfileOptions so;

@@ -106,9 +106,11 @@ ProfileLimits PeakLimits(SpeedProfilePlanner& planner, ProfileDirection directio
 // Executes a profile densely with CVODE (lambda(t) piecewise linear, as the
 // profile is) and returns the largest |v| / vmax and |a| / amax over the
 // output samples; a = lambda_dot ybar' + lambda^2 ybar'' from the model's
-// own right-hand side and Jacobian at each sample's state.
+// own right-hand side and Jacobian at each sample's state. `path`: the
+// system whose start and goal the profile was planned for (the model's own
+// if null).
 std::pair<double, double> DenseRatios(const RdmpModel& model, const SpeedProfile& p, const ProfileLimits& lim,
-                                      double dt, Trajectory* out = nullptr) {
+                                      double dt, Trajectory* out = nullptr, const RdmpSystem* path = nullptr) {
   std::vector<std::pair<double, double>> knots;
   for (int i = 0; i <= p.end_point; ++i) knots.emplace_back(p.time(i), p.lambda(i));
   RolloutOptions o = testing::TightCvode(1e-11);
@@ -116,11 +118,15 @@ std::pair<double, double> DenseRatios(const RdmpModel& model, const SpeedProfile
   o.initial_state = p.start_state;
   o.dt = dt;
   o.duration = p.traversal_time;
-  RdmpSystem sys(model);
+  RdmpSystem sys(model), unit(model);
+  if (path)
+    for (RdmpSystem* s : {&sys, &unit}) {
+      s->SetStart(path->start());
+      s->SetGoal(path->goal());
+    }
   const Trajectory tr = Rollout(sys, o);
   const int D = model.dofs();
   const double dir = p.direction == ProfileDirection::kForward ? 1.0 : -1.0;
-  RdmpSystem unit(model);
   unit.SetSpeed(dir);
   Eigen::VectorXd x(1 + D), f(1 + D);
   Eigen::MatrixXd J(1 + D, 1 + D);
@@ -370,6 +376,228 @@ TEST(SpeedProfile, NewGoalChangesThePathAndReplanningDoesNotAllocate) {
   ASSERT_TRUE(p.ok()) << p.message;
   EXPECT_NEAR(planner.geometry().state(planner.geometry().state.rows() - 1, 1), goal(0), 0.05 * std::abs(goal(0)));
   EXPECT_GT(p.traversal_time, t1 * 1.05);
+}
+
+// --- reuse_geometry (formulation §12.6): re-plans mapped from the reference path ---
+
+// The largest |a_i - b_i| over max |b|: the profiles' relative difference.
+double RelativeDifference(const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
+  return (a - b).cwiseAbs().maxCoeff() / std::max(1e-300, b.cwiseAbs().maxCoeff());
+}
+
+// A cached re-plan's geometry is the reference's times S / S_ref: a few
+// roundings (one product, one difference) apart from the rollout's, which
+// itself carries ~n roundings of its steps. The passes and the check are
+// continuous in the geometry (mins and maxes of ratios and affine maps of
+// them, with the same decisions), so the profile moves by a small multiple
+// of that relative difference: 1e-10 leaves a margin of ~1000 over the
+// measured 1e-13.
+constexpr double kReuseRoundOff = 1e-10;
+
+// The goal and start changes of a cycle: new goals (larger, smaller and
+// mirrored through the start: S < 0), new starts, and both.
+std::vector<std::pair<Eigen::VectorXd, Eigen::VectorXd>> GoalStartCycle(const RdmpSystem& sys) {
+  const Eigen::VectorXd y0 = sys.start(), g0 = sys.goal(), d = g0 - y0;
+  std::vector<std::pair<Eigen::VectorXd, Eigen::VectorXd>> c;
+  for (double f : {1.1, 0.8, 1.3, -0.9}) c.emplace_back(y0, (y0 + f * d).eval());
+  for (double f : {0.1, -0.2, 0.3}) c.emplace_back((y0 + f * d).eval(), g0);
+  c.emplace_back((y0 - 0.1 * d).eval(), (g0 + 0.2 * d).eval());
+  c.emplace_back(y0, g0);  // back to the nominal path
+  return c;
+}
+
+// For a cycle of new goals and starts of spatially scaled DOFs, a planner
+// that reuses the geometry (all but its first plan mapped) gives the fresh
+// planner's profile to round-off, with the same discrete decisions:
+// status, tightenings, midpoint and rolled-out intervals. Both check
+// geometries, the tightening reused and not.
+TEST(SpeedProfile, ReusedGeometryPlansEqualFreshPlans) {
+  const RdmpModel model = TwoDofModel();  // crosses the stabilised LDE's kinks
+  for (CheckGeometry geometry : {CheckGeometry::kInterpolated, CheckGeometry::kRollout})
+    for (bool reuse_tightening : {true, false}) {
+      SpeedProfileOptions so;
+      so.intervals = 300;
+      so.check_geometry = geometry;
+      so.reuse_tightening = reuse_tightening;
+      SpeedProfileOptions sc = so;
+      sc.reuse_geometry = true;
+      SpeedProfilePlanner fresh(model, so), cached(model, sc);
+      cached.SetLimits(PeakLimits(fresh, ProfileDirection::kForward, 0.7, 0.5));
+      int reused = 0, plans = 0, reused_intervals = 0;
+      double worst = 0.0;
+      const auto cycle = GoalStartCycle(fresh.system());
+      for (int round = 0; round < 2; ++round)
+        for (const auto& [start, goal] : cycle) {
+          for (SpeedProfilePlanner* p : {&fresh, &cached}) {
+            p->system().SetStart(start);
+            p->system().SetGoal(goal);
+          }
+          const SpeedProfile& pf = fresh.Plan(ProfileDirection::kForward);
+          const SpeedProfile& pc = cached.Plan(ProfileDirection::kForward);
+          ASSERT_EQ(pf.status, ProfileStatus::kOptimal) << pf.message;
+          ASSERT_EQ(pc.status, pf.status) << pc.message;
+          EXPECT_FALSE(pf.geometry_reused);
+          reused += pc.geometry_reused;
+          reused_intervals += pc.reused_intervals;
+          ++plans;
+          EXPECT_EQ(pc.tightenings, pf.tightenings);
+          EXPECT_EQ(pc.midpoint_intervals, pf.midpoint_intervals);
+          EXPECT_EQ(pc.rolled_out_intervals, pf.rolled_out_intervals);
+          const double d = std::max({RelativeDifference(pc.lambda, pf.lambda), RelativeDifference(pc.time, pf.time),
+                                     RelativeDifference(cached.geometry().dy, fresh.geometry().dy),
+                                     RelativeDifference(cached.geometry().state, fresh.geometry().state),
+                                     std::abs(pc.max_violation - pf.max_violation)});
+          EXPECT_LT(d, kReuseRoundOff) << "start " << start.transpose() << " goal " << goal.transpose();
+          worst = std::max(worst, d);
+        }
+      if (getenv("REVDMP_PROFILE_VERBOSE"))
+        std::printf("%s, reuse tightening %d: %d of %d plans reused, %d intervals, worst difference %.3g\n",
+                    ToString(geometry).c_str(), static_cast<int>(reuse_tightening), reused, plans, reused_intervals,
+                    worst);
+      EXPECT_EQ(reused, plans - 1);  // only the first plan rolls out
+      if (geometry == CheckGeometry::kInterpolated) {
+        EXPECT_GT(reused_intervals, 0);
+      }
+    }
+}
+
+// A path that differs in the demonstration's frame is rolled out afresh
+// (and is then bit for bit the fresh planner's): a degenerate DOF's new
+// goal (its Delta changes), the printed LDE form's new scale (kappa = S /
+// |A_d| changes), a start off the path, the other direction. A goal of the
+// scaled DOFs only, or the printed form translated (S unchanged), is mapped.
+TEST(SpeedProfile, ReusedGeometryFallsBackWhenTheDemoFramePathChanges) {
+  RdmpOptions printed;
+  printed.lde_form = LdeForm::kPrinted;
+  const RdmpModel insertion = LearnRdmp(testing::InsertionDemo(), {});  // y degenerate
+  const RdmpModel printed_model = LearnRdmp(LeavingDemo(), printed);
+  ASSERT_FALSE(insertion.amplitude[1].scaled);
+  for (const RdmpModel* model : {&insertion, &printed_model}) {
+    const int D = model->dofs();
+    SpeedProfileOptions so;
+    so.intervals = 200;
+    so.check_geometry = CheckGeometry::kInterpolated;
+    SpeedProfileOptions sc = so;
+    sc.reuse_geometry = true;
+    SpeedProfilePlanner fresh(*model, so), cached(*model, sc);
+    cached.SetLimits(PeakLimits(fresh, ProfileDirection::kForward, 0.7, 0.5));
+    const Eigen::VectorXd y0 = fresh.system().start(), g0 = fresh.system().goal();
+    // Plans both from (start, goal, x_from or the start at rest) and returns
+    // whether the cached one was mapped.
+    auto plan = [&](const Eigen::VectorXd& start, const Eigen::VectorXd& goal, ProfileDirection dir,
+                    const Eigen::VectorXd* x_from) {
+      for (SpeedProfilePlanner* p : {&fresh, &cached}) {
+        p->system().SetStart(start);
+        p->system().SetGoal(goal);
+      }
+      const SpeedProfile& pf = x_from ? fresh.Plan(dir, *x_from, 0.0) : fresh.Plan(dir);
+      const SpeedProfile& pc = x_from ? cached.Plan(dir, *x_from, 0.0) : cached.Plan(dir);
+      EXPECT_EQ(pf.status, ProfileStatus::kOptimal) << pf.message;
+      EXPECT_EQ(pc.status, pf.status) << pc.message;
+      if (!pc.geometry_reused) {
+        EXPECT_EQ(RelativeDifference(pc.lambda, pf.lambda), 0.0);
+        EXPECT_EQ(pc.reused_intervals, 0);
+      } else {
+        EXPECT_LT(RelativeDifference(pc.lambda, pf.lambda), kReuseRoundOff);
+      }
+      return pc.geometry_reused;
+    };
+    EXPECT_FALSE(plan(y0, g0, ProfileDirection::kForward, nullptr));  // the first plan rolls out
+    Eigen::VectorXd goal = g0;
+    if (model == &insertion) {
+      goal(0) += 0.3 * (g0(0) - y0(0));  // x: scaled
+      EXPECT_TRUE(plan(y0, goal, ProfileDirection::kForward, nullptr));
+      goal(1) += 0.01;  // y: degenerate, Delta changes
+      EXPECT_FALSE(plan(y0, goal, ProfileDirection::kForward, nullptr));
+      EXPECT_NE(cached.system().map(1).delta, 0.0);
+    } else {
+      goal(0) += 0.3 * (g0(0) - y0(0));  // S changes: so does kappa
+      EXPECT_FALSE(plan(y0, goal, ProfileDirection::kForward, nullptr));
+      const Eigen::VectorXd shift = Eigen::VectorXd::Constant(D, 0.25);
+      EXPECT_TRUE(plan(y0 + shift, goal + shift, ProfileDirection::kForward, nullptr));  // translated: S unchanged
+    }
+    // A start beside the path: its demonstration-frame start differs.
+    Eigen::VectorXd x(1 + D);
+    cached.system().InitialState(x);
+    x(1) += 1e-6 * std::abs(g0(0) - y0(0));
+    EXPECT_FALSE(plan(cached.system().start(), cached.system().goal(), ProfileDirection::kForward, &x));
+    // The other direction, from the path's end.
+    EXPECT_FALSE(plan(cached.system().start(), cached.system().goal(), ProfileDirection::kBackward, nullptr));
+  }
+}
+
+// The online setting: the interpolated check, the tightening and the
+// geometry reused.
+SpeedProfileOptions OnlineOptions(int intervals) {
+  SpeedProfileOptions so;
+  so.intervals = intervals;
+  so.check_geometry = CheckGeometry::kInterpolated;
+  so.reuse_tightening = true;
+  so.reuse_geometry = true;
+  return so;
+}
+
+// The guarantee of §12.5 holds for mapped re-plans: the dense CVODE rollout
+// of each cached re-plan (a new goal, a new start, a mirrored goal; limits
+// of the nominal path) keeps every limit within 1e-6, across the stabilised
+// LDE's kinks and inside [y0, g], both directions, on the grid
+// (n = 1000). On coarser grids the interpolated check itself (fresh plans
+// alike: they agree to 1e-13) missed by up to 3.1e-6 (n = 300) and 4.5e-6
+// (n = 600) on some of these paths (formulation §12.6).
+TEST(SpeedProfile, ReusedGeometryPlansRespectEveryLimitDensely) {
+  for (const RdmpModel& model : {TwoDofModel(), MonotoneTwoDof()})
+    for (ProfileDirection dir : {ProfileDirection::kForward, ProfileDirection::kBackward}) {
+      SpeedProfilePlanner planner(model, OnlineOptions(1000));
+      const ProfileLimits lim = PeakLimits(planner, dir, 0.7, 0.5);
+      ASSERT_EQ(planner.Plan(dir).status, ProfileStatus::kOptimal);
+      const Eigen::VectorXd y0 = planner.system().start(), g0 = planner.system().goal(), d = g0 - y0;
+      const std::pair<Eigen::VectorXd, Eigen::VectorXd> changes[] = {
+          {y0, g0 + 0.2 * d}, {y0 + 0.15 * d, g0}, {y0, y0 - 0.8 * d}};
+      for (const auto& [start, goal] : changes) {
+        planner.system().SetStart(start);
+        planner.system().SetGoal(goal);
+        const SpeedProfile& p = planner.Plan(dir);
+        ASSERT_EQ(p.status, ProfileStatus::kOptimal) << p.message;
+        EXPECT_TRUE(p.geometry_reused);
+        EXPECT_GT(p.reused_intervals, 0);
+        const auto [rv, ra] = DenseRatios(model, p, lim, p.traversal_time / 3000.0, nullptr, &planner.system());
+        if (getenv("REVDMP_PROFILE_VERBOSE"))
+          std::printf("reused %s: rv-1 %.3g ra-1 %.3g, %d of %d intervals reused\n", ToString(dir).c_str(), rv - 1.0,
+                      ra - 1.0, p.reused_intervals, p.midpoint_intervals + p.rolled_out_intervals);
+        EXPECT_LE(rv, 1.0 + kLimitTolerance) << ToString(dir);
+        EXPECT_LE(ra, 1.0 + kLimitTolerance) << ToString(dir);
+        EXPECT_GT(std::max(rv, ra), 0.999) << "a limit is reached";
+      }
+    }
+}
+
+// A mapped re-plan and a fallback (a fresh rollout stored as the new
+// reference) allocate nothing and keep the buffers.
+TEST(SpeedProfile, ReusedGeometryReplanningDoesNotAllocate) {
+  const RdmpModel model = LearnRdmp(testing::InsertionDemo(), {});
+  SpeedProfilePlanner planner(model, OnlineOptions(300));
+  PeakLimits(planner, ProfileDirection::kForward, 0.7, 0.5);
+  const SpeedProfile& p = planner.Plan(ProfileDirection::kForward);
+  ASSERT_TRUE(p.ok()) << p.message;
+  const double* data[] = {p.lambda.data(), p.time.data(), planner.geometry().state.data(), planner.geometry().dy.data()};
+  Eigen::VectorXd goal = planner.system().goal();
+  const double x_disp = goal(0) - planner.system().start()(0);
+  bool reused[2];
+  g_profile_news = 0;
+  g_profile_counting = true;
+  goal(0) += 0.2 * x_disp;  // scaled DOF: mapped
+  planner.system().SetGoal(goal);
+  reused[0] = planner.Plan(ProfileDirection::kForward).geometry_reused;
+  goal(1) += 0.005;  // degenerate DOF: rolled out
+  planner.system().SetGoal(goal);
+  reused[1] = planner.Plan(ProfileDirection::kForward).geometry_reused;
+  g_profile_counting = false;
+  EXPECT_EQ(g_profile_news.load(), 0);
+  EXPECT_TRUE(reused[0]);
+  EXPECT_FALSE(reused[1]);
+  ASSERT_TRUE(p.ok()) << p.message;
+  const double* after[] = {p.lambda.data(), p.time.data(), planner.geometry().state.data(), planner.geometry().dy.data()};
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(data[k], after[k]) << k;
 }
 
 TEST(SpeedProfile, FollowerSwapsMidRunWithoutAllocationAndContinuousSpeed) {

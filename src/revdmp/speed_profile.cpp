@@ -11,6 +11,7 @@
 #include <limits>
 
 #include "revdmp/error.hpp"
+#include "revdmp/rdmp_kernel.hpp"
 
 namespace revdmp {
 
@@ -27,6 +28,13 @@ constexpr double kUnbounded = 1e200;
 // quintic's error decays as (distance / h)^-6, 8e-8 of a limit 6 intervals in).
 constexpr int kOnsetIntervals = 6;
 constexpr double kMissLimit = 10.0;
+// reuse_geometry: two paths share the reference's demonstration-frame path
+// if their offsets Delta / S and demonstration-frame starts differ by at
+// most this many units of rounding of the DOF's demonstrated positions
+// (|y0_d| + range): a spatially scaled DOF's Delta = (g - y0) - S D is the
+// rounding residue of its map (|Delta / S| <= eps |D|), not 0, so exact
+// equality would almost never hold.
+constexpr double kKeyRounding = 4.0;
 }  // namespace
 
 std::string ToString(ProfileDirection d) { return d == ProfileDirection::kForward ? "forward" : "backward"; }
@@ -176,6 +184,21 @@ SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProf
       dquintic_.row(k) = dv * Ainv;
     }
   }
+  if (options.reuse_geometry) {
+    ref_geometry_.state.resize(M, ns);
+    ref_geometry_.dy.resize(M, D_);
+    ref_geometry_.ddy.resize(M, D_);
+    ref_kink_.resize(kink_.size());
+    if (fdy_.size()) {
+      ref_fine_.resize(n_);
+      for (Eigen::MatrixXd* a : {&ref_qdy_, &ref_qddy_, &ref_rdy_, &ref_rddy_}) a->resize(n_ * (m_ + 1), D_);
+      ref_miss_.resize(n_, D_);
+    }
+    for (Eigen::VectorXd* v : {&key_S_, &key_q_, &key_ybar0_, &key_kappa_, &ref_S_, &ref_q_, &ref_ybar0_, &ref_kappa_,
+                               &ref_yfrom_, &scale_})
+      v->resize(D_);
+    scale_.setOnes();
+  }
   for (Eigen::VectorXd* v : {&ubar_, &kmin_, &kmax_, &u_, &cv_, &ca_}) v->resize(n_ + 1);
   x_.resize(n_);
   xdot_.resize(ns);
@@ -246,6 +269,10 @@ bool SpeedProfilePlanner::ComputeGeometry(ProfileDirection direction, const Cons
   geometry_.step = hf;
   h_ = length / n_;
   system_.SetSpeed(dir);
+  if (options_.reuse_geometry) {
+    PathKey(x_from);
+    if (MapReference(direction, x_from)) return true;
+  }
   rk4_.Reset(system_, 0.0, x_from);  // no allocation: same size as at construction
   for (int k = 0; k < M; ++k) {
     // The last point is put exactly on the phase's end (the RK4 phase is
@@ -269,7 +296,78 @@ bool SpeedProfilePlanner::ComputeGeometry(ProfileDirection direction, const Cons
       return false;
     }
   }
+  if (options_.reuse_geometry) StoreReference(direction, x_from);
   return true;
+}
+
+// reuse_geometry (docs/formulation.md §12.6). Per DOF the executed position
+// is y = y0 + S (ybar - y0_d) + Delta sigma(z), and d ybar / dt = lambda
+// phi(ybar) L(ybar) + p(z) involves neither S nor Delta (with kappa fixed:
+// the normalised LDE form's 1 / A_d; the printed form's S / |A_d| is part of
+// the key). The RK4 rollout in the executed frame, mapped to ybar, depends
+// on S and Delta only through Delta / S (every stage's ybar is ybar_k plus
+// stage terms in G and Delta / S times differences of sigma), and so do the
+// kink tests (the roots are demonstration-frame). For equal keys the
+// executed geometry is therefore the reference's scaled by r = S / S_ref:
+// y - y_from, ybar' and ybar'' (including the Jacobian's d/ds terms, each
+// S times a function of ybar, s and Delta / S) - exactly in exact
+// arithmetic; a few roundings apart in floating point.
+void SpeedProfilePlanner::PathKey(const ConstVecRef& x_from) {
+  const RdmpOptions& o = model_.options;
+  for (int j = 0; j < D_; ++j) {
+    const DofMap& m = system_.map(j);
+    key_S_(j) = m.S;
+    key_q_(j) = m.delta / m.S;
+    key_ybar0_(j) = system_.DemoFrame(j, x_from);
+    key_kappa_(j) = o.alpha_y * rdmp_kernel::Kappa(o.lde_form, model_.amplitude[static_cast<size_t>(j)].amplitude, m.S);
+  }
+}
+
+bool SpeedProfilePlanner::MapReference(ProfileDirection direction, const ConstVecRef& x_from) {
+  if (!ref_valid_ || direction != ref_direction_ || !(x_from(0) == ref_s0_)) return false;
+  constexpr double eps = std::numeric_limits<double>::epsilon();
+  for (int j = 0; j < D_; ++j) {
+    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
+    const double tol = kKeyRounding * eps * (std::abs(a.y0) + a.range);
+    if (!(key_kappa_(j) == ref_kappa_(j)) || !(std::abs(key_q_(j) - ref_q_(j)) <= tol) ||
+        !(std::abs(key_ybar0_(j) - ref_ybar0_(j)) <= tol))
+      return false;
+    scale_(j) = key_S_(j) / ref_S_(j);
+    if (!std::isfinite(scale_(j)) || scale_(j) == 0.0) return false;
+  }
+  const PathGeometry& r = ref_geometry_;
+  PathGeometry& g = geometry_;
+  const Eigen::Index M = g.state.rows();
+  g.state.col(0) = r.state.col(0);  // the phase: the same RK4 arithmetic from the same s0
+  for (int j = 0; j < D_; ++j) {
+    const double c = scale_(j), y0 = x_from(1 + j), y0r = ref_yfrom_(j);
+    for (Eigen::Index k = 0; k < M; ++k) {
+      g.state(k, 1 + j) = y0 + c * (r.state(k, 1 + j) - y0r);
+      g.dy(k, j) = c * r.dy(k, j);
+      g.ddy(k, j) = c * r.ddy(k, j);
+    }
+  }
+  if (kink_.size()) kink_ = ref_kink_;
+  profile_.geometry_reused = true;
+  return true;
+}
+
+void SpeedProfilePlanner::StoreReference(ProfileDirection direction, const ConstVecRef& x_from) {
+  // Same sizes as at construction: the assignments do not allocate.
+  ref_geometry_.state = geometry_.state;
+  ref_geometry_.dy = geometry_.dy;
+  ref_geometry_.ddy = geometry_.ddy;
+  if (kink_.size()) ref_kink_ = kink_;
+  if (ref_fine_.size()) ref_fine_.setZero();
+  ref_S_ = key_S_;
+  ref_q_ = key_q_;
+  ref_ybar0_ = key_ybar0_;
+  ref_kappa_ = key_kappa_;
+  ref_yfrom_ = x_from.tail(D_);
+  ref_s0_ = x_from(0);
+  ref_direction_ = direction;
+  ref_valid_ = true;
+  scale_.setOnes();
 }
 
 bool SpeedProfilePlanner::StepResolvingKinks(int k, double dt) {
@@ -570,8 +668,44 @@ void SpeedProfilePlanner::InterpolationError(int i, int j, double* e1, double* e
   *e2 = kErrorSafety * d4 / 24.0;
 }
 
+bool SpeedProfilePlanner::FineFromReference(int i, int kind) {
+  if (!options_.reuse_geometry || !(ref_fine_(i) & kind)) return false;
+  const Eigen::MatrixXd& rdy = kind == 1 ? ref_qdy_ : ref_rdy_;
+  const Eigen::MatrixXd& rddy = kind == 1 ? ref_qddy_ : ref_rddy_;
+  for (int j = 0; j < D_; ++j) {
+    const double c = scale_(j);
+    for (int k = 0; k <= m_; ++k) {
+      fdy_(i * m_ + k, j) = c * rdy(i * (m_ + 1) + k, j);
+      fddy_(i * m_ + k, j) = c * rddy(i * (m_ + 1) + k, j);
+    }
+  }
+  fine_state_(i) = kind;
+  ++profile_.reused_intervals;
+  return true;
+}
+
+void SpeedProfilePlanner::FineToReference(int i, int kind) {
+  if (!options_.reuse_geometry) return;
+  Eigen::MatrixXd& rdy = kind == 1 ? ref_qdy_ : ref_rdy_;
+  Eigen::MatrixXd& rddy = kind == 1 ? ref_qddy_ : ref_rddy_;
+  for (int j = 0; j < D_; ++j) {
+    const double c = 1.0 / scale_(j);
+    for (int k = 0; k <= m_; ++k) {
+      rdy(i * (m_ + 1) + k, j) = c * fdy_(i * m_ + k, j);
+      rddy(i * (m_ + 1) + k, j) = c * fddy_(i * m_ + k, j);
+    }
+  }
+  ref_fine_(i) |= kind;
+}
+
 double SpeedProfilePlanner::InterpolateInterval(int i) {
   double midpoint_error = 0.0;
+  if (FineFromReference(i, 1)) {
+    for (int j = 0; j < D_; ++j)
+      if (amax_(j) < kInf) midpoint_error = std::max(midpoint_error, std::abs(scale_(j)) * ref_miss_(i, j) / amax_(j));
+    ++profile_.midpoint_intervals;
+    return midpoint_error;
+  }
   // ybar' and ybar'' at the interval's midpoint from the right-hand side and
   // Jacobian.
   const PathGeometry& g = geometry_;
@@ -596,13 +730,17 @@ double SpeedProfilePlanner::InterpolateInterval(int i) {
     const double miss = std::abs(quartic_mid_(0) * data(0) + quartic_mid_(1) * data(1) + quartic_mid_(2) * data(2) +
                                  quartic_mid_(3) * data(3) + quartic_mid_(4) * data(5) - data(4)) / h_;
     midpoint_error = std::max(midpoint_error, amax_(j) < kInf ? miss / amax_(j) : 0.0);
+    if (options_.reuse_geometry) ref_miss_(i, j) = miss / std::abs(scale_(j));
   }
   fine_state_(i) = 1;
   ++profile_.midpoint_intervals;
+  FineToReference(i, 1);
   return midpoint_error;
 }
 
 void SpeedProfilePlanner::RollOutInterval(int i) {
+  ++profile_.rolled_out_intervals;
+  if (FineFromReference(i, 2)) return;
   const double hf = h_ / m_;
   xs_ = geometry_.state.row(i).transpose();
   rk4_.Reset(system_, 0.0, xs_);  // same size as at construction: no allocation
@@ -623,7 +761,7 @@ void SpeedProfilePlanner::RollOutInterval(int i) {
   fdy_.row((i + 1) * m_) = geometry_.dy.row(i + 1);
   fddy_.row((i + 1) * m_) = geometry_.ddy.row(i + 1);
   fine_state_(i) = 2;
-  ++profile_.rolled_out_intervals;
+  FineToReference(i, 2);
 }
 
 double SpeedProfilePlanner::DenseCheck(bool tighten) {
@@ -778,6 +916,8 @@ const SpeedProfile& SpeedProfilePlanner::Run(ProfileDirection direction, const C
   p.tightenings = 0;
   p.rolled_out_intervals = 0;
   p.midpoint_intervals = 0;
+  p.geometry_reused = false;
+  p.reused_intervals = 0;
   p.max_violation = 0.0;
   p.traversal_time = 0.0;
   if (fine_state_.size()) fine_state_.setZero();

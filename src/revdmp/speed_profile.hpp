@@ -81,6 +81,19 @@ struct SpeedProfileOptions {
   /// goals; test ReusedTighteningStaysWithinTheFreshPlansTime). SetLimits()
   /// and a change of direction start afresh.
   bool reuse_tightening = false;
+  /// Plan() maps the path geometry of the last fresh rollout (grid and, with
+  /// kInterpolated, every interval's midpoint / rolled-out check geometry,
+  /// kept as it is computed) instead of integrating the model again when
+  /// the path is the same in the demonstration's frame: same direction and
+  /// start phase, and per DOF the same demonstration-frame start, goal
+  /// offset Delta / S and LDE coefficient (docs/formulation.md §12.6). A new
+  /// goal or start of spatially scaled DOFs then scales each DOF's geometry
+  /// by S / S_ref; anything else (a degenerate DOF's new Delta, a printed
+  /// LDE form's new S, a start off the path) rolls out afresh and becomes
+  /// the reference. The profile equals a fresh plan's to round-off (test
+  /// ReusedGeometryPlansEqualFreshPlans). Assumes the model is not changed
+  /// while the planner lives (as RdmpSystem does).
+  bool reuse_geometry = false;
   /// Largest |lambda| (1 = never faster than demonstrated); inf = none.
   double max_speed = std::numeric_limits<double>::infinity();
   /// Rest at the path's end (lambda = 0), or free (any admissible speed).
@@ -131,6 +144,10 @@ struct SpeedProfile {
   /// kInterpolated: intervals whose check geometry is the quintic through
   /// the exact midpoint (the others needed no exact geometry).
   int midpoint_intervals = 0;
+  /// reuse_geometry: the path geometry was mapped from the reference path
+  /// (no rollout), and how many intervals' check geometry came from it.
+  bool geometry_reused = false;
+  int reused_intervals = 0;
 
   bool ok() const { return status == ProfileStatus::kOptimal || status == ProfileStatus::kInexact; }
   int points() const { return static_cast<int>(sigma.size()); }
@@ -210,10 +227,21 @@ class SpeedProfilePlanner {
   // the exact| / amax (largest over the DOFs).
   double InterpolateInterval(int i);
   void RollOutInterval(int i);
+  // reuse_geometry: interval i's check geometry of `kind` (1 the quintic's,
+  // 2 the rollout's) from the reference path, scaled to this plan (false if
+  // not cached); and stored into it.
+  bool FineFromReference(int i, int kind);
+  void FineToReference(int i, int kind);
   // Estimated largest interpolation error of interval i in ybar' (e1) and
   // ybar'' (e2) of DOF j.
   void InterpolationError(int i, int j, double* e1, double* e2) const;
   void Fail(double sigma, const char* fmt, ...);
+  // reuse_geometry: the key of the path from x_from (key_*), the grid
+  // geometry mapped from the reference path if the keys agree, and the
+  // fresh rollout stored as the new reference.
+  void PathKey(const ConstVecRef& x_from);
+  bool MapReference(ProfileDirection direction, const ConstVecRef& x_from);
+  void StoreReference(ProfileDirection direction, const ConstVecRef& x_from);
 
   const RdmpModel& model_;
   SpeedProfileOptions options_;
@@ -242,6 +270,20 @@ class SpeedProfilePlanner {
   Eigen::VectorXd rv_, ra_;    // one interval's ratios at the check points
   Eigen::MatrixXd jac_;
   double h_ = 0.0;
+  // reuse_geometry. The reference path (the last fresh rollout): its
+  // geometry, kinks, key (direction, start phase s0, per DOF the scale S,
+  // offset Delta / S, demonstration-frame start, kappa alpha_y and the
+  // executed start position) and the check geometry of its intervals in its
+  // own frame (rows i (m + 1) + k; ref_fine_ bit 1: the quintic's, with the
+  // midpoint indicator's per-DOF miss; bit 2: the rollout's). scale_: this
+  // plan's S / S_ref per DOF.
+  PathGeometry ref_geometry_;
+  Eigen::VectorXi ref_kink_, ref_fine_;
+  Eigen::MatrixXd ref_qdy_, ref_qddy_, ref_rdy_, ref_rddy_, ref_miss_;
+  Eigen::VectorXd key_S_, key_q_, key_ybar0_, key_kappa_, ref_S_, ref_q_, ref_ybar0_, ref_kappa_, ref_yfrom_, scale_;
+  double ref_s0_ = 0.0;
+  ProfileDirection ref_direction_ = ProfileDirection::kForward;
+  bool ref_valid_ = false;
   SpeedProfile profile_;
 };
 
