@@ -571,6 +571,40 @@ TEST(SpeedProfile, ReusedGeometryPlansRespectEveryLimitDensely) {
     }
 }
 
+// One reference per direction, and a mid-run plan (a stop, a plan from the
+// current state) does not evict a reference from the path's end: after
+// forward, stop and backward plans, a new goal's forward and backward
+// re-plans are both mapped, and equal a fresh planner's.
+TEST(SpeedProfile, ReusedGeometryKeepsItsReferencesAcrossStopsAndReversals) {
+  const RdmpModel model = TwoDofModel();
+  SpeedProfileOptions so = OnlineOptions(200);
+  so.reuse_geometry = false;
+  SpeedProfilePlanner fresh(model, so), cached(model, OnlineOptions(200));
+  cached.SetLimits(PeakLimits(fresh, ProfileDirection::kForward, 0.7, 0.5));
+  const SpeedProfile& p = cached.Plan(ProfileDirection::kForward);
+  ASSERT_EQ(p.status, ProfileStatus::kOptimal) << p.message;
+  const Eigen::VectorXd mid = cached.geometry().state.row(100).transpose();
+  const double speed = std::abs(p.lambda(100));
+  EXPECT_TRUE(cached.PlanStop(ProfileDirection::kForward, mid, speed).ok());
+  EXPECT_FALSE(p.geometry_reused);
+  EXPECT_TRUE(cached.Plan(ProfileDirection::kForward, mid, speed).ok());
+  EXPECT_FALSE(p.geometry_reused);
+  EXPECT_EQ(cached.Plan(ProfileDirection::kBackward).status, ProfileStatus::kOptimal);
+  EXPECT_FALSE(p.geometry_reused);
+  Eigen::VectorXd goal = cached.system().goal();
+  goal += 0.2 * (goal - cached.system().start());
+  cached.system().SetGoal(goal);
+  fresh.system().SetGoal(goal);
+  for (ProfileDirection dir : {ProfileDirection::kForward, ProfileDirection::kBackward}) {
+    const SpeedProfile& pc = cached.Plan(dir);
+    const SpeedProfile& pf = fresh.Plan(dir);
+    ASSERT_EQ(pc.status, ProfileStatus::kOptimal) << pc.message;
+    EXPECT_TRUE(pc.geometry_reused) << ToString(dir);
+    EXPECT_GT(pc.reused_intervals, 0) << ToString(dir);
+    EXPECT_LT(RelativeDifference(pc.lambda, pf.lambda), kReuseRoundOff) << ToString(dir);
+  }
+}
+
 // A mapped re-plan and a fallback (a fresh rollout stored as the new
 // reference) allocate nothing and keep the buffers.
 TEST(SpeedProfile, ReusedGeometryReplanningDoesNotAllocate) {

@@ -185,18 +185,19 @@ SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProf
     }
   }
   if (options.reuse_geometry) {
-    ref_geometry_.state.resize(M, ns);
-    ref_geometry_.dy.resize(M, D_);
-    ref_geometry_.ddy.resize(M, D_);
-    ref_kink_.resize(kink_.size());
-    if (fdy_.size()) {
-      ref_fine_.resize(n_);
-      for (Eigen::MatrixXd* a : {&ref_qdy_, &ref_qddy_, &ref_rdy_, &ref_rddy_}) a->resize(n_ * (m_ + 1), D_);
-      ref_miss_.resize(n_, D_);
+    for (Reference& r : ref_) {
+      r.geometry.state.resize(M, ns);
+      r.geometry.dy.resize(M, D_);
+      r.geometry.ddy.resize(M, D_);
+      r.kink.resize(kink_.size());
+      if (fdy_.size()) {
+        r.fine.resize(n_);
+        for (Eigen::MatrixXd* a : {&r.qdy, &r.qddy, &r.rdy, &r.rddy}) a->resize(n_ * (m_ + 1), D_);
+        r.miss.resize(n_, D_);
+      }
+      for (Eigen::VectorXd* v : {&r.S, &r.q, &r.ybar0, &r.kappa, &r.yfrom}) v->resize(D_);
     }
-    for (Eigen::VectorXd* v : {&key_S_, &key_q_, &key_ybar0_, &key_kappa_, &ref_S_, &ref_q_, &ref_ybar0_, &ref_kappa_,
-                               &ref_yfrom_, &scale_})
-      v->resize(D_);
+    for (Eigen::VectorXd* v : {&key_S_, &key_q_, &key_ybar0_, &key_kappa_, &scale_}) v->resize(D_);
     scale_.setOnes();
   }
   for (Eigen::VectorXd* v : {&ubar_, &kmin_, &kmax_, &u_, &cv_, &ca_}) v->resize(n_ + 1);
@@ -324,50 +325,61 @@ void SpeedProfilePlanner::PathKey(const ConstVecRef& x_from) {
 }
 
 bool SpeedProfilePlanner::MapReference(ProfileDirection direction, const ConstVecRef& x_from) {
-  if (!ref_valid_ || direction != ref_direction_ || !(x_from(0) == ref_s0_)) return false;
+  Reference& ref = ref_[direction == ProfileDirection::kForward ? 0 : 1];
+  if (!ref.valid || !(x_from(0) == ref.s0)) return false;
   constexpr double eps = std::numeric_limits<double>::epsilon();
   for (int j = 0; j < D_; ++j) {
     const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
     const double tol = kKeyRounding * eps * (std::abs(a.y0) + a.range);
-    if (!(key_kappa_(j) == ref_kappa_(j)) || !(std::abs(key_q_(j) - ref_q_(j)) <= tol) ||
-        !(std::abs(key_ybar0_(j) - ref_ybar0_(j)) <= tol))
+    if (!(key_kappa_(j) == ref.kappa(j)) || !(std::abs(key_q_(j) - ref.q(j)) <= tol) ||
+        !(std::abs(key_ybar0_(j) - ref.ybar0(j)) <= tol))
       return false;
-    scale_(j) = key_S_(j) / ref_S_(j);
+    scale_(j) = key_S_(j) / ref.S(j);
     if (!std::isfinite(scale_(j)) || scale_(j) == 0.0) return false;
   }
-  const PathGeometry& r = ref_geometry_;
+  const PathGeometry& r = ref.geometry;
   PathGeometry& g = geometry_;
   const Eigen::Index M = g.state.rows();
   g.state.col(0) = r.state.col(0);  // the phase: the same RK4 arithmetic from the same s0
   for (int j = 0; j < D_; ++j) {
-    const double c = scale_(j), y0 = x_from(1 + j), y0r = ref_yfrom_(j);
+    const double c = scale_(j), y0 = x_from(1 + j), y0r = ref.yfrom(j);
     for (Eigen::Index k = 0; k < M; ++k) {
       g.state(k, 1 + j) = y0 + c * (r.state(k, 1 + j) - y0r);
       g.dy(k, j) = c * r.dy(k, j);
       g.ddy(k, j) = c * r.ddy(k, j);
     }
   }
-  if (kink_.size()) kink_ = ref_kink_;
+  if (kink_.size()) kink_ = ref.kink;
+  plan_ref_ = &ref;
   profile_.geometry_reused = true;
   return true;
 }
 
 void SpeedProfilePlanner::StoreReference(ProfileDirection direction, const ConstVecRef& x_from) {
+  const bool fwd = direction == ProfileDirection::kForward;
+  Reference& ref = ref_[fwd ? 0 : 1];
+  // A path from the phase's end (a plan from rest at the start or the goal,
+  // the re-plans after a new goal or start) is kept against a mid-run
+  // plan's (a stop, a swap from the current state), whose start phase
+  // hardly recurs.
+  const bool from_end = x_from(0) == (fwd ? model_.s_start : -model_.s_start);
+  if (ref.valid && ref.from_end && !from_end) return;
   // Same sizes as at construction: the assignments do not allocate.
-  ref_geometry_.state = geometry_.state;
-  ref_geometry_.dy = geometry_.dy;
-  ref_geometry_.ddy = geometry_.ddy;
-  if (kink_.size()) ref_kink_ = kink_;
-  if (ref_fine_.size()) ref_fine_.setZero();
-  ref_S_ = key_S_;
-  ref_q_ = key_q_;
-  ref_ybar0_ = key_ybar0_;
-  ref_kappa_ = key_kappa_;
-  ref_yfrom_ = x_from.tail(D_);
-  ref_s0_ = x_from(0);
-  ref_direction_ = direction;
-  ref_valid_ = true;
+  ref.geometry.state = geometry_.state;
+  ref.geometry.dy = geometry_.dy;
+  ref.geometry.ddy = geometry_.ddy;
+  if (kink_.size()) ref.kink = kink_;
+  if (ref.fine.size()) ref.fine.setZero();
+  ref.S = key_S_;
+  ref.q = key_q_;
+  ref.ybar0 = key_ybar0_;
+  ref.kappa = key_kappa_;
+  ref.yfrom = x_from.tail(D_);
+  ref.s0 = x_from(0);
+  ref.valid = true;
+  ref.from_end = from_end;
   scale_.setOnes();
+  plan_ref_ = &ref;
 }
 
 bool SpeedProfilePlanner::StepResolvingKinks(int k, double dt) {
@@ -669,9 +681,9 @@ void SpeedProfilePlanner::InterpolationError(int i, int j, double* e1, double* e
 }
 
 bool SpeedProfilePlanner::FineFromReference(int i, int kind) {
-  if (!options_.reuse_geometry || !(ref_fine_(i) & kind)) return false;
-  const Eigen::MatrixXd& rdy = kind == 1 ? ref_qdy_ : ref_rdy_;
-  const Eigen::MatrixXd& rddy = kind == 1 ? ref_qddy_ : ref_rddy_;
+  if (!plan_ref_ || !(plan_ref_->fine(i) & kind)) return false;
+  const Eigen::MatrixXd& rdy = kind == 1 ? plan_ref_->qdy : plan_ref_->rdy;
+  const Eigen::MatrixXd& rddy = kind == 1 ? plan_ref_->qddy : plan_ref_->rddy;
   for (int j = 0; j < D_; ++j) {
     const double c = scale_(j);
     for (int k = 0; k <= m_; ++k) {
@@ -685,9 +697,9 @@ bool SpeedProfilePlanner::FineFromReference(int i, int kind) {
 }
 
 void SpeedProfilePlanner::FineToReference(int i, int kind) {
-  if (!options_.reuse_geometry) return;
-  Eigen::MatrixXd& rdy = kind == 1 ? ref_qdy_ : ref_rdy_;
-  Eigen::MatrixXd& rddy = kind == 1 ? ref_qddy_ : ref_rddy_;
+  if (!plan_ref_) return;
+  Eigen::MatrixXd& rdy = kind == 1 ? plan_ref_->qdy : plan_ref_->rdy;
+  Eigen::MatrixXd& rddy = kind == 1 ? plan_ref_->qddy : plan_ref_->rddy;
   for (int j = 0; j < D_; ++j) {
     const double c = 1.0 / scale_(j);
     for (int k = 0; k <= m_; ++k) {
@@ -695,14 +707,14 @@ void SpeedProfilePlanner::FineToReference(int i, int kind) {
       rddy(i * (m_ + 1) + k, j) = c * fddy_(i * m_ + k, j);
     }
   }
-  ref_fine_(i) |= kind;
+  plan_ref_->fine(i) |= kind;
 }
 
 double SpeedProfilePlanner::InterpolateInterval(int i) {
   double midpoint_error = 0.0;
   if (FineFromReference(i, 1)) {
     for (int j = 0; j < D_; ++j)
-      if (amax_(j) < kInf) midpoint_error = std::max(midpoint_error, std::abs(scale_(j)) * ref_miss_(i, j) / amax_(j));
+      if (amax_(j) < kInf) midpoint_error = std::max(midpoint_error, std::abs(scale_(j)) * plan_ref_->miss(i, j) / amax_(j));
     ++profile_.midpoint_intervals;
     return midpoint_error;
   }
@@ -730,7 +742,7 @@ double SpeedProfilePlanner::InterpolateInterval(int i) {
     const double miss = std::abs(quartic_mid_(0) * data(0) + quartic_mid_(1) * data(1) + quartic_mid_(2) * data(2) +
                                  quartic_mid_(3) * data(3) + quartic_mid_(4) * data(5) - data(4)) / h_;
     midpoint_error = std::max(midpoint_error, amax_(j) < kInf ? miss / amax_(j) : 0.0);
-    if (options_.reuse_geometry) ref_miss_(i, j) = miss / std::abs(scale_(j));
+    if (plan_ref_) plan_ref_->miss(i, j) = miss / std::abs(scale_(j));
   }
   fine_state_(i) = 1;
   ++profile_.midpoint_intervals;
@@ -918,6 +930,7 @@ const SpeedProfile& SpeedProfilePlanner::Run(ProfileDirection direction, const C
   p.midpoint_intervals = 0;
   p.geometry_reused = false;
   p.reused_intervals = 0;
+  plan_ref_ = nullptr;
   p.max_violation = 0.0;
   p.traversal_time = 0.0;
   if (fine_state_.size()) fine_state_.setZero();

@@ -89,10 +89,13 @@ struct SpeedProfileOptions {
   /// offset Delta / S and LDE coefficient (docs/formulation.md §12.6). A new
   /// goal or start of spatially scaled DOFs then scales each DOF's geometry
   /// by S / S_ref; anything else (a degenerate DOF's new Delta, a printed
-  /// LDE form's new S, a start off the path) rolls out afresh and becomes
-  /// the reference. The profile equals a fresh plan's to round-off (test
-  /// ReusedGeometryPlansEqualFreshPlans). Assumes the model is not changed
-  /// while the planner lives (as RdmpSystem does).
+  /// LDE form's new S, a start off the path, a mid-run plan) rolls out
+  /// afresh and becomes the direction's reference (one per direction; one
+  /// from the path's end phase is replaced only by another). The profile
+  /// equals a fresh plan's to round-off (test
+  /// ReusedGeometryPlansEqualFreshPlans). Memory: about twice the
+  /// geometry's and 4 (c + 1) n D values per direction. Assumes the model
+  /// is not changed while the planner lives (as RdmpSystem does).
   bool reuse_geometry = false;
   /// Largest |lambda| (1 = never faster than demonstrated); inf = none.
   double max_speed = std::numeric_limits<double>::infinity();
@@ -270,20 +273,26 @@ class SpeedProfilePlanner {
   Eigen::VectorXd rv_, ra_;    // one interval's ratios at the check points
   Eigen::MatrixXd jac_;
   double h_ = 0.0;
-  // reuse_geometry. The reference path (the last fresh rollout): its
-  // geometry, kinks, key (direction, start phase s0, per DOF the scale S,
-  // offset Delta / S, demonstration-frame start, kappa alpha_y and the
-  // executed start position) and the check geometry of its intervals in its
-  // own frame (rows i (m + 1) + k; ref_fine_ bit 1: the quintic's, with the
-  // midpoint indicator's per-DOF miss; bit 2: the rollout's). scale_: this
-  // plan's S / S_ref per DOF.
-  PathGeometry ref_geometry_;
-  Eigen::VectorXi ref_kink_, ref_fine_;
-  Eigen::MatrixXd ref_qdy_, ref_qddy_, ref_rdy_, ref_rddy_, ref_miss_;
-  Eigen::VectorXd key_S_, key_q_, key_ybar0_, key_kappa_, ref_S_, ref_q_, ref_ybar0_, ref_kappa_, ref_yfrom_, scale_;
-  double ref_s0_ = 0.0;
-  ProfileDirection ref_direction_ = ProfileDirection::kForward;
-  bool ref_valid_ = false;
+  // reuse_geometry. A reference path per direction (the last fresh rollout
+  // in it; one that starts at the path's end phase - the phase's start
+  // forward, its end backward - is replaced only by another such): its
+  // geometry, kinks, key (start phase s0, per DOF the scale S, offset
+  // Delta / S, demonstration-frame start, kappa alpha_y and the executed
+  // start position) and the check geometry of its intervals in its own
+  // frame (rows i (m + 1) + k; fine bit 1: the quintic's, with the midpoint
+  // indicator's per-DOF miss; bit 2: the rollout's).
+  struct Reference {
+    PathGeometry geometry;
+    Eigen::VectorXi kink, fine;
+    Eigen::MatrixXd qdy, qddy, rdy, rddy, miss;
+    Eigen::VectorXd S, q, ybar0, kappa, yfrom;
+    double s0 = 0.0;
+    bool valid = false, from_end = false;
+  };
+  Reference ref_[2];            // forward, backward
+  Reference* plan_ref_ = nullptr;  // this plan's (mapped from or stored as), or none
+  Eigen::VectorXd key_S_, key_q_, key_ybar0_, key_kappa_;
+  Eigen::VectorXd scale_;  // this plan's S / S_ref per DOF
   SpeedProfile profile_;
 };
 
