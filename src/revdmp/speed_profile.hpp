@@ -289,7 +289,7 @@ class SpeedProfilePlanner {
     double s0 = 0.0;
     bool valid = false, from_end = false;
   };
-  Reference ref_[2];            // forward, backward
+  Reference ref_[2];               // forward, backward
   Reference* plan_ref_ = nullptr;  // this plan's (mapped from or stored as), or none
   Eigen::VectorXd key_S_, key_q_, key_ybar0_, key_kappa_;
   Eigen::VectorXd scale_;  // this plan's S / S_ref per DOF
