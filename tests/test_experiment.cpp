@@ -96,6 +96,14 @@ class Experiment : public ::testing::Test {
   }
   void TearDown() override { std::system(("rm -rf '" + dir_ + "'").c_str()); }
   std::string Path(const std::string& n) const { return dir_ + "/" + n; }
+  // The profile kind plans for one model: experiment.models set.
+  std::string ProfileConfig(const std::string& extra, const std::string& models = "[\"rdmp_two\"]") {
+    const std::string path = Config("profile", "[profile]\n" + extra + (extra.find("intervals") == std::string::npos ? "intervals = 300\n" : ""));
+    std::string text = ReadAll(path);
+    text.replace(text.find("trajectories = 1\n"), 17, "trajectories = 1\nmodels = " + models + "\n");
+    std::ofstream(path) << text;
+    return path;
+  }
   // A small config on the shipped synthetic data.
   std::string Config(const std::string& kind, const std::string& extra = "", const std::string& files = "\"pick_place\"") {
     std::ostringstream os;
@@ -311,6 +319,73 @@ TEST_F(Experiment, BadValuesAreRejectedNamingTheKey) {
   EXPECT_NE(error_of("[sd]\nstiffness = -1.0\n").find("[sd]: stiffness"), std::string::npos);
   EXPECT_NE(error_of("[reversibility]\nfractions = [0.5, 1.5]\n", "reversibility").find("reversibility.fractions"),
             std::string::npos);
+  EXPECT_FALSE(Exists(Path("bad")));
+}
+
+// The profile kind (profile_experiment.cpp) on pick_place: every case
+// optimal; the profile never slower than the constant lambda (feasible for
+// the same limits); velocity limits only with lambda free: the saving does
+// not depend on the level (u scales with vmax^2); the cap and the
+// acceleration limits only slow; CVODE's execution within the limits up to
+// the planner's geometry (an RK4 path: measured up to 4e-5 on real data);
+// the files it writes.
+TEST_F(Experiment, ProfileSavesTimeWithinTheLimits) {
+  const std::string out = Run(ProfileConfig("levels = [0.9, 0.5]\nfigure_level = 0.5\n"), "prof");
+  const auto rows = ReadCsv(out + "/metrics/profile.csv");
+  ASSERT_EQ(rows.size(), 2u * 2 * 2 * 2);  // limit sets x levels x directions x caps
+  std::map<std::string, double> saved;
+  for (const auto& r : rows) {
+    EXPECT_EQ(r.at("status"), "optimal");
+    EXPECT_GT(D(r, "saved_pct"), 0.0) << r.at("limits") << " " << r.at("level");
+    EXPECT_LE(D(r, "max_violation"), 1.0 + 1e-6);
+    if (r.at("max_speed") == "1") EXPECT_LE(D(r, "peak_lambda"), 1.0 + 1e-12);
+    saved[r.at("limits") + r.at("level") + r.at("direction") + r.at("max_speed")] = D(r, "saved_pct");
+  }
+  for (const std::string dir : {"forward", "backward"}) {
+    EXPECT_NEAR(saved["velocity0.9" + dir + "inf"], saved["velocity0.5" + dir + "inf"], 0.05) << dir;
+    for (const char* s : {"velocity", "velocity+acceleration"})
+      for (const char* l : {"0.9", "0.5"}) {
+        const std::string k = std::string(s) + l + dir;
+        EXPECT_LE(saved[k + "1"], saved[k + "inf"] + 1e-9) << k;
+      }
+    EXPECT_LE(saved["velocity+acceleration0.5" + dir + "inf"], saved["velocity0.5" + dir + "inf"] + 1e-9) << dir;
+  }
+  const auto checks = ReadCsv(out + "/metrics/profile_check.csv");
+  ASSERT_EQ(checks.size(), 2u);
+  for (const auto& c : checks) {
+    EXPECT_EQ(c.at("status"), "ok");
+    EXPECT_LE(D(c, "velocity_ratio"), 1.0 + 1e-4);
+    EXPECT_LE(D(c, "acceleration_ratio"), 1.0 + 1e-4);
+    EXPECT_GT(std::max(D(c, "velocity_ratio"), D(c, "acceleration_ratio")), 0.999);  // a limit is reached
+  }
+  EXPECT_EQ(ReadCsv(out + "/metrics/profile_timing.csv").size(), rows.size());
+  EXPECT_EQ(ReadCsv(out + "/trajectories/profile_0.csv").size(), 2001u);
+  EXPECT_EQ(ReadCsv(out + "/metrics/summary.csv").size(), 2u * 2 * 2 * 2);
+  // Every file but the plan times is reproduced byte for byte.
+  const std::string again = Run(ProfileConfig("levels = [0.9, 0.5]\nfigure_level = 0.5\n"), "prof2", 1);
+  for (const char* f : {"metrics/profile.csv", "metrics/profile_check.csv", "metrics/summary.csv", "trajectories/profile_0.csv"})
+    EXPECT_EQ(ReadAll(out + "/" + f), ReadAll(again + "/" + f)) << f;
+}
+
+TEST_F(Experiment, ProfileBadValuesAreRejectedNamingTheKey) {
+  auto error_of = [&](const std::string& extra, const std::string& models = "[\"rdmp_two\"]") {
+    try {
+      Run(ProfileConfig(extra, models), "bad");
+    } catch (const InputError& e) {
+      ::testing::internal::GetCapturedStdout();
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_NE(error_of("levels = [0.7, 1.5]\n").find("profile.levels: 1.5 is not in (0, 1]"), std::string::npos);
+  EXPECT_NE(error_of("levels = []\n").find("profile.levels is empty"), std::string::npos);
+  EXPECT_NE(error_of("figure_level = 0.3\n").find("profile.figure_level = 0.3 is not one of profile.levels"),
+            std::string::npos);
+  EXPECT_NE(error_of("check_subdivisions = 0\n").find("profile.check_subdivisions = 0"), std::string::npos);
+  EXPECT_NE(error_of("intervals = 1\n").find("profile.intervals = 1"), std::string::npos);
+  EXPECT_NE(error_of("check_geometry = \"exact\"\n").find("profile.check_geometry"), std::string::npos);
+  EXPECT_NE(error_of("", "[\"sd\"]").find("experiment.models: 'sd'"), std::string::npos);
+  EXPECT_NE(error_of("", "[\"rdmp_two\", \"rdmp_single\"]").find("plans for one model"), std::string::npos);
   EXPECT_FALSE(Exists(Path("bad")));
 }
 

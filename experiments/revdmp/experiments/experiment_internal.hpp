@@ -136,6 +136,7 @@ ExperimentOutput RunPerturbation(const ParamSet& p, const std::vector<DemoItem>&
 ExperimentOutput RunSpeed(const ParamSet& p, const std::vector<DemoItem>& data, int jobs);
 ExperimentOutput RunRecovery(const ParamSet& p, const std::vector<DemoItem>& data, int jobs);
 ExperimentOutput RunFigures(const ParamSet& p);
+ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& data, int jobs);  // profile_experiment.cpp
 ExperimentOutput RunOrientation(const ParamSet& p, const std::vector<DemoItem>& data, int jobs);  // orientation_experiment.cpp
 
 }  // namespace revdmp

@@ -73,6 +73,23 @@ std::vector<ExperimentKind> BuiltinKinds() {
   }
   {
     ExperimentKind k;
+    k.name = "profile";
+    k.description = "The fastest speed profile under velocity (and acceleration) limits at fractions of each DOF's peak, "
+                    "forwards and backwards, against the constant lambda of tune: time saved, plan time, dense check";
+    k.params = {
+    {"levels", ParamType::kFloatList, std::vector<double>{0.9, 0.7, 0.5}, {}, "Limits at these fractions (0, 1] of each DOF's peak speed (and peak acceleration, middle 90 % of the path) on the nominal path"},
+    {"intervals", ParamType::kInt, 1000LL, {}, "Grid intervals along the phase"},
+    {"check_subdivisions", ParamType::kInt, 16LL, {}, "Check points per interval of the dense limit check (1 = grid only)"},
+    {"check_geometry", ParamType::kString, std::string("interpolated"), {"rollout", "interpolated"}, "Geometry of the dense check between grid points: rollout (off-line) or interpolated (online, docs/formulation.md 12.6)"},
+    {"cvode_check", ParamType::kBool, true, {}, "Execute the profiles at figure_level (both limits, lambda free) with CVODE and record the largest ratios"},
+    {"figure_demo", ParamType::kString, std::string("lasa/Angle.mat#0"), {}, "The figure's demonstration: the first whose name contains this (else the first)"},
+    {"figure_level", ParamType::kFloat, 0.7, {}, "The figure's and the CVODE check's level (one of levels)"},
+    };
+    k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) { return RunProfiles(p, d, c.jobs); };
+    kinds.push_back(std::move(k));
+  }
+  {
+    ExperimentKind k;
     k.name = "recovery";
     k.description = "The simulated insertion with jams (contact_sim.hpp): back off along the taught path and retry";
     k.params = {

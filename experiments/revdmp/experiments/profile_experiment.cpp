@@ -1,0 +1,381 @@
+// The speed-profile experiment (kind "profile"): on every demonstration the
+// fastest profile lambda(t) (speed_profile.hpp) under velocity limits, and
+// under velocity and acceleration limits, at profile.levels of each DOF's
+// peak on the nominal path, forwards and backwards, free and capped at the
+// demonstrated speed, against the constant lambda that meets the same limits
+// (tune's slow-down, ConstantSpeedUnder). docs/experiments.md, docs/profile.md.
+#include "revdmp/experiments/profile_experiment.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+#include "revdmp/error.hpp"
+#include "revdmp/experiments/experiment_internal.hpp"
+
+namespace revdmp {
+
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+// A limit binds at a grid point where its ratio is within this of 1 (the
+// CLI's summary uses the same).
+constexpr double kBinds = 1e-6;
+// Samples of the CVODE execution behind the check and the figure.
+constexpr int kCheckSamples = 2000;
+
+const char* const kSets[2] = {"velocity", "velocity+acceleration"};
+const ProfileDirection kDirections[2] = {ProfileDirection::kForward, ProfileDirection::kBackward};
+
+// One planned case.
+struct Case {
+  int set = 0, level = 0, dir = 0, capped = 0;
+  double nominal = NAN, lambda_c = NAN, lambda_all = NAN, ratio_all = NAN, t_const = NAN, t_profile = NAN,
+         saved = NAN, saved_all = NAN, max_violation = NAN, v_bind = NAN, a_bind = NAN, a_bind_ends = NAN,
+         peak_lambda = NAN, plan_ms = NAN;
+  int tightenings = 0;
+  std::string status;
+};
+
+struct Check {
+  int dir = 0;
+  double v = NAN, a = NAN;
+  std::string status;
+};
+
+struct DemoResult {
+  std::vector<Case> cases;
+  std::vector<Check> checks;
+  Eigen::MatrixXd trace;  // the figure's demonstration only
+  std::string failure;    // learning
+};
+
+// Share of grid points [%] where some DOF's ratio binds; `ends`: only the
+// first and last 5 % of the grid.
+double BindingShare(const Eigen::MatrixXd& ratio, bool ends) {
+  const Eigen::Index n = ratio.rows(), e = n / 20;
+  int binds = 0, points = 0;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    if (ends && i >= e && i < n - e) continue;
+    ++points;
+    binds += ratio.row(i).maxCoeff() >= 1.0 - kBinds;
+  }
+  return points ? 100.0 * binds / points : 0.0;
+}
+
+ProfileLimits LimitsAt(int set, double level, const Eigen::VectorXd& vpeak, const Eigen::VectorXd& apeak) {
+  ProfileLimits lim;
+  lim.vmax = level * vpeak;
+  if (set == 1) lim.amax = level * apeak;
+  return lim;
+}
+
+DemoResult RunDemo(const DemoItem& item, const ParamSet& p, ModelId id, const std::vector<double>& levels,
+                   const SpeedProfileOptions& so, double figure_level, bool figure, bool check) {
+  DemoResult r;
+  const ModelSet set = ModelSet::Learn(item.demo, p, {id});
+  const Primitive* prim = set.Model(id);
+  if (!prim) {
+    r.failure = set.Error(id);
+    return r;
+  }
+  const RdmpModel* model = prim->As<RdmpModel>();
+  if (!model)
+    throw InputError("experiment.models: '" + id->name + "' is a " + prim->kind() +
+                     " model; the profile kind plans for reversible DMPs (rdmp_single, rdmp_two)");
+  // The reference geometry on the fine grid (the off-line check's): the
+  // peaks the limits are fractions of (the forward path's, as the CLI's P%)
+  // and the constant lambda of each direction.
+  SpeedProfileOptions ro = so;
+  ro.check_geometry = CheckGeometry::kRollout;
+  ro.max_speed = kInf;
+  SpeedProfilePlanner ref(*model, ro);
+  const int D = model->dofs();
+  ProfileLimits none;
+  none.vmax = Eigen::VectorXd::Constant(D, kInf);
+  ref.SetLimits(none);
+  Eigen::VectorXd vpeak, apeak;
+  std::vector<PathGeometry> geometry;
+  for (ProfileDirection dir : kDirections) {
+    const SpeedProfile& free_run = ref.Plan(dir);
+    if (!free_run.ok()) {
+      r.failure = "the path's geometry (" + ToString(dir) + "): " + free_run.message;
+      return r;
+    }
+    geometry.push_back(ref.geometry());
+    if (dir == ProfileDirection::kForward) PathPeaks(ref.geometry(), &vpeak, &apeak);
+  }
+  SpeedProfileOptions capped = so;
+  capped.max_speed = 1.0;
+  SpeedProfilePlanner planners[2] = {SpeedProfilePlanner(*model, so), SpeedProfilePlanner(*model, capped)};
+  for (int s = 0; s < 2; ++s)
+    for (size_t l = 0; l < levels.size(); ++l) {
+      const ProfileLimits lim = LimitsAt(s, levels[l], vpeak, apeak);
+      for (int d = 0; d < 2; ++d) {
+        const ConstantSpeed cs = ConstantSpeedUnder(geometry[static_cast<size_t>(d)], lim);
+        for (int c = 0; c < 2; ++c) {
+          SpeedProfilePlanner& planner = planners[c];
+          planner.SetLimits(lim);
+          Case k;
+          k.set = s;
+          k.level = static_cast<int>(l);
+          k.dir = d;
+          k.capped = c;
+          k.lambda_c = cs.lambda;
+          k.lambda_all = cs.lambda_everywhere;
+          k.ratio_all = cs.ratio_everywhere;
+          const auto t0 = std::chrono::steady_clock::now();
+          const SpeedProfile& pr = planner.Plan(kDirections[d]);
+          k.plan_ms = 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+          k.nominal = pr.length;
+          k.t_const = pr.length / cs.lambda;
+          k.status = ToString(pr.status);
+          if (pr.ok()) {
+            k.t_profile = pr.traversal_time;
+            k.saved = 100.0 * (1.0 - pr.traversal_time / k.t_const);
+            k.saved_all = 100.0 * (1.0 - pr.traversal_time * cs.lambda_everywhere / pr.length);
+            k.max_violation = pr.max_violation;
+            k.tightenings = pr.tightenings;
+            k.v_bind = BindingShare(pr.velocity_ratio, false);
+            if (s == 1) {
+              k.a_bind = BindingShare(pr.acceleration_ratio, false);
+              k.a_bind_ends = BindingShare(pr.acceleration_ratio, true);
+            }
+            k.peak_lambda = pr.lambda.cwiseAbs().maxCoeff();
+            // The independent check: CVODE executes the profile (both
+            // limits, at figure_level, free, each direction).
+            if ((check || figure) && s == 1 && c == 0 && levels[l] == figure_level) {
+              Check ch;
+              ch.dir = d;
+              try {
+                Eigen::MatrixXd* trace = figure && d == 0 ? &r.trace : nullptr;
+                std::tie(ch.v, ch.a) = ExecutedRatios(*model, pr, lim, kCheckSamples, trace);
+                ch.status = "ok";
+              } catch (const NumericalError& e) {
+                ch.status = std::string("execution failed: ") + e.what();
+              }
+              if (check) r.checks.push_back(ch);
+            }
+          } else {
+            k.status += ": " + pr.message;
+          }
+          r.cases.push_back(std::move(k));
+        }
+      }
+    }
+  return r;
+}
+
+}  // namespace
+
+void PathPeaks(const PathGeometry& g, Eigen::VectorXd* vpeak, Eigen::VectorXd* apeak) {
+  const Eigen::Index M = g.dy.rows();
+  *vpeak = g.dy.cwiseAbs().colwise().maxCoeff().transpose();
+  *apeak = g.ddy.middleRows(M / 20, M - M / 10).cwiseAbs().colwise().maxCoeff().transpose();
+}
+
+ConstantSpeed ConstantSpeedUnder(const PathGeometry& g, const ProfileLimits& lim) {
+  const Eigen::Index M = g.dy.rows();
+  const Eigen::VectorXd v = g.dy.cwiseAbs().colwise().maxCoeff().transpose();
+  const Eigen::VectorXd a_all = g.ddy.cwiseAbs().colwise().maxCoeff().transpose();
+  const Eigen::VectorXd a_mid = g.ddy.middleRows(M / 20, M - M / 10).cwiseAbs().colwise().maxCoeff().transpose();
+  ConstantSpeed c;
+  for (Eigen::Index j = 0; j < g.dy.cols(); ++j) {
+    if (std::isfinite(lim.vmax(j)) && v(j) > 0.0) {
+      c.lambda = std::min(c.lambda, lim.vmax(j) / v(j));
+      c.lambda_everywhere = std::min(c.lambda_everywhere, lim.vmax(j) / v(j));
+    }
+    if (lim.amax.size() && std::isfinite(lim.amax(j))) {
+      if (a_mid(j) > 0.0) c.lambda = std::min(c.lambda, std::sqrt(lim.amax(j) / a_mid(j)));
+      if (a_all(j) > 0.0) c.lambda_everywhere = std::min(c.lambda_everywhere, std::sqrt(lim.amax(j) / a_all(j)));
+    }
+  }
+  for (Eigen::Index j = 0; j < g.dy.cols(); ++j) {
+    if (std::isfinite(lim.vmax(j))) c.ratio_everywhere = std::max(c.ratio_everywhere, c.lambda * v(j) / lim.vmax(j));
+    if (lim.amax.size() && std::isfinite(lim.amax(j)))
+      c.ratio_everywhere = std::max(c.ratio_everywhere, c.lambda * c.lambda * a_all(j) / lim.amax(j));
+  }
+  return c;
+}
+
+std::pair<double, double> ExecutedRatios(const RdmpModel& model, const SpeedProfile& p, const ProfileLimits& lim,
+                                         int samples, Eigen::MatrixXd* trace) {
+  std::vector<std::pair<double, double>> knots;
+  for (int i = 0; i <= p.end_point; ++i) knots.emplace_back(p.time(i), p.lambda(i));
+  RolloutOptions o;
+  o.integrator = IntegratorKind::kCvode;
+  o.cvode.rtol = 1e-10;
+  o.cvode.atol = 1e-12;
+  o.cvode.max_num_steps = 1000000;
+  o.schedule = SpeedSchedule(knots, SpeedSchedule::Interpolation::kLinear);
+  o.initial_state = p.start_state;
+  o.output_times = Eigen::VectorXd::LinSpaced(samples + 1, 0.0, p.traversal_time);
+  RdmpSystem sys(model);
+  const Trajectory tr = Rollout(sys, o);
+  const int D = model.dofs();
+  RdmpSystem unit(model);
+  unit.SetSpeed(p.direction == ProfileDirection::kForward ? 1.0 : -1.0);
+  Eigen::VectorXd x(1 + D), f(1 + D), dd(1 + D);
+  Eigen::MatrixXd J(1 + D, 1 + D);
+  const bool acc = lim.amax.size() > 0;
+  if (trace) trace->setZero(tr.t.size(), 2 + 2 * D);
+  double rv = 0.0, ra = 0.0;
+  const double eps = 1e-9 * std::max(1.0, p.traversal_time);
+  for (Eigen::Index k = 0; k < tr.t.size(); ++k) {
+    x = tr.state.row(k).transpose();
+    unit.Derivatives(0.0, x, f);
+    unit.Jacobian(0.0, x, J);
+    dd.noalias() = J * f;
+    const double t = tr.t(k), mu = std::abs(p.SpeedAtTime(t));
+    // |lambda|'s slope on each side of t (both differ at a knot).
+    const double slope[2] = {(mu - std::abs(p.SpeedAtTime(t - eps))) / eps, (std::abs(p.SpeedAtTime(t + eps)) - mu) / eps};
+    if (trace) {
+      (*trace)(k, 0) = t;
+      (*trace)(k, 1) = p.SpeedAtTime(t);
+    }
+    for (int j = 0; j < D; ++j) {
+      const double v = std::isfinite(lim.vmax(j)) ? mu * std::abs(f(1 + j)) / lim.vmax(j) : 0.0;
+      double a = 0.0;
+      if (acc && std::isfinite(lim.amax(j)))
+        for (int side = 0; side < 2; ++side) {
+          if ((side == 0 && k == 0) || (side == 1 && k + 1 == tr.t.size())) continue;
+          a = std::max(a, std::abs(slope[side] * f(1 + j) + mu * mu * dd(1 + j)) / lim.amax(j));
+        }
+      rv = std::max(rv, v);
+      ra = std::max(ra, a);
+      if (trace) {
+        (*trace)(k, 2 + j) = v;
+        (*trace)(k, 2 + D + j) = a;
+      }
+    }
+  }
+  return {rv, ra};
+}
+
+ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& data, int jobs) {
+  const std::vector<double>& levels = p.FloatList("profile.levels");
+  if (levels.empty()) throw InputError("config: profile.levels is empty (give fractions of the peak, e.g. [0.9, 0.7, 0.5])");
+  for (const double l : levels)
+    if (!(l > 0.0 && l <= 1.0))
+      throw InputError("config: profile.levels: " + Num(l) + " is not in (0, 1] (a fraction of each DOF's peak)");
+  SpeedProfileOptions so;
+  const long long n = p.Int("profile.intervals"), c = p.Int("profile.check_subdivisions");
+  if (n < 2 || n > 1000000) throw InputError("config: profile.intervals = " + std::to_string(n) + " is not in [2, 1e6]");
+  if (c < 1 || c > 1000) throw InputError("config: profile.check_subdivisions = " + std::to_string(c) + " is not in [1, 1000]");
+  so.intervals = static_cast<int>(n);
+  so.check_subdivisions = static_cast<int>(c);
+  if (!FromString(p.Str("profile.check_geometry"), &so.check_geometry))
+    throw InputError("config: profile.check_geometry: '" + p.Str("profile.check_geometry") + "' (valid: rollout, interpolated)");
+  const double figure_level = p.Float("profile.figure_level");
+  if (std::find(levels.begin(), levels.end(), figure_level) == levels.end())
+    throw InputError("config: profile.figure_level = " + Num(figure_level) + " is not one of profile.levels");
+  const bool check = p.Bool("profile.cvode_check");
+  const std::vector<ModelId> models = SelectedModels(p);
+  if (models.size() != 1)
+    throw InputError("config: experiment.models: the profile kind plans for one model (e.g. [\"rdmp_two\"]), got " +
+                     std::to_string(models.size()));
+  const ModelId id = models[0];
+  ExperimentOutput out;
+  // The figure's demonstration: the first whose name contains profile.figure_demo.
+  const std::string& want = p.Str("profile.figure_demo");
+  int figure = 0;
+  for (size_t i = 0; i < data.size(); ++i)
+    if (data[i].name.find(want) != std::string::npos) {
+      figure = static_cast<int>(i);
+      break;
+    } else if (i + 1 == data.size()) {
+      out.notes.push_back("profile: no demonstration matches profile.figure_demo = '" + want + "'; the figure shows " +
+                          data[0].name);
+    }
+
+  const int N = static_cast<int>(data.size());
+  std::vector<DemoResult> res(static_cast<size_t>(N));
+  ParallelFor(N, jobs, [&](int i) {
+    res[static_cast<size_t>(i)] = RunDemo(data[static_cast<size_t>(i)], p, id, levels, so, figure_level, i == figure, check);
+  });
+
+  Table cases, timing, checks;
+  cases.name = "profile";
+  cases.header = {"demo", "model", "limits", "level", "direction", "max_speed", "nominal_s", "lambda_const",
+                  "t_const_s", "t_profile_s", "saved_pct", "lambda_const_everywhere", "saved_everywhere_pct",
+                  "const_ratio_everywhere", "peak_lambda", "velocity_binds_pct", "acceleration_binds_pct",
+                  "acceleration_binds_ends_pct", "max_violation", "tightenings", "status"};
+  // Wall-clock times: the one file of this kind whose bytes differ between runs.
+  timing.name = "profile_timing";
+  timing.header = {"demo", "limits", "level", "direction", "max_speed", "plan_ms"};
+  checks.name = "profile_check";
+  checks.header = {"demo", "limits", "level", "direction", "samples", "velocity_ratio", "acceleration_ratio", "status"};
+  for (int i = 0; i < N; ++i) {
+    const DemoResult& r = res[static_cast<size_t>(i)];
+    const std::string& name = data[static_cast<size_t>(i)].name;
+    if (!r.failure.empty()) {
+      cases.Add({name, ToString(id), "", "", "", "", "nan", "nan", "nan", "nan", "nan", "nan", "nan", "nan", "nan", "nan",
+                 "nan", "nan", "nan", "0", "failed: " + r.failure});
+      continue;
+    }
+    for (const Case& k : r.cases) {
+      const std::string level = Num(levels[static_cast<size_t>(k.level)]), dir = ToString(kDirections[k.dir]);
+      const std::string cap = k.capped ? "1" : "inf";
+      cases.Add({name, ToString(id), kSets[k.set], level, dir, cap, Num(k.nominal), Num(k.lambda_c), Num(k.t_const),
+                 Num(k.t_profile), Num(k.saved), Num(k.lambda_all), Num(k.saved_all), Num(k.ratio_all),
+                 Num(k.peak_lambda), Num(k.v_bind), Num(k.a_bind), Num(k.a_bind_ends), Num(k.max_violation),
+                 std::to_string(k.tightenings), k.status});
+      timing.Add({name, kSets[k.set], level, dir, cap, Num(k.plan_ms)});
+    }
+    for (const Check& ch : r.checks)
+      checks.Add({name, kSets[1], Num(figure_level), ToString(kDirections[ch.dir]), std::to_string(kCheckSamples + 1),
+                  Num(ch.v), Num(ch.a), ch.status});
+  }
+  {
+    const DemoResult& r = res[static_cast<size_t>(figure)];
+    const Demonstration& demo = data[static_cast<size_t>(figure)].demo;
+    Table tr;
+    tr.name = "profile_0";
+    tr.header = {"t", "lambda"};
+    for (const char* kind : {"v_ratio_", "a_ratio_"})
+      for (const std::string& dof : demo.dof_names) tr.header.push_back(kind + dof);
+    for (Eigen::Index k = 0; k < r.trace.rows(); ++k) {
+      std::vector<std::string> row;
+      for (Eigen::Index q = 0; q < r.trace.cols(); ++q) row.push_back(Num(r.trace(k, q)));
+      tr.Add(std::move(row));
+    }
+    out.notes.push_back("profile: the figure (trajectories/profile_0.csv) shows " + data[static_cast<size_t>(figure)].name +
+                        ", velocity and acceleration limits at " + Num(figure_level) + ", forward, lambda free");
+    out.trajectories.push_back(std::move(tr));
+  }
+
+  // Summary: per limit set, level, direction and cap, over the
+  // demonstrations whose profile was planned.
+  out.summary.name = "summary";
+  out.summary.header = {"limits", "level", "direction", "max_speed", "demos", "not_optimal"};
+  for (const char* h : {"saved_pct", "saved_everywhere_pct", "lambda_const", "acceleration_binds_pct"})
+    AddStatsHeader(&out.summary.header, h);
+  for (int s = 0; s < 2; ++s)
+    for (size_t l = 0; l < levels.size(); ++l)
+      for (int d = 0; d < 2; ++d)
+        for (int c = 0; c < 2; ++c) {
+          std::vector<double> saved, saved_all, lc, ab;
+          int demos = 0, bad = 0;
+          for (const DemoResult& r : res)
+            for (const Case& k : r.cases) {
+              if (k.set != s || k.level != static_cast<int>(l) || k.dir != d || k.capped != c) continue;
+              ++demos;
+              bad += k.status != "optimal";
+              saved.push_back(k.saved);
+              saved_all.push_back(k.saved_all);
+              lc.push_back(k.lambda_c);
+              ab.push_back(k.a_bind);
+            }
+          std::vector<std::string> row = {kSets[s], Num(levels[l]), ToString(kDirections[d]), c ? "1" : "inf",
+                                          std::to_string(demos), std::to_string(bad)};
+          for (auto* v : {&saved, &saved_all, &lc, &ab}) AddStatsCells(&row, Summarise(std::move(*v)));
+          out.summary.Add(std::move(row));
+        }
+  out.metrics.push_back(std::move(cases));
+  out.metrics.push_back(std::move(checks));
+  out.metrics.push_back(std::move(timing));
+  return out;
+}
+
+}  // namespace revdmp
