@@ -4,7 +4,8 @@
     .venv/bin/python analysis/make_figures.py RESULTS_DIR OUT_DIR
 
 RESULTS_DIR holds one directory per experiment (figures, accuracy,
-reversibility, generalisation, perturbation, speed, recovery, recovery_mujoco)
+reversibility, generalisation, perturbation, speed, profile, recovery,
+recovery_mujoco)
 and the sweep directories (sweep_rdmp_gains, sweep_sd_stiffness,
 sweep_rdmp_stiffness_*), as scripts/experiments.sh writes them, and
 optionally the larger runs of docs/mujoco.md (recovery_mujoco_large,
@@ -337,6 +338,38 @@ def fig_speed(res, out):
     save(fig, out, "fig_speed")
 
 
+def fig_profile(res, out):
+    """The fastest speed profile on one demonstration (the profile experiment's
+    trajectories/profile_0.csv: a CVODE execution of the profile): lambda(t)
+    and each DOF's |v|/vmax and |a|/amax, exact from the model's right-hand
+    side and Jacobian at each sample."""
+    f = os.path.join(res, "profile", "trajectories", "profile_0.csv")
+    if not os.path.exists(f):
+        print("  profile: no results, skipped")
+        return
+    tr = read_rows(f)
+    r = load_results(os.path.join(res, "profile"))
+    what = next((n.split("shows ", 1)[1] for n in r.notes if n.startswith("profile: the figure")), "")
+    dofs = [k[len("v_ratio_"):] for k in tr[0] if k.startswith("v_ratio_")]
+    t = [x["t"] for x in tr]
+    fig, axes = plt.subplots(3, 1, figsize=(6.4, 5.6), sharex=True)
+    axes[0].plot(t, [x["lambda"] for x in tr], "k")
+    axes[0].set_ylabel(r"$\lambda$")
+    axes[0].set_title(what)
+    for j, d in enumerate(dofs):
+        c = "C%d" % j
+        axes[1].plot(t, [x["v_ratio_" + d] for x in tr], color=c, label=d)
+        axes[2].plot(t, [x["a_ratio_" + d] for x in tr], color=c, label=d)
+    axes[1].set_ylabel(r"$|\dot y_j| / v_{\max,j}$")
+    axes[2].set_ylabel(r"$|\ddot y_j| / a_{\max,j}$")
+    for ax in axes[1:]:
+        ax.axhline(1.0, color="0.5", lw=0.8, ls="--")
+        ax.set_ylim(0, 1.15)
+        ax.legend(loc="lower right", fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    save(fig, out, "fig_profile")
+
+
 def fig_recovery(res, out):
     d = os.path.join(res, "recovery")
     if not exists(d, "metrics", "recovery.csv"):
@@ -599,7 +632,7 @@ def main():
         sys.exit(2)
     res, out = sys.argv[1], sys.argv[2]
     load_labels(res)
-    for f in (fig_lde, fig_accuracy, fig_reversibility, fig_generalisation, fig_perturbation, fig_speed,
+    for f in (fig_lde, fig_accuracy, fig_reversibility, fig_generalisation, fig_perturbation, fig_speed, fig_profile,
               fig_recovery, fig_recovery_mujoco, fig_sweeps, fig_sweep_rdmp_stiffness):
         print(f.__name__)
         f(res, out)

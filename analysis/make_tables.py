@@ -304,6 +304,124 @@ def tab_orientation(res):
     return [t]
 
 
+PROFILE_LEVELS = ((0.9, "Ninety"), (0.7, "Seventy"), (0.5, "Fifty"))
+PROFILE_SETS = (("velocity", "V"), ("velocity+acceleration", "A"))
+
+
+def profile_key(r):
+    """(data set, limits, level, direction, "inf" or "1": lambda free or capped)."""
+    cap = "inf" if r["max_speed"] == float("inf") else "%g" % r["max_speed"]
+    return dataset_of(r["demo"]), r["limits"], r["level"], r["direction"], cap
+
+
+def profile_groups(res):
+    """The profile experiment's rows grouped by (data set, limits, level,
+    direction, max_speed), and its timing rows by the same key; None if it
+    did not run."""
+    rows = metrics(res, "profile")
+    if rows is None:
+        return None, None
+    timing = metrics(res, "profile", "profile_timing") or []
+    g, tg = {}, {}
+    for r in rows:
+        if not r["limits"]:
+            continue  # learning failed (status says why)
+        g.setdefault(profile_key(r), []).append(r)
+    for r in timing:
+        tg.setdefault(profile_key(r), []).append(r)
+    return g, tg
+
+
+def spread(v):
+    return "%.1f [%.1f, %.1f]" % (median(v), min(v), max(v)) if v else "-"
+
+
+def tab_profile(res):
+    g, tg = profile_groups(res)
+    if g is None:
+        return []
+    t = TableWriter("tab_profile", ["data", "limits", "level", "demos", "saved, free: forward", "backward",
+                                    "saved, lambda <= 1: forward", "backward", "acc. binds [% of grid]",
+                                    "plan [ms]", "not optimal"],
+                    "Time saved by the fastest speed profile against the constant lambda meeting the same limits "
+                    "(tune's slow-down), % of its traversal time, median [min, max] over the demonstrations; limits "
+                    "at the level times each DOF's peak speed (and peak acceleration, middle 90 % of the path). "
+                    "Acceleration binds: share of the grid where an acceleration limit binds (free, forward, median). "
+                    "Plan: wall-clock time of one plan, path included (free, forward, median; the machine's load "
+                    "included). Not optimal: profiles whose dense check did not pass (of 4 per demonstration).",
+                    align="lllrllllrrr")
+    sets = [s for s in ("LASA", "robot3d", "shipped") if any(k[0] == s for k in g)]
+    for ds in sets:
+        for lim, _ in PROFILE_SETS:
+            for level, _ in PROFILE_LEVELS:
+                key = lambda d, c: (ds, lim, level, d, c)  # noqa: E731
+                ff = g.get(key("forward", "inf"), [])
+                if not ff:
+                    continue
+                cells = [ds, lim, "%g %%" % (100 * level), str(len(ff))]
+                for c in ("inf", "1"):
+                    for d in ("forward", "backward"):
+                        cells.append(spread([r["saved_pct"] for r in g.get(key(d, c), [])]))
+                ab = [r["acceleration_binds_pct"] for r in ff]
+                cells.append(median(ab) if lim != "velocity" else "-")
+                cells.append(median([r["plan_ms"] for r in tg.get(key("forward", "inf"), [])]) if tg else "-")
+                bad = sum(1 for d in ("forward", "backward") for c in ("inf", "1")
+                          for r in g.get(key(d, c), []) if r["status"] != "optimal")
+                cells.append(str(bad))
+                t.add(cells)
+    return [t]
+
+
+def findings_profile(res, m, put):
+    """The profile experiment's numbers in the text (\\fProf...)."""
+    g, tg = profile_groups(res)
+    if g is None:
+        return
+    rows = [r for v in g.values() for r in v]
+    for ds, dname in (("LASA", "Lasa"), ("robot3d", "Robot")):
+        demos = {r["demo"] for r in rows if dataset_of(r["demo"]) == ds}
+        put("fProfDemos" + dname, str(len(demos)))
+        for lim, lname in PROFILE_SETS:
+            for c, cname in (("inf", "Free"), ("1", "Cap")):
+                for level, vname in PROFILE_LEVELS:
+                    v = [r["saved_pct"] for r in g.get((ds, lim, level, "forward", c), [])]
+                    put("fProf%s%s%s%s" % (lname, cname, vname, dname), "%.1f" % median(v) if v else "n/a")
+                    put("fProf%s%s%s%sMin" % (lname, cname, vname, dname), "%.1f" % min(v) if v else "n/a")
+                    put("fProf%s%s%s%sMax" % (lname, cname, vname, dname), "%.1f" % max(v) if v else "n/a")
+    gap = max((abs(median([r["saved_pct"] for r in g[k]]) -
+                   median([r["saved_pct"] for r in g.get(k[:3] + ("backward",) + k[4:], g[k])])))
+              for k in g if k[3] == "forward")
+    put("fProfFwdBwdGap", "%.1f" % gap)
+    put("fProfCases", str(len(rows)))
+    bad = [r for r in rows if r["status"] != "optimal"]
+    put("fProfNotOptimal", str(len(bad)))
+    put("fProfInexactWorst", "%.1e" % max(r["max_violation"] - 1.0 for r in bad) if bad else "0")
+    acc = [r for r in rows if r["limits"] == "velocity+acceleration"]
+    put("fProfConstRatio", median([r["const_ratio_everywhere"] for r in acc]))
+    put("fProfConstLambdaAcc", "%.2f" % max(r["lambda_const"] / r["level"] for r in acc))
+    for level, vname in PROFILE_LEVELS:
+        v = [r["acceleration_binds_pct"] for r in acc if r["level"] == level and r["max_speed"] == float("inf")
+             and r["direction"] == "forward"]
+        e = [r["acceleration_binds_ends_pct"] for r in acc if r["level"] == level and r["max_speed"] == float("inf")
+             and r["direction"] == "forward"]
+        put("fProfABind" + vname, "%.0f" % median(v) if v else "n/a")
+        put("fProfABindEnds" + vname, "%.0f" % median(e) if e else "n/a")
+    if tg:
+        for lim, lname in PROFILE_SETS:
+            v = [r["plan_ms"] for k, rr in tg.items() if k[1] == lim for r in rr]
+            put("fProfPlan" + lname, "%.1f" % median(v))
+            put("fProfPlan" + lname + "Pninety", "%.1f" % quantile(v, 0.9))
+    chk = metrics(res, "profile", "profile_check") or []
+    if chk:
+        ok = [r for r in chk if r["status"] == "ok"]
+        worst = max(max(r["velocity_ratio"], r["acceleration_ratio"]) for r in ok) if ok else float("nan")
+        put("fProfCheckRuns", str(len(chk)))
+        put("fProfCheckFailed", str(len(chk) - len(ok)))
+        put("fProfCheckOver", str(sum(1 for r in ok if max(r["velocity_ratio"], r["acceleration_ratio"]) > 1 + 1e-6)))
+        put("fProfCheckWorst", "%.1e" % (worst - 1.0) if worst > 1 else "0")
+        put("fProfCheckLevel", "%g" % (100 * chk[0]["level"]))
+
+
 def tab_escape(res):
     rows = metrics(res, "figures", "escape")
     if rows is None:
@@ -321,7 +439,7 @@ def tab_runs(res):
                     "The runs behind the tables (provenance.json of each results directory).")
     # Every results directory with a provenance.json: the main job's in its order, then any other.
     first = ("figures", "accuracy", "reversibility", "generalisation", "perturbation", "speed", "recovery",
-             "recovery_mujoco", "orientation")
+             "recovery_mujoco", "orientation", "profile")
     others = sorted(d for d in os.listdir(res) if d not in first and os.path.isdir(os.path.join(res, d)))
     for exp in first + tuple(others):
         if not exists(res, exp, "provenance.json"):
@@ -399,6 +517,7 @@ def findings(res, out):
             put(name + "BackFailed", str(sum(1 for r in rr if r["backward_rmse_deg"] == float("inf"))))
             v = [g["angle_at_T_deg"] for g in goals if g["model"] == model]
             put(name + "Goal", max(v) if v else "n/a")
+    findings_profile(res, m, put)
     names = ["fNumDemos", "fAccDmp", "fAccRdmpTwo", "fAccRdmpTwoBack", "fAccSd", "fAccSdBack", "fAccNaiveBack",
              "fAccSingleBack", "fAccPairBack", "fRecTrials"]
     for base in ["fRevRdmpTwo", "fRevSingle", "fRevPair", "fRevNaive", "fRevSd"]:
@@ -408,6 +527,7 @@ def findings(res, out):
     names += ["fOriDemos", "fOriData"]
     for base in ["fOriPose", "fOriQdmp"]:
         names += [base + s for s in ("Rmse", "Max", "Retrace", "RetraceMax", "Back", "BackMax", "BackFailed", "Goal")]
+    names += sorted(k for k in m if k.startswith("fProf"))
     for n in names:
         m.setdefault(n, "n/a")
     with open(os.path.join(out, "findings.tex"), "w") as f:
@@ -467,7 +587,7 @@ def main():
     load_labels(res)
     md = ["# Results summary", "", "Generated by analysis/make_tables.py from %s." % os.path.abspath(res), ""]
     for f in (tab_accuracy, tab_reversibility, tab_generalisation, tab_perturbation, tab_speed, tab_recovery,
-              tab_recovery_mujoco, tab_sweep_rdmp_stiffness, tab_orientation, tab_escape, tab_runs):
+              tab_recovery_mujoco, tab_sweep_rdmp_stiffness, tab_orientation, tab_profile, tab_escape, tab_runs):
         for t in f(res):
             t.write(out)
             md += ["**%s**" % t.caption, "", open(os.path.join(out, t.name + ".md")).read().split("\n\n", 1)[1], ""]
