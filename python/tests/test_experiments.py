@@ -93,3 +93,34 @@ def test_analysis_tables_from_the_package(repo, tmp_path, data_dir):
         assert cells[2] == fmt(float(pd.Series(rmse).median()))
         assert cells[3] == fmt(float(np.quantile(rmse, 0.9, method="inverted_cdf")))
         assert cells[4] == fmt(float(g["max_pct"].median())) and cells[5] == fmt(float(g["end_pct"].median()))
+
+
+def test_analysis_profile_table(repo, tmp_path, data_dir):
+    """analysis/make_tables.py's profile table (tab_profile) and macros: the
+    median [min, max] time saved per limit set equals the same statistics
+    computed here with pandas from the loaded metrics."""
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "profile.toml"
+    cfg.write_text('[experiment]\nkind = "profile"\nmodels = ["rdmp_two"]\n'
+                   f'[data]\npaths = ["{os.path.join(data_dir, "lasa")}"]\nfiles = ["Angle"]\n'
+                   '[profile]\nlevels = [0.7]\nintervals = 200\ncvode_check = false\n')
+    res = revdmp.run_experiment(str(cfg), out=str(tmp_path / "res" / "profile"), jobs=2)
+    out = tmp_path / "tables"
+    r = subprocess.run([sys.executable, os.path.join(repo, "analysis", "make_tables.py"), str(tmp_path / "res"),
+                        str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    df = res.metrics["profile"]
+    rows = {tuple(c.strip() for c in ln.strip("|").split("|")[:3]): [c.strip() for c in ln.strip("|").split("|")]
+            for ln in (out / "tab_profile.md").read_text().splitlines()[4:]}
+    assert set(rows) == {("LASA", "velocity", "70 %"), ("LASA", "velocity+acceleration", "70 %")}
+    for limits in ("velocity", "velocity+acceleration"):
+        cells = rows[("LASA", limits, "70 %")]
+        assert cells[3] == "7"
+        for col, direction, capped in ((4, "forward", False), (5, "backward", False), (6, "forward", True)):
+            sel = df[(df["limits"] == limits) & (df["direction"] == direction) &
+                     (np.isinf(df["max_speed"]) != capped)]["saved_pct"]
+            assert len(sel) == 7
+            assert cells[col] == "%.1f [%.1f, %.1f]" % (sel.median(), sel.min(), sel.max()), (limits, col)
+    assert "\\newcommand{\\fProfDemosLasa}{7}" in (out / "findings.tex").read_text()
