@@ -9,6 +9,7 @@
 #include "model_fixtures.hpp"
 #include "test_util.hpp"
 #include "revdmp/io/demo_io.hpp"
+#include "revdmp/learning.hpp"
 #include "revdmp/models/builtin.hpp"
 #include "revdmp/models/model_json.hpp"
 #include "revdmp/primitive.hpp"
@@ -879,6 +880,55 @@ TEST(SpeedProfile, CliWritesAProfileThatRolloutExecutesAndRefusesInfeasibleLimit
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_FALSE(testing::Exists(bad));
   std::system(("rm -rf " + dir).c_str());
+}
+
+}  // namespace
+}  // namespace revdmp
+
+namespace revdmp {
+namespace {
+
+// The path from a phase end is singular there (the gating's onset, v ~
+// d^(1/2m)): with uniform RK4 sub-steps the first interval's error (2e-6 of
+// the range on Angle, c = 16) was carried along the backward path and showed
+// as velocity excesses of 1e-5 in the profile experiment's CVODE executions.
+// The first interval is now stepped by step doubling (EndStep): the planned
+// path at every grid point against CVODE's nominal rollout (lambda = +-1, so
+// t = sigma; rtol 1e-12) from the same state, both directions, both check
+// geometries. kPathTolerance: far below the 1e-6 of the limits, above CVODE's
+// own error and the RK4 grid's h^4 (Angle, n = 1000: ~1e-11).
+TEST(SpeedProfileRealData, PlannedPathFollowsCvodeFromThePhaseEnd) {
+  REVDMP_REQUIRE_DATA();
+  constexpr double kPathTolerance = 1e-8;
+  DemoLoadOptions lo;
+  const Demonstration d = LoadMat(testing::DataDir() + "/lasa/Angle.mat", lo);
+  const RdmpModel model = LearnRdmp(d, RdmpOptions{});
+  for (CheckGeometry geometry : {CheckGeometry::kRollout, CheckGeometry::kInterpolated}) {
+    SpeedProfileOptions so;
+    so.check_geometry = geometry;
+    SpeedProfilePlanner planner(model, so);
+    ProfileLimits lim;
+    lim.vmax = Eigen::VectorXd::Constant(model.dofs(), 1e9);
+    planner.SetLimits(lim);
+    for (ProfileDirection dir : {ProfileDirection::kForward, ProfileDirection::kBackward}) {
+      ASSERT_TRUE(planner.Plan(dir).ok());
+      const PathGeometry& g = planner.geometry();
+      const int stride = static_cast<int>((g.state.rows() - 1) / so.intervals);
+      RolloutOptions o = testing::TightCvode(1e-12);
+      o.schedule = SpeedSchedule({{0.0, dir == ProfileDirection::kForward ? 1.0 : -1.0}});
+      o.initial_state = g.state.row(0).transpose();
+      o.output_times = Eigen::VectorXd::LinSpaced(so.intervals + 1, 0.0, g.step * stride * so.intervals);
+      RdmpSystem sys(model);
+      const Trajectory tr = Rollout(sys, o);
+      ASSERT_EQ(tr.t.size(), so.intervals + 1);
+      double worst = 0.0;
+      for (int i = 0; i < so.intervals; ++i)  // the last point is put on the phase's end exactly
+        for (int j = 0; j < model.dofs(); ++j)
+          worst = std::max(worst, std::abs(g.state(i * stride, 1 + j) - tr.state(i, 1 + j)) /
+                                      model.amplitude[static_cast<size_t>(j)].range);
+      EXPECT_LE(worst, kPathTolerance) << ToString(geometry) << " " << ToString(dir);
+    }
+  }
 }
 
 }  // namespace

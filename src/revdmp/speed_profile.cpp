@@ -27,6 +27,10 @@ constexpr double kUnbounded = 1e200;
 // interpolant from grid data is accurate (measured on Angle, n = 1000: the
 // quintic's error decays as (distance / h)^-6, 8e-8 of a limit 6 intervals in).
 constexpr int kOnsetIntervals = 6;
+// EndStep's local tolerance, relative to each state's scale: far below the
+// 1e-6 of the limits after the amplification of a start offset along the
+// path (formulation §12.6).
+constexpr double kEndStepTolerance = 1e-11;
 constexpr double kMissLimit = 10.0;
 // reuse_geometry: two paths share the reference's demonstration-frame path
 // if their offsets Delta / S and demonstration-frame starts differ by at
@@ -125,6 +129,7 @@ SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProf
   geometry_.state.resize(M, ns);
   geometry_.dy.resize(M, D_);
   geometry_.ddy.resize(M, D_);
+  for (Eigen::VectorXd* v : {&end_x0_, &end_a_, &end_scale_}) v->resize(ns);
   if (options.check_geometry == CheckGeometry::kInterpolated && m_ > 1) {
     fdy_.resize(n_ * m_ + 1, D_);
     fddy_.resize(n_ * m_ + 1, D_);
@@ -292,7 +297,9 @@ bool SpeedProfilePlanner::ComputeGeometry(ProfileDirection direction, const Cons
       Fail(k * hf, "the model's path is not finite at phase z = %.9g", std::tanh(xk(0)));
       return false;
     }
-    if (k + 1 < M && !(kink_.size() ? StepResolvingKinks(k, hf) : rk4_.Step(hf))) {
+    const bool first_interval = k < stride_;
+    if (k + 1 < M &&
+        !(kink_.size() ? StepResolvingKinks(k, hf) : (first_interval ? EndStep(hf) : rk4_.Step(hf)))) {
       Fail(k * hf, "the model's path leaves the finite range after phase z = %.9g", std::tanh(xk(0)));
       return false;
     }
@@ -382,6 +389,42 @@ void SpeedProfilePlanner::StoreReference(ProfileDirection direction, const Const
   plan_ref_ = &ref;
 }
 
+bool SpeedProfilePlanner::EndStep(double dt) {
+  // At a phase end the gating's onset makes the path singular (v ~ d^(1/2m)
+  // at a distance d from the end): uniform RK4 steps lose their order there
+  // (error ~ h^(1 + 1/2m)), and an error made in the path's first interval
+  // is carried along the whole path (in the last one it stays local, where
+  // the motion comes to rest). Step doubling: one step of d against two of d / 2,
+  // accepted when they agree to kEndStepTolerance of the state scale,
+  // otherwise halved; the accepted steps form a graded mesh towards the end.
+  end_x0_ = rk4_.state();
+  system_.StateScale(end_scale_);
+  double remaining = dt, d = dt;
+  const double dmin = dt * 1e-14;
+  while (remaining > 0.0) {
+    d = std::min(d, remaining);
+    rk4_.Reset(system_, 0.0, end_x0_);
+    if (!rk4_.Step(d)) return false;
+    end_a_ = rk4_.state();
+    rk4_.Reset(system_, 0.0, end_x0_);
+    if (!rk4_.Step(0.5 * d) || !rk4_.Step(0.5 * d)) return false;
+    double err = 0.0;
+    for (Eigen::Index q = 0; q < end_a_.size(); ++q)
+      err = std::max(err, std::abs(rk4_.state()(q) - end_a_(q)) / std::max(end_scale_(q), 1e-300));
+    if (!std::isfinite(err)) return false;
+    if (err <= kEndStepTolerance || d <= dmin) {
+      end_x0_ = rk4_.state();
+      remaining = d >= remaining ? 0.0 : remaining - d;
+      if (err < kEndStepTolerance / 1024.0) d *= 4.0;
+      else if (err < kEndStepTolerance / 32.0) d *= 2.0;
+    } else {
+      d *= 0.5;
+    }
+  }
+  rk4_.Reset(system_, 0.0, end_x0_);
+  return true;
+}
+
 bool SpeedProfilePlanner::StepResolvingKinks(int k, double dt) {
   // RK4 across a kink of the right-hand side (the stabilised LDE's, where
   // a root of the system changes sign) is only O(dt^2) accurate: such a
@@ -396,6 +439,12 @@ bool SpeedProfilePlanner::StepResolvingKinks(int k, double dt) {
   // The plain step is RK4 written out with k1 = the derivative at the grid
   // point (xdot_, evaluated for ybar' already): the same arithmetic as
   // FixedStepIntegrator::Step, one evaluation fewer.
+  if (k == 0) {
+    // The path's first interval, from a phase end: singular (EndStep); no
+    // kink of the LDE that close to the end is resolved separately.
+    kink_(k) = 1;
+    return EndStep(dt);
+  }
   xprev_ = rk4_.state();
   system_.Roots(0.0, xprev_, roots_);
   // The roots are also evaluated at the stages' states: a path that crosses
@@ -764,7 +813,10 @@ void SpeedProfilePlanner::RollOutInterval(int i) {
       fdy_(i * m_ + k, j) = xdot_(1 + j);
       fddy_(i * m_ + k, j) = jac_.row(1 + j).dot(xdot_);
     }
-    if (k < m_) rk4_.Step(hf);
+    if (k < m_) {
+      if (i == 0) EndStep(hf);
+      else rk4_.Step(hf);
+    }
   }
   // The grid points themselves keep the grid's values (the ratios there are
   // those the passes constrained).

@@ -219,6 +219,9 @@ class SpeedProfilePlanner {
  private:
   bool ComputeGeometry(ProfileDirection direction, const ConstVecRef& x_from);
   bool StepResolvingKinks(int k, double dt);
+  // One step of rk4_ over dt in the interval at a phase end, by step doubling
+  // to kEndStepTolerance (the path is singular there).
+  bool EndStep(double dt);
   const SpeedProfile& Run(ProfileDirection direction, const ConstVecRef& x_from, double initial_speed, bool stop);
   bool Reachability(double u0, bool stop);
   void Finish(ProfileDirection direction);
@@ -264,6 +267,7 @@ class SpeedProfilePlanner {
   Eigen::Matrix<double, 5, 1> quartic_mid_;
   Eigen::VectorXi fine_state_, kink_;  // kink_: a root of the system (a kink of its right-hand side) in interval i
   Eigen::VectorXd roots_, roots_next_, xprev_, tmp_, k2_, k3_, k4_;
+  Eigen::VectorXd end_x0_, end_a_, end_scale_;  // EndStep's workspace
   bool have_factors_ = false;
   double start_ratio_ = 0.0;  // PlanStop: the velocity ratio at the start (the motion's)
   ProfileDirection factor_direction_ = ProfileDirection::kForward;
