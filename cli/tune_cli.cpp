@@ -98,7 +98,7 @@ struct TuneFlags {
   bool no_reverse = false, allow_slowdown = false, derivative_test = false, dry_run = false;
   double tail = 0.25, margin = 1e-4, reverse_weight = 0.0, smoothness_weight = 0.0, duration_weight = 1.0;
   double verify_dt = 0.0, max_step = 0.0, screen = 0.5;
-  int max_iter = 200, max_evals = 400, print_level = 0, peak_window = 10;
+  int max_iter = 200, max_evals = 400, print_level = 0, peak_window = 4;
   std::vector<std::string> ipopt_options;
 };
 

@@ -257,10 +257,95 @@ TEST(TuneExact, PhaseEndDerivativeMatchesCentralDifferencesAndTheOldPath) {
   }
 }
 
+// The derivatives are carried in Jets of as many components as there are free
+// gains other than lambda (1..4), and lambda's in closed form (gain_problem.hpp).
+// On one point (the same gains in every program: alpha_z given, so it does
+// not follow epsilon), with velocity and acceleration limits and the
+// reversal's error in the objective: values, each gain's column of gradient
+// and Jacobian agree between the Jet sizes to round-off (the same operations
+// in exact arithmetic; the compiler fuses multiply-adds differently per Jet
+// size, and the refit's normal equations, condition ~1e6, and a thousand RK4
+// steps amplify those 1e-16 differences: 6e-11 measured, kJetRoundOff 15x
+// that), and lambda's column equals its central difference, whose
+// truncation error is known exactly: c = lambda v with u = ln lambda gives
+// (c(u + h) - c(u - h)) / 2h = c sinh(h) / h = c (1 + h^2/6 + ...), twice that
+// for the accelerations (lambda^2), and the objective's lengthening term is
+// a function of lambda alone.
+constexpr double kJetRoundOff = 1e-9;
+TEST(TuneExact, JetSizesAgreeToRoundOffAndTheTimeScaleIsExact) {
+  REVDMP_REQUIRE_DATA();
+  const Demonstration demo = Angle();
+  // The point: the base gains moved away from their defaults (every program
+  // is evaluated at its reference, u = 0, so the gains that are not free are
+  // the same in all of them).
+  RdmpOptions base;
+  base.gating_support = GatingSupport::kAsymptotic;
+  const RdmpOptions defaults = LearnRdmp(demo, base).options;
+  base.alpha_z = defaults.alpha_z * std::exp(0.1);
+  base.gating_m = defaults.gating_m * std::exp(-0.2);
+  base.alpha_y = defaults.alpha_y * std::exp(0.3);
+  base.epsilon = defaults.epsilon * std::exp(-0.15);
+  tuning::GainProblemOptions o;
+  o.v_max = 0.8 * DefaultPeakSpeed(demo, base);
+  o.a_max = Eigen::VectorXd::Constant(demo.dofs(), 500.0);
+  o.reverse_weight = 0.3;
+  // Jet sizes 4 (and lambda), 1, 2, 3 (no lambda).
+  const std::vector<std::string> sets = {"alpha_z,m,alpha_y,epsilon,lambda", "alpha_z,lambda", "m,epsilon,lambda",
+                                         "alpha_z,m,alpha_y"};
+  o.free = tuning::ParseGainList(sets[0]);
+  tuning::GainProblem ref(demo, base, o);
+  const tuning::Evaluation e_ref = ref.Evaluate(Eigen::VectorXd::Zero(5), true);
+  for (const std::string& set : sets) {
+    o.free = tuning::ParseGainList(set);
+    tuning::GainProblem p(demo, base, o);
+    const int n = p.num_variables();
+    const tuning::Evaluation e = p.Evaluate(Eigen::VectorXd::Zero(n), true);
+    EXPECT_NEAR(e.objective, e_ref.objective, kJetRoundOff * std::abs(e_ref.objective)) << set;
+    EXPECT_LE((e.constraints - e_ref.constraints).cwiseAbs().maxCoeff(), kJetRoundOff) << set;
+    for (int q = 0; q < n; ++q) {
+      const Gain g = o.free[static_cast<size_t>(q)];
+      const int r = static_cast<int>(std::find(ref.free().begin(), ref.free().end(), g) - ref.free().begin());
+      EXPECT_NEAR(e.gradient(q), e_ref.gradient(r), kJetRoundOff * std::max(1.0, std::abs(e_ref.gradient(r))))
+          << set << ": objective, " << ToString(g);
+      const double scale = std::max(1.0, e_ref.jacobian.col(r).cwiseAbs().maxCoeff());
+      EXPECT_LE((e.jacobian.col(q) - e_ref.jacobian.col(r)).cwiseAbs().maxCoeff(), kJetRoundOff * scale)
+          << set << ": Jacobian, " << ToString(g);
+    }
+  }
+  // lambda's column against its central difference, corrected by the known
+  // factor, at lambda = e^-0.1 (every free gain moved).
+  const int l = 4;
+  Eigen::VectorXd u_ref(5);
+  u_ref << 0.05, -0.1, 0.1, 0.05, -0.1;
+  const tuning::Evaluation e_l = ref.Evaluate(u_ref, true);
+  const double h = 1e-3;
+  Eigen::VectorXd up = u_ref, um = u_ref;
+  up(l) += h;
+  um(l) -= h;
+  const tuning::Evaluation ep = ref.Evaluate(up, false), em = ref.Evaluate(um, false);
+  const int D = demo.dofs();
+  for (const tuning::RunInfo& run : ref.runs()) {
+    for (int i = 0; i < 2 * run.samples * D; ++i) {
+      const int k = run.first_constraint + i;
+      const double power = i < run.samples * D ? 1.0 : 2.0;  // velocity, acceleration
+      const double fd = (ep.constraints(k) - em.constraints(k)) / (2 * h);
+      const double exact_fd = e_l.jacobian(k, l) * std::sinh(power * h) / (power * h);
+      ASSERT_NEAR(fd, exact_fd, kJetRoundOff / h * std::max(1.0, std::abs(e_l.constraints(k))))
+          << run.name << ", constraint " << i;
+    }
+  }
+  // The objective: only the lengthening term depends on lambda, L(u) = 100 (e^-u - 1).
+  const auto term = [&](double ul) { const double L = 100.0 * (std::exp(-ul) - 1.0); return o.duration_weight * L * L; };
+  const double fd = (ep.objective - em.objective) / (2 * h);
+  EXPECT_NEAR(fd, (term(up(l)) - term(um(l))) / (2 * h), kJetRoundOff / h * e_l.objective);
+  const double lambda = std::exp(u_ref(l)), L = 100.0 * (1.0 / lambda - 1.0);
+  EXPECT_NEAR(e_l.gradient(l), -200.0 * o.duration_weight * L / lambda, kJetRoundOff * std::abs(e_l.gradient(l)));
+}
+
 // The case on 200 samples (--vmax 20,20, alpha_z, m, alpha_y and the
 // time scale free): Ipopt on every sample point (the old program's
 // constraints) is the reference; Ipopt and SLSQP with the default selection
-// (the peaks of the screened points, peak_window 10) and with a narrow window
+// (the peaks of the screened points, the default peak_window) and with a narrow window
 // (1: the peaks move out of it, so the driver must add them and solve again)
 // reach the same optimum with fewer constraints (SLSQP: with the default
 // window), each written model passing the dense check.

@@ -16,15 +16,16 @@
 namespace ceres {
 
 // expm1 at -inf for the Jet of this program, found by argument-dependent lookup
-// in the kernel (a non-template overload wins over ceres' template). The
+// in the kernel (more specialised than ceres' template, so it wins). The
 // kernel's gating (20) computes q = 1 - (1 - w)^m as -expm1(m log1p(-w)); at
 // the phase's midpoint z = 0 (|s| < ~1e-8, which the symmetric sample grids hit
 // exactly at the default gains) w rounds to 1, log1p(-1) = -inf and ceres'
 // derivative rule exp(-inf) * (+-inf) gives NaN. The exact derivative there is
 // d/dw [1 - (1 - w)^m] = m (1 - w)^(m - 1) = 0 (m > 1) and d/dm = 0: this overload
 // returns expm1(-inf) = -1 with a zero derivative, and is ceres' rule otherwise.
-inline Jet<double, revdmp::tuning::kNumGains> expm1(const Jet<double, revdmp::tuning::kNumGains>& f) {
-  using J = Jet<double, revdmp::tuning::kNumGains>;
+template <int S>
+inline Jet<double, S> expm1(const Jet<double, S>& f) {
+  using J = Jet<double, S>;
   if (f.a == -std::numeric_limits<double>::infinity()) return J(-1.0);
   const double e = std::expm1(f.a);
   return J(e, (e + 1.0) * f.v);
@@ -38,17 +39,17 @@ inline Jet<double, revdmp::tuning::kNumGains> expm1(const Jet<double, revdmp::tu
 // below the rounding of the sum, and their exponentials were most of the cost
 // (libm's underflow path). The subtracted minimum is a constant: it cancels
 // in the normalisation.
-inline void NormalisedGaussianWeights(const Jet<double, revdmp::tuning::kNumGains>* c,
-                                      const Jet<double, revdmp::tuning::kNumGains>* h, int N,
-                                      const Jet<double, revdmp::tuning::kNumGains>& q,
-                                      Jet<double, revdmp::tuning::kNumGains>* phi) {
-  using J = Jet<double, revdmp::tuning::kNumGains>;
+template <int S>
+inline void NormalisedGaussianWeights(const Jet<double, S>* c, const Jet<double, S>* h, int N, const Jet<double, S>& q,
+                                      Jet<double, S>* phi) {
+  using J = Jet<double, S>;
   double emin = std::numeric_limits<double>::infinity();
   for (int i = 0; i < N; ++i) {
     const double d = q.a - c[i].a;
     emin = std::min(emin, h[i].a * d * d);
   }
   J sum(0.0);
+  int first = N, last = -1;  // the kernels kept
   for (int i = 0; i < N; ++i) {
     const double d0 = q.a - c[i].a;
     if (h[i].a * d0 * d0 - emin > revdmp::kNegligibleExponent) {
@@ -58,9 +59,12 @@ inline void NormalisedGaussianWeights(const Jet<double, revdmp::tuning::kNumGain
     const J d = q - c[i];
     phi[i] = exp(J(emin) - h[i] * d * d);
     sum += phi[i];
+    first = std::min(first, i);
+    last = i;
   }
+  // The zeros stay exactly 0 (a Jet times 0 would be 0 as well): normalise the kept ones only.
   const J inv = J(1.0) / sum;
-  for (int i = 0; i < N; ++i) phi[i] *= inv;
+  for (int i = first; i <= last; ++i) phi[i] *= inv;
 }
 
 }  // namespace ceres
@@ -72,7 +76,6 @@ inline void NormalisedGaussianWeights(const Jet<double, revdmp::tuning::kNumGain
 
 namespace revdmp::tuning {
 
-using Jet = ceres::Jet<double, kNumGains>;
 
 std::string ToString(Gain g) {
   switch (g) {
@@ -149,12 +152,14 @@ bool Violated(std::string* error, const std::string& name, T value, const char* 
 }
 
 double Value(double x) { return x; }
-double Value(const Jet& x) { return x.a; }
+template <int S>
+double Value(const ceres::Jet<double, S>& x) { return x.a; }
 
 // atanh(1 - epsilon); ceres::Jet has no atanh: d/de atanh(1 - e) = -1 / (e (2 - e)).
 double PhaseEnd(double eps) { return std::atanh(1.0 - eps); }
-Jet PhaseEnd(const Jet& eps) {
-  Jet r;
+template <int S>
+ceres::Jet<double, S> PhaseEnd(const ceres::Jet<double, S>& eps) {
+  ceres::Jet<double, S> r;
   r.a = std::atanh(1.0 - eps.a);
   r.v = eps.v * (-1.0 / (eps.a * (2.0 - eps.a)));
   return r;
@@ -166,61 +171,118 @@ std::string DofList(const std::vector<std::string>& names) {
   return s;
 }
 
-// Weighted regularised least squares of learning.hpp (FitWeights), for the
-// scalar types of the program. `phi`: K x N row-major, `mult`, `target`: K.
-void FitLs(const std::vector<double>& phi, const std::vector<double>& mult, const std::vector<double>& target, int K,
-           int N, const RegressionOptions& reg, const std::string& what, double* w) {
-  const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> P(phi.data(), K, N);
-  const Eigen::VectorXd sol = FitWeights(P, Eigen::Map<const Eigen::VectorXd>(mult.data(), K),
-                                         Eigen::Map<const Eigen::VectorXd>(target.data(), K), reg, what);
-  for (int i = 0; i < N; ++i) w[i] = sol(i);
+// The basis values Phi (K x N) as the banded rows learning uses (each row
+// from its first to its last non-zero kernel, BandedRows::FromDense, as
+// FitWeights builds them): formed once per evaluation and shared by every DOF
+// and direction.
+template <typename T>
+BandedRows PhiRows(const std::vector<T>& phi, int K, int N) {
+  Eigen::MatrixXd P(K, N);
+  for (int k = 0; k < K; ++k)
+    for (int i = 0; i < N; ++i) P(k, i) = Value(phi[static_cast<size_t>(k) * N + i]);
+  return BandedRows::FromDense(P);
 }
 
-// Jet version: the value from FitWeights itself; the derivative by implicit
+// Weighted regularised least squares of learning.hpp (FitWeights(Phi, mult,
+// target), which is SharedPhaseRegression on these rows with amplitude 1),
+// for the scalar types of the program. `mult`, `target`: K.
+Eigen::VectorXd FitLsValue(const BandedRows& rows, const Eigen::VectorXd& mult, const Eigen::VectorXd& target,
+                           const RegressionOptions& reg, const std::string& what) {
+  return SharedPhaseRegression(rows, mult, reg, what).Fit(1.0, target, what);
+}
+
+void FitLs(const BandedRows& rows, const std::vector<double>&, const std::vector<double>& mult,
+           const std::vector<double>& target, const RegressionOptions& reg, const std::string& what, double* w) {
+  const int K = rows.rows();
+  const Eigen::VectorXd sol = FitLsValue(rows, Eigen::Map<const Eigen::VectorXd>(mult.data(), K),
+                                         Eigen::Map<const Eigen::VectorXd>(target.data(), K), reg, what);
+  for (int i = 0; i < rows.cols; ++i) w[i] = sol(i);
+}
+
+// Jet version: the value as above; the derivative by implicit
 // differentiation of the normal equations (A'A + rho I) w = A'b, rho = ridge tr(A'A)/N:
 //   H dw = dA'(b - A w) + A'(db - dA w) - drho w,   drho = 2 ridge <A, dA> / N.
-void FitLs(const std::vector<Jet>& phi, const std::vector<Jet>& mult, const std::vector<Jet>& target, int K, int N,
-           const RegressionOptions& reg, const std::string& what, Jet* w) {
-  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-  RowMat P(K, N), A(K, N);
+// Row k of Phi and of its derivative vanish outside the row's window (the
+// kernels NormalisedGaussianWeights above did not keep are exactly 0 with a
+// zero derivative; the kept ones are >= e^-40 of the largest, so the window
+// of the values is that of the derivatives), so H and the right-hand sides
+// are sums over the windows, O(K w^2 + K w S) for windows of w columns, and H
+// is banded (BandedCholesky, O(N w^2)), instead of the O(K N^2 + N^3) of
+// dense products.
+template <int S>
+void FitLs(const BandedRows& rows, const std::vector<ceres::Jet<double, S>>& phi,
+           const std::vector<ceres::Jet<double, S>>& mult, const std::vector<ceres::Jet<double, S>>& target,
+           const RegressionOptions& reg, const std::string& what, ceres::Jet<double, S>* w) {
+  using Jet = ceres::Jet<double, S>;
+  const int K = rows.rows(), N = rows.cols;
   Eigen::VectorXd m(K), b(K);
   for (int k = 0; k < K; ++k) {
     m(k) = mult[static_cast<size_t>(k)].a;
     b(k) = target[static_cast<size_t>(k)].a;
-    for (int i = 0; i < N; ++i) P(k, i) = phi[static_cast<size_t>(k) * N + i].a;
   }
-  const Eigen::VectorXd w0 = FitWeights(P, m, b, reg, what);
-  for (int i = 0; i < N; ++i) {
-    w[i] = Jet(w0(i));
+  const Eigen::VectorXd w0 = FitLsValue(rows, m, b, reg, what);
+  for (int i = 0; i < N; ++i) w[i] = Jet(w0(i));
+  // H = A'A on the windows (lower triangle), A = diag(m) Phi.
+  Eigen::MatrixXd H = Eigen::MatrixXd::Zero(N, N);
+  int bandwidth = 0;
+  for (int k = 0; k < K; ++k) {
+    const int lo = rows.lo[static_cast<size_t>(k)], wk = rows.width(k);
+    bandwidth = std::max(bandwidth, wk - 1);
+    const double m2 = m(k) * m(k);
+    if (m2 == 0.0) continue;
+    const double* r = rows.row(k);
+    for (int i = 0; i < wk; ++i) {
+      const double ri = m2 * r[i];
+      for (int c = 0; c <= i; ++c) H(lo + i, lo + c) += ri * r[c];
+    }
   }
-  A = m.asDiagonal() * P;
-  Eigen::MatrixXd H = A.transpose() * A;
   const double mean_diag = H.trace() / static_cast<double>(N);
-  if (!(mean_diag > 0.0)) return;  // FitWeights returned 0: locally constant
+  if (!(mean_diag > 0.0)) return;  // FitLsValue returned 0: locally constant
   const double ridge = std::max(reg.ridge, 0.0);
   H.diagonal().array() += ridge * mean_diag + 1e-300;
-  Eigen::LLT<Eigen::MatrixXd> llt(H);
-  if (llt.info() != Eigen::Success) throw NumericalError(what + ": normal matrix singular in the derivative");
-  const Eigen::VectorXd Aw = A * w0;
-  const Eigen::VectorXd e = b - Aw;
-  RowMat dA(K, N);
-  Eigen::VectorXd db(K);
-  for (int q = 0; q < kNumGains; ++q) {
-    bool any = false;
-    for (int k = 0; k < K; ++k) {
-      const double dm = mult[static_cast<size_t>(k)].v[q];
-      db(k) = target[static_cast<size_t>(k)].v[q];
-      for (int i = 0; i < N; ++i) {
-        const double dp = phi[static_cast<size_t>(k) * N + i].v[q];
-        dA(k, i) = dm * P(k, i) + m(k) * dp;
+  BandedCholesky chol;
+  if (!chol.Factorize(H, bandwidth)) throw NumericalError(what + ": normal matrix singular in the derivative");
+  // Right-hand sides, row-major N x S: one column per derivative direction q.
+  std::vector<double> rhs(static_cast<size_t>(N) * S, 0.0);  // rhs[i * S + q]
+  std::array<double, S> drho{};
+  std::array<bool, S> any{};
+  for (int k = 0; k < K; ++k) {
+    const int lo = rows.lo[static_cast<size_t>(k)], wk = rows.width(k);
+    const double* r = rows.row(k);
+    const Jet* row = phi.data() + static_cast<size_t>(k) * N + lo;
+    const Jet& mk = mult[static_cast<size_t>(k)];
+    const Jet& bk = target[static_cast<size_t>(k)];
+    double aw = 0.0;  // (A w0)_k
+    for (int i = 0; i < wk; ++i) aw += r[i] * w0(lo + i);
+    aw *= m(k);
+    const double e = b(k) - aw;
+    for (int q = 0; q < S; ++q) {
+      const double dm = mk.v[q], db = bk.v[q];
+      // dA_ki = dm P_ki + m dP_ki; (dA w0)_k and <A_k, dA_k>.
+      double dAw = 0.0, adA = 0.0;
+      bool nonzero = dm != 0.0 || db != 0.0;
+      for (int i = 0; i < wk; ++i) {
+        const double dA = dm * r[i] + m(k) * row[i].v[q];
+        dAw += dA * w0(lo + i);
+        adA += m(k) * r[i] * dA;
+        nonzero = nonzero || dA != 0.0;
       }
-      any = any || dm != 0.0 || db(k) != 0.0;
+      any[static_cast<size_t>(q)] = any[static_cast<size_t>(q)] || nonzero;
+      drho[static_cast<size_t>(q)] += adA;
+      const double t = m(k) * (db - dAw);
+      for (int i = 0; i < wk; ++i)
+        rhs[static_cast<size_t>(lo + i) * S + q] += (dm * r[i] + m(k) * row[i].v[q]) * e + r[i] * t;
     }
-    if (!any && dA.isZero(0.0)) continue;
-    const double drho = 2.0 * ridge * (A.cwiseProduct(dA)).sum() / static_cast<double>(N);
-    const Eigen::VectorXd rhs = dA.transpose() * e + A.transpose() * (db - dA * w0) - drho * w0;
-    const Eigen::VectorXd dw = llt.solve(rhs);
-    for (int i = 0; i < N; ++i) w[i].v[q] = dw(i);
+  }
+  for (int q = 0; q < S; ++q) {
+    if (!any[static_cast<size_t>(q)]) continue;
+    const double d = 2.0 * ridge * drho[static_cast<size_t>(q)] / N;
+    for (int i = 0; i < N; ++i) rhs[static_cast<size_t>(i) * S + q] -= d * w0(i);
+  }
+  chol.Solve(rhs.data(), S, S);
+  for (int q = 0; q < S; ++q) {
+    if (!any[static_cast<size_t>(q)]) continue;
+    for (int i = 0; i < N; ++i) w[i].v[q] = rhs[static_cast<size_t>(i) * S + q];
   }
 }
 
@@ -495,6 +557,7 @@ void GainProblem::EvaluateT(const std::array<T, kNumGains>& gains, T* objective,
     const T s = s0 + alpha_z * (demo_.t(k) - demo_.t(0));
     NormalisedGaussianWeights(p.centres, p.widths, N, T(tanh(s)), &phi[static_cast<size_t>(k) * N]);
   }
+  const BandedRows phi_rows = PhiRows(phi, K, N);
   const bool two = model_.options.forcing_terms == ForcingTerms::kTwo;
   std::vector<T> w_fwd(static_cast<size_t>(D * N)), w_rev(static_cast<size_t>(D * N));
   std::vector<T> mult(static_cast<size_t>(K) * D), target(static_cast<size_t>(K) * D), mj(static_cast<size_t>(K)),
@@ -522,7 +585,7 @@ void GainProblem::EvaluateT(const std::array<T, kNumGains>& gains, T* objective,
       }
       const std::string what = demo_.source + " DOF '" + demo_.dof_names[static_cast<size_t>(j)] + "'" +
                                (dir == 0 ? " (forward)" : " (reverse)");
-      FitLs(phi, mj, tj, K, N, model_.options.regression, what, wj.data());
+      FitLs(phi_rows, phi, mj, tj, model_.options.regression, what, wj.data());
       for (int i = 0; i < N; ++i) W[static_cast<size_t>(j + D * i)] = wj[static_cast<size_t>(i)];
     }
   }
@@ -659,14 +722,29 @@ void GainProblem::ComputeDouble(const Eigen::VectorXd& u, Evaluation* e) const {
   e->max_ratio = num_constraints_ ? e->constraints.cwiseAbs().maxCoeff() : 0.0;
 }
 
-void GainProblem::ComputeWithDerivatives(const Eigen::VectorXd& u, Evaluation* e) const {
+// The derivatives in Jets of S = max(1, number of free gains other than
+// lambda) components. The time scale is not among them: the program rolls out
+// at nominal timing and lambda only scales the constraints (velocities by
+// lambda, accelerations by lambda^2) and enters the objective's lengthening
+// term, so its derivatives are exact in closed form (u = ln lambda):
+//   d c_v / du = c_v,   d c_a / du = 2 c_a,
+//   d J / du = w_d 2 L dL/du,  L = 100 (1/lambda - 1),  dL/du = -100 / lambda.
+// Carrying it in the Jets through every RK4 stage cost a sixth to a third of
+// the derivative evaluation for nothing.
+template <int S>
+void GainProblem::ComputeWithJets(const Eigen::VectorXd& u, Evaluation* e) const {
+  using Jet = ceres::Jet<double, S>;
   const GainValues g = Gains(u);
   const int n = num_variables();
   std::array<Jet, kNumGains> gj;
   for (int i = 0; i < kNumGains; ++i) gj[static_cast<size_t>(i)] = Jet(g.v[static_cast<size_t>(i)]);
+  std::vector<int> slot(static_cast<size_t>(n), -1);  // Jet component of free gain q (-1: lambda)
+  int next = 0;
   for (int q = 0; q < n; ++q) {
-    const int i = static_cast<int>(options_.free[static_cast<size_t>(q)]);
-    gj[static_cast<size_t>(i)].v[q] = g.v[static_cast<size_t>(i)];  // d g / d u = g
+    const Gain gi = options_.free[static_cast<size_t>(q)];
+    if (gi == Gain::kTimeScale) continue;
+    slot[static_cast<size_t>(q)] = next;
+    gj[static_cast<size_t>(gi)].v[next++] = g[gi];  // d g / d u = g
   }
   std::vector<Jet> c(static_cast<size_t>(num_constraints_));
   Jet obj, rmse2;
@@ -677,13 +755,40 @@ void GainProblem::ComputeWithDerivatives(const Eigen::VectorXd& u, Evaluation* e
   e->gradient.resize(n);
   e->constraints.resize(num_constraints_);
   e->jacobian.resize(num_constraints_, n);
-  for (int q = 0; q < n; ++q) e->gradient(q) = obj.v[q];
-  for (int i = 0; i < num_constraints_; ++i) {
-    e->constraints(i) = c[static_cast<size_t>(i)].a;
-    for (int q = 0; q < n; ++q) e->jacobian(i, q) = c[static_cast<size_t>(i)].v[q];
+  for (int i = 0; i < num_constraints_; ++i) e->constraints(i) = c[static_cast<size_t>(i)].a;
+  const double lambda = g[Gain::kTimeScale];
+  for (int q = 0; q < n; ++q) {
+    const int sq = slot[static_cast<size_t>(q)];
+    if (sq >= 0) {
+      e->gradient(q) = obj.v[sq];
+      for (int i = 0; i < num_constraints_; ++i) e->jacobian(i, q) = c[static_cast<size_t>(i)].v[sq];
+      continue;
+    }
+    const double lengthening = 100.0 * (1.0 / lambda - 1.0);
+    e->gradient(q) = options_.duration_weight * 2.0 * lengthening * (-100.0 / lambda);
+    for (const RunInfo& run : runs_) {
+      const int nv = run.samples * D_;
+      const int nc = options_.a_max.size() ? 2 * nv : nv;
+      for (int i = 0; i < nc; ++i) {
+        const int k = run.first_constraint + i;
+        e->jacobian(k, q) = (i < nv ? 1.0 : 2.0) * e->constraints(k);
+      }
+    }
   }
   e->reproduction_rmse_pct = std::sqrt(rmse2.a);
   e->max_ratio = num_constraints_ ? e->constraints.cwiseAbs().maxCoeff() : 0.0;
+}
+
+void GainProblem::ComputeWithDerivatives(const Eigen::VectorXd& u, Evaluation* e) const {
+  int s = 0;
+  for (Gain g : options_.free) s += g == Gain::kTimeScale ? 0 : 1;
+  switch (s) {
+    case 0:
+    case 1: return ComputeWithJets<1>(u, e);
+    case 2: return ComputeWithJets<2>(u, e);
+    case 3: return ComputeWithJets<3>(u, e);
+    default: return ComputeWithJets<4>(u, e);  // alpha_z, m, alpha_y, epsilon
+  }
 }
 
 const Evaluation& GainProblem::Evaluate(const Eigen::VectorXd& u, bool with_derivatives) {

@@ -61,11 +61,14 @@
 // (BuildModel). Without option B (--no-speed-scaling) the time scale is refused.
 //
 // Gradients. The objective and constraints are computed by one function
-// templated on the scalar, evaluated with ceres::Jet<double, 5> (forward-mode
-// automatic differentiation) through the project's RDMP right-hand side
-// (rdmp_kernel::Derivatives) and RK4 rollout (rdmp_kernel::RolloutRk4): the
-// exact derivative of the discretised program, the phase end s_end of the
-// phase-end gating included (rdmp_kernel::Params::phase_end).
+// templated on the scalar, evaluated with ceres::Jet<double, S> (forward-mode
+// automatic differentiation; S = the free gains other than lambda, 1..4)
+// through the project's RDMP right-hand side (rdmp_kernel::Derivatives) and
+// RK4 rollout (rdmp_kernel::RolloutRk4): the exact derivative of the
+// discretised program, the phase end s_end of the phase-end gating included
+// (rdmp_kernel::Params::phase_end). The time scale only scales the
+// constraints and enters the lengthening term: its derivatives are in closed
+// form. The refit's derivative is summed over each sample's kernel window.
 //
 // Evaluations are cached keyed on u (Ipopt asks for f, grad f, g and its
 // Jacobian separately at the same point). One GainProblem per thread.
@@ -244,6 +247,8 @@ class GainProblem {
                  T* rmse2, std::vector<T>* weights_out) const;
   void ComputeDouble(const Eigen::VectorXd& u, Evaluation* e) const;
   void ComputeWithDerivatives(const Eigen::VectorXd& u, Evaluation* e) const;
+  template <int S>
+  void ComputeWithJets(const Eigen::VectorXd& u, Evaluation* e) const;
 
   Demonstration demo_;
   RdmpOptions base_;

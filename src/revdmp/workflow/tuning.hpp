@@ -67,7 +67,7 @@ struct TuneOptions {
   /// local maximum of |v| / v_max along their run (per DOF) at the starting
   /// point: the peaks, where the active constraints are; a re-solve after a
   /// violation adds the peaks of its solution. -1: every screened point.
-  int peak_window = 10;
+  int peak_window = 4;
   /// Write the slowed model when the limit is infeasible at the demonstrated timing.
   bool allow_slowdown = false;
 
