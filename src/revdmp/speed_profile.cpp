@@ -682,7 +682,10 @@ namespace {
 // points r[0..m]: the samples' maximum, and at every interior local maximum
 // the vertex of the parabola through it and its two neighbours (the
 // function exceeds its samples by O(spacing^2) there; the vertex is exact to
-// O(spacing^3)).
+// O(spacing^3)). A maximum in the first or last sub-interval has its
+// largest sample at the interval's end, where the limit binds (measured: 4e-5
+// above the samples on 3D_sink #2): there the parabola through the end and
+// its two inner neighbours, if its vertex lies in that sub-interval.
 double SampledMax(const double* r, int m) {
   double best = r[0];
   for (int k = 1; k <= m; ++k) best = std::max(best, r[k]);
@@ -692,6 +695,16 @@ double SampledMax(const double* r, int m) {
       const double d = r[k + 1] - r[k - 1];
       const double off = std::min(1.0, std::abs(d) / (2.0 * c));  // vertex within the triple
       best = std::max(best, r[k] + 0.5 * d * (d > 0.0 ? off : -off) - 0.5 * c * off * off);
+    }
+  }
+  if (m >= 2) {
+    for (int e = 0; e < 2; ++e) {
+      const int k = e == 0 ? 1 : m - 1;  // centre of the end triple
+      const double c = 2.0 * r[k] - r[k - 1] - r[k + 1];
+      const double d = r[k + 1] - r[k - 1];  // vertex at s = d / 2c from r[k]
+      const bool toward_end = e == 0 ? (d < 0.0 && r[0] >= r[1]) : (d > 0.0 && r[m] >= r[m - 1]);
+      if (c > 0.0 && toward_end && std::abs(d) > c && std::abs(d) <= 2.0 * c)
+        best = std::max(best, r[k] + d * d / (8.0 * c));
     }
   }
   return best;
