@@ -31,6 +31,13 @@ constexpr int kOnsetIntervals = 6;
 // 1e-6 of the limits after the amplification of a start offset along the
 // path (formulation §12.6).
 constexpr double kEndStepTolerance = 1e-11;
+// The path's two end intervals are checked on kEndCheckDensity times the
+// check points where a ratio comes within kEndCheckBand of its limit: the
+// singular onset changes ybar'' too fast for the parabola through the
+// ordinary check points (measured: 2e-5 missed on 3D_viapoint_1 #1).
+constexpr int kEndCheckDensity = 8;
+constexpr int kEndCheckIntervals = 1;  // at each end (measured: 6 removed 2 more of 9 misses, at +0.8 ms a cold plan)
+constexpr double kEndCheckBand = 1e-3;
 constexpr double kMissLimit = 10.0;
 // reuse_geometry: two paths share the reference's demonstration-frame path
 // if their offsets Delta / S and demonstration-frame starts differ by at
@@ -189,8 +196,12 @@ SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProf
       dquintic_.row(k) = dv * Ainv;
     }
   }
+  const int onset = 2 * std::min(kEndCheckIntervals, n_);
   if (options.reuse_geometry) {
     for (Reference& r : ref_) {
+      r.edy.assign(static_cast<size_t>(onset), Eigen::MatrixXd(m_ * kEndCheckDensity + 1, D_));
+      r.eddy.assign(static_cast<size_t>(onset), Eigen::MatrixXd(m_ * kEndCheckDensity + 1, D_));
+      r.eready.assign(static_cast<size_t>(onset), 0);
       r.geometry.state.resize(M, ns);
       r.geometry.dy.resize(M, D_);
       r.geometry.ddy.resize(M, D_);
@@ -211,6 +222,10 @@ SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProf
   xs_.resize(ns);
   rv_.resize(m_ + 1);
   ra_.resize(m_ + 1);
+  end_dy_.assign(static_cast<size_t>(onset), Eigen::MatrixXd(m_ * kEndCheckDensity + 1, D_));
+  end_ddy_.assign(static_cast<size_t>(onset), Eigen::MatrixXd(m_ * kEndCheckDensity + 1, D_));
+  end_ready_.assign(static_cast<size_t>(onset), 0);
+  end_w_.resize(m_ * kEndCheckDensity + 1);
   jac_.resize(ns, ns);
   SpeedProfile& p = profile_;
   p.alpha_z = model.options.alpha_z;
@@ -272,6 +287,7 @@ bool SpeedProfilePlanner::ComputeGeometry(ProfileDirection direction, const Cons
   const int M = n_ * stride_ + 1;
   const double hf = length / (n_ * stride_);
   if (kink_.size()) kink_.setZero();
+  std::fill(end_ready_.begin(), end_ready_.end(), 0);
   geometry_.step = hf;
   h_ = length / n_;
   system_.SetSpeed(dir);
@@ -377,6 +393,7 @@ void SpeedProfilePlanner::StoreReference(ProfileDirection direction, const Const
   ref.geometry.ddy = geometry_.ddy;
   if (kink_.size()) ref.kink = kink_;
   if (ref.fine.size()) ref.fine.setZero();
+  std::fill(ref.eready.begin(), ref.eready.end(), 0);
   ref.S = key_S_;
   ref.q = key_q_;
   ref.ybar0 = key_ybar0_;
@@ -841,6 +858,69 @@ void SpeedProfilePlanner::RollOutInterval(int i) {
   FineToReference(i, 2);
 }
 
+void SpeedProfilePlanner::EndIntervalRatios(int i, double* rv, double* ra) {
+  const int half = static_cast<int>(end_ready_.size()) / 2;
+  const size_t e = static_cast<size_t>(i < half ? i : half + i - (n_ - half));
+  const int K = m_ * kEndCheckDensity;
+  const PathGeometry& g = geometry_;
+  Eigen::MatrixXd& dy = end_dy_[e];
+  Eigen::MatrixXd& ddy = end_ddy_[e];
+  if (!end_ready_[e] && plan_ref_ && plan_ref_->eready[e]) {
+    for (int j = 0; j < D_; ++j) {  // mapped: the reference's, scaled (as the grid geometry)
+      dy.col(j) = scale_(j) * plan_ref_->edy[e].col(j);
+      ddy.col(j) = scale_(j) * plan_ref_->eddy[e].col(j);
+    }
+    end_ready_[e] = 1;
+  }
+  if (!end_ready_[e]) {
+    // Rolled out from the grid point (EndStep next to the singular end),
+    // the interval's own grid points keep the grid's values.
+    xs_ = g.state.row(i * stride_).transpose();
+    rk4_.Reset(system_, 0.0, xs_);  // same size as at construction: no allocation
+    const double hs = h_ / K;
+    for (int k = 0; k <= K; ++k) {
+      if (k > 0 && k < K) {
+        xs_ = rk4_.state();
+        system_.Derivatives(0.0, xs_, xdot_);
+        system_.Jacobian(0.0, xs_, jac_);
+        for (int j = 0; j < D_; ++j) {
+          dy(k, j) = xdot_(1 + j);
+          ddy(k, j) = jac_.row(1 + j).dot(xdot_);
+        }
+      }
+      const bool singular_step = (i == 0 && k == 0) || (i == n_ - 1 && k == K - 1);
+      if (k < K && !(singular_step ? EndStep(hs) : rk4_.Step(hs))) return;  // the path's check reports it
+    }
+    dy.row(0) = g.dy.row(i * stride_);
+    ddy.row(0) = g.ddy.row(i * stride_);
+    dy.row(K) = g.dy.row((i + 1) * stride_);
+    ddy.row(K) = g.ddy.row((i + 1) * stride_);
+    if (!dy.allFinite() || !ddy.allFinite()) return;
+    end_ready_[e] = 1;
+    if (plan_ref_) {
+      for (int j = 0; j < D_; ++j) {
+        plan_ref_->edy[e].col(j) = dy.col(j) / scale_(j);
+        plan_ref_->eddy[e].col(j) = ddy.col(j) / scale_(j);
+      }
+      plan_ref_->eready[e] = 1;
+    }
+  }
+  double* w = end_w_.data();
+  for (int j = 0; j < D_; ++j) {
+    const bool hv = vmax_(j) < kInf, ha = amax_(j) < kInf;
+    for (int pass = 0; pass < 2; ++pass) {
+      if (pass == 0 ? !hv : !ha) continue;
+      for (int k = 0; k <= K; ++k) {
+        const double th = static_cast<double>(k) / K;
+        const double u = std::max(0.0, (1.0 - th) * u_(i) + th * u_(i + 1));
+        w[k] = pass == 0 ? std::sqrt(u) * std::abs(dy(k, j)) / vmax_(j) : std::abs(x_(i) * dy(k, j) + u * ddy(k, j)) / amax_(j);
+      }
+      double& r = pass == 0 ? *rv : *ra;
+      r = std::max(r, SampledMax(w, K));
+    }
+  }
+}
+
 double SpeedProfilePlanner::DenseCheck(bool tighten) {
   const bool interp = options_.check_geometry == CheckGeometry::kInterpolated;
   const Eigen::MatrixXd& fdy = interp ? fdy_ : geometry_.dy;
@@ -945,6 +1025,8 @@ double SpeedProfilePlanner::DenseCheck(bool tighten) {
       if (hv) rv = std::max(rv, SampledMax(wv, m_));
       if (ha) ra = std::max(ra, SampledMax(wa, m_));
     }
+    if ((i < kEndCheckIntervals || i >= n_ - kEndCheckIntervals) && m_ > 1 && std::max(rv, ra) > 1.0 - kEndCheckBand)
+      EndIntervalRatios(i, &rv, &ra);
     worst = std::max(worst, std::max(rv, ra));
     if (tighten) {
       // Tightened limits scale u at the interval's ends by 1/r^2 (velocity)

@@ -226,6 +226,11 @@ class SpeedProfilePlanner {
   bool Reachability(double u0, bool stop);
   void Finish(ProfileDirection direction);
   double DenseCheck(bool tighten);
+  // The ratios of interval i, one of the kEndCheckIntervals at either end
+  // of the path, on kEndCheckDensity times the check points, rolled out from its
+  // grid point once per path (the singular onset: formulation §12.6).
+  // Updates rv, ra.
+  void EndIntervalRatios(int i, double* rv, double* ra);
   // kInterpolated: the fine geometry of interval i (rows i m .. (i + 1) m of
   // fdy_, fddy_) by the quintic through the grid points' and the midpoint's
   // (ybar', ybar''), or by the RK4 rollout from grid point i.
@@ -269,6 +274,11 @@ class SpeedProfilePlanner {
   Eigen::VectorXd roots_, roots_next_, xprev_, tmp_, k2_, k3_, k4_;
   Eigen::VectorXd end_x0_, end_a_, end_scale_;  // EndStep's workspace
   bool have_factors_ = false;
+  // EndIntervalRatios' geometry, per onset interval (the first ones, then
+  // the last ones).
+  std::vector<Eigen::MatrixXd> end_dy_, end_ddy_;
+  std::vector<char> end_ready_;
+  Eigen::VectorXd end_w_;                   // its samples of one ratio
   double start_ratio_ = 0.0;  // PlanStop: the velocity ratio at the start (the motion's)
   ProfileDirection factor_direction_ = ProfileDirection::kForward;
   // Workspace of the reachability passes (sizes n + 1).
@@ -289,6 +299,8 @@ class SpeedProfilePlanner {
     PathGeometry geometry;
     Eigen::VectorXi kink, fine;
     Eigen::MatrixXd qdy, qddy, rdy, rddy, miss;
+    std::vector<Eigen::MatrixXd> edy, eddy;  // EndIntervalRatios' geometry, per onset interval
+    std::vector<char> eready;
     Eigen::VectorXd S, q, ybar0, kappa, yfrom;
     double s0 = 0.0;
     bool valid = false, from_end = false;

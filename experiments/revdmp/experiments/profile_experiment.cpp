@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 #include "revdmp/error.hpp"
@@ -22,6 +23,15 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // A limit binds at a grid point where its ratio is within this of 1 (the
 // CLI's summary uses the same).
 constexpr double kBinds = 1e-6;
+
+// Limit ratios with ten digits: Num's six would print 1 + 4e-6 as "1" and
+// hide an excess of the 1e-6 tolerance.
+std::string RatioNum(double v) {
+  if (!std::isfinite(v)) return Num(v);
+  char b[32];
+  std::snprintf(b, sizeof b, "%.10g", v);
+  return b;
+}
 // Samples of the CVODE execution behind the check and the figure.
 constexpr int kCheckSamples = 2000;
 
@@ -319,13 +329,13 @@ ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& dat
       const std::string cap = k.capped ? "1" : "inf";
       cases.Add({name, ToString(id), kSets[k.set], level, dir, cap, Num(k.nominal), Num(k.lambda_c), Num(k.t_const),
                  Num(k.t_profile), Num(k.saved), Num(k.lambda_all), Num(k.saved_all), Num(k.ratio_all),
-                 Num(k.peak_lambda), Num(k.v_bind), Num(k.a_bind), Num(k.a_bind_ends), Num(k.max_violation),
+                 Num(k.peak_lambda), Num(k.v_bind), Num(k.a_bind), Num(k.a_bind_ends), RatioNum(k.max_violation),
                  std::to_string(k.tightenings), k.status});
       timing.Add({name, kSets[k.set], level, dir, cap, Num(k.plan_ms)});
     }
     for (const Check& ch : r.checks)
       checks.Add({name, kSets[1], Num(figure_level), ToString(kDirections[ch.dir]), std::to_string(kCheckSamples + 1),
-                  Num(ch.v), Num(ch.a), ch.status});
+                  RatioNum(ch.v), RatioNum(ch.a), ch.status});
   }
   {
     const DemoResult& r = res[static_cast<size_t>(figure)];
