@@ -13,6 +13,8 @@
 
 #include "revdmp/error.hpp"
 #include "revdmp/models/model_json.hpp"
+#include "revdmp/path_derivatives.hpp"
+#include "revdmp/solvers/jerk_profile.hpp"
 #include "revdmp/speed_profile.hpp"
 #include "revdmp/workflow/rollout.hpp"
 
@@ -20,7 +22,7 @@ namespace revdmp {
 namespace {
 
 struct ProfileArgs {
-  std::string model, output, vmax, amax, direction = "forward", goal, start, check_geometry = "rollout";
+  std::string model, output, vmax, amax, jmax, direction = "forward", goal, start, check_geometry = "rollout";
   double from_phase = std::numeric_limits<double>::quiet_NaN();
   double max_speed = std::numeric_limits<double>::infinity();
   double initial_speed = 0.0;
@@ -105,6 +107,12 @@ int RunProfile(const ProfileArgs& a) {
   const int D = model.dofs();
   ProfileDirection dir;
   if (!FromString(a.direction, &dir)) throw InputError("--direction: '" + a.direction + "' (valid: forward, backward)");
+  const bool jerk = !a.jmax.empty();
+  if (jerk && a.initial_speed != 0.0)
+    throw InputError("--jmax plans from rest: --initial-speed must be 0 (a start in motion needs its acceleration too)");
+  if (jerk && a.check_geometry != "rollout")
+    throw InputError("--jmax checks on the path rolled out on the fine grid: --check-geometry must be rollout");
+  if (jerk && a.check < 2) throw InputError("--jmax needs --check >= 2 (the dense check between knots)");
   SpeedProfileOptions so;
   so.intervals = a.intervals;
   so.check_subdivisions = a.check;
@@ -134,6 +142,19 @@ int RunProfile(const ProfileArgs& a) {
   lim.vmax = PerDof("--vmax", a.vmax, D, &vpeak);
   if (!a.amax.empty()) lim.amax = PerDof("--amax", a.amax, D, &apeak);
   planner.SetLimits(lim);
+  if (jerk) {
+    // |ybar^(3)| over the nominal path's middle 90 % (for jmax in %).
+    const PathGeometry& g = planner.geometry();
+    const Eigen::Index M = g.dy.rows();
+    Eigen::VectorXd jpeak = Eigen::VectorXd::Zero(D), d3(D), xs(1 + D);
+    PathDerivatives pd(sys);
+    for (Eigen::Index k = M / 20; k < M - M / 20; ++k) {
+      xs = g.state.row(k).transpose();
+      pd.At(1.0, xs, nullptr, nullptr, d3.data());
+      jpeak = jpeak.cwiseMax(d3.cwiseAbs());
+    }
+    lim.jmax = PerDof("--jmax", a.jmax, D, &jpeak);
+  }
 
   // The state the path starts from: the phase's start (forward) or end
   // (backward, at the goal), or the nominal forward run's state at --from-phase.
@@ -158,7 +179,9 @@ int RunProfile(const ProfileArgs& a) {
     }
   }
   const auto t_plan = std::chrono::steady_clock::now();
-  const SpeedProfile& p = planner.Plan(dir, x0, a.initial_speed);
+  JerkProfileResult jr;
+  if (jerk) jr = PlanJerkProfile(planner, lim, dir, x0);
+  const SpeedProfile& p = jerk ? jr.profile : planner.Plan(dir, x0, a.initial_speed);
   const double plan_ms = 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t_plan).count();
   if (p.status == ProfileStatus::kInfeasible) {
     std::fprintf(stderr, "revdmp: infeasible at phase z = %.6f: %s; no profile written\n", p.failed_phase, p.message.c_str());
@@ -189,7 +212,14 @@ int RunProfile(const ProfileArgs& a) {
                 p.length / lc, 100.0 * (1.0 - p.traversal_time * lc / p.length),
                 lim.amax.size() ? " (the constant lambda ignores the acceleration limits)" : "");
   }
-  std::printf("  planned in %.3f ms (one run, wall clock; bench/bench_profile.cpp measures it)\n", plan_ms);
+  if (jerk) {
+    std::printf("  without the jerk limit (reachability, same grid): %.6g s; the jerk limit costs %.2f %%\n",
+                jr.reachability_time, 100.0 * (p.traversal_time / jr.reachability_time - 1.0));
+    std::printf("  Ipopt: %d solves, %d iterations; largest |v|/vmax %.9g, |a|/amax %.9g, |j|/jmax %.9g at the dense "
+                "check\n", jr.solves, jr.iterations, jr.velocity_ratio, jr.acceleration_ratio, jr.jerk_ratio_max);
+  }
+  std::printf("  planned in %.3f ms (one run, wall clock%s)\n", plan_ms,
+              jerk ? "" : "; bench/bench_profile.cpp measures it");
   std::printf("  largest |v|/vmax, |a|/amax at the dense check: %.9g (%d tightenings)\n", p.max_violation, p.tightenings);
   for (int j = 0; j < D; ++j) {
     int nv = 0, na = 0;
@@ -201,6 +231,12 @@ int RunProfile(const ProfileArgs& a) {
       std::printf("  %s: acceleration limit binds at %d points, z in %s\n", model.dof_names[static_cast<size_t>(j)].c_str(),
                   na, ra.c_str());
     }
+    if (jerk) {
+      int nj = 0;
+      const std::string rj = BindingRanges(p, jr.jerk_ratio, j, &nj);
+      std::printf("  %s: jerk limit binds at %d points, z in %s\n", model.dof_names[static_cast<size_t>(j)].c_str(), nj,
+                  rj.c_str());
+    }
   }
   std::printf("  -> %s\n", a.output.c_str());
   return 0;
@@ -210,11 +246,14 @@ int RunProfile(const ProfileArgs& a) {
 
 void AddProfileCommand(CLI::App& app, SubcommandHooks* hooks) {
   auto args = std::make_shared<ProfileArgs>();
-  CLI::App* c = app.add_subcommand("profile", "The fastest speed profile lambda(t) under per-DOF velocity and acceleration limits");
+  CLI::App* c = app.add_subcommand("profile", "The fastest speed profile lambda(t) under per-DOF velocity, acceleration and jerk limits");
   c->add_option("model", args->model, "Model file (JSON, rdmp)")->required();
   c->add_option("-o,--output", args->output, "Profile file to write (JSON; revdmp rollout --speed-profile executes it)")->required();
   c->add_option("--vmax", args->vmax, "Velocity limit: one value for all DOFs or v1,v2,...; inf = none; P% = P % of the DOF's peak speed on the nominal path")->required();
   c->add_option("--amax", args->amax, "Acceleration limit: one value or a1,a2,...; P% = of the nominal path's peak over its middle 90 % (default: none)");
+  c->add_option("--jmax", args->jmax,
+                "Jerk limit: one value or j1,j2,...; P% = of the nominal path's peak |d^3y/dsigma^3| over its middle "
+                "90 %. Plans from rest to rest with continuous acceleration (Ipopt; default: none)");
   c->add_option("--direction", args->direction, "forward (lambda >= 0, to the phase's end) or backward (lambda <= 0, to the start)")
       ->capture_default_str();
   c->add_option("--from-phase", args->from_phase,

@@ -36,6 +36,15 @@ inline Demonstration MonotoneDemo(double y0 = 1.0, double g = 5.0, double T = 2.
   return SampleDemo({"q"}, T, K, [&](double t) { return std::vector<double>{y0 + (g - y0) * MinJerk(t / T)}; });
 }
 
+/// 2 DOFs, both monotone (inside [y0, g]): "a" minimum jerk from 1 to 3, "b"
+/// from 3 to 1.5 along minimum jerk in (t / T)^2.
+inline Demonstration MonotoneTwoDofDemo(double T = 2.0, int K = 400) {
+  return SampleDemo({"a", "b"}, T, K, [&](double t) {
+    const double u = t / T;
+    return std::vector<double>{1.0 + 2.0 * MinJerk(u), 3.0 - 1.5 * MinJerk(u * u)};
+  });
+}
+
 /// 2 DOFs: "a" overshoots its goal by 30 % and comes back (leaves [y0, g]);
 /// "b" moves against its goal first (below y0), then to g < y0.
 inline Demonstration LeavingDemo(double T = 2.0, int K = 400) {

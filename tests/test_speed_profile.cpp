@@ -55,8 +55,6 @@ namespace {
 
 using testing::LeavingDemo;
 using testing::MonotoneDemo;
-using testing::SampleDemo;
-using testing::MinJerk;
 
 // Relative tolerance of every limit in the dense checks: the 1e-6.
 constexpr double kLimitTolerance = 1e-6;
@@ -71,13 +69,7 @@ RdmpModel TwoDofModel(ForcingTerms terms = ForcingTerms::kTwo) {
 RdmpModel MonotoneTwoDof() {
   RdmpOptions o;
   o.forcing_terms = ForcingTerms::kSingle;
-  const double T = 2.0;
-  return LearnRdmp(SampleDemo({"a", "b"}, T, 400,
-                              [&](double t) {
-                                const double u = t / T;
-                                return std::vector<double>{1.0 + 2.0 * MinJerk(u), 3.0 - 1.5 * MinJerk(u * u)};
-                              }),
-                   o);
+  return LearnRdmp(testing::MonotoneTwoDofDemo(), o);
 }
 
 // Peak |ybar'| per DOF and peak |ybar''| over the middle 90 % of the path at

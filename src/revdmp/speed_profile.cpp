@@ -76,12 +76,50 @@ double SpeedProfile::PhaseStateAt(int i) const {
   return start_state(0) + dir * alpha_z * sigma(i);
 }
 
+double CubicHermiteSpeed(double dt, double l0, double l1, double r0, double r1, double tau, double* rate,
+                         double* accel) {
+  // l(tau) = l0 + r0 tau + c2 tau^2 + c3 tau^3.
+  const double d = (l1 - l0) / dt;
+  const double c2 = (3.0 * d - 2.0 * r0 - r1) / dt, c3 = (r0 + r1 - 2.0 * d) / (dt * dt);
+  if (rate) *rate = r0 + tau * (2.0 * c2 + 3.0 * c3 * tau);
+  if (accel) *accel = 2.0 * c2 + 6.0 * c3 * tau;
+  return l0 + tau * (r0 + tau * (c2 + c3 * tau));
+}
+
+double CubicHermiteIntegral(double dt, double l0, double l1, double r0, double r1, double tau) {
+  const double d = (l1 - l0) / dt;
+  const double c2 = (3.0 * d - 2.0 * r0 - r1) / dt, c3 = (r0 + r1 - 2.0 * d) / (dt * dt);
+  return tau * (l0 + tau * (0.5 * r0 + tau * (c2 / 3.0 + 0.25 * c3 * tau)));
+}
+
+double CubicHermiteTimeAt(double dt, double l0, double l1, double r0, double r1, double ds) {
+  // The integral is nondecreasing in tau (speed >= 0): Newton inside a
+  // bisection bracket.
+  double lo = 0.0, hi = dt;
+  if (!(ds > 0.0)) return 0.0;
+  const double total = CubicHermiteIntegral(dt, l0, l1, r0, r1, dt);
+  if (ds >= total) return dt;
+  double tau = dt * ds / total;
+  for (int it = 0; it < 100; ++it) {
+    const double f = CubicHermiteIntegral(dt, l0, l1, r0, r1, tau) - ds;
+    if (f > 0.0) hi = tau; else lo = tau;
+    const double v = CubicHermiteSpeed(dt, l0, l1, r0, r1, tau);
+    double next = v > 0.0 ? tau - f / v : 0.5 * (lo + hi);
+    if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
+    if (std::abs(next - tau) <= 1e-15 * dt || hi - lo <= 1e-15 * dt) return next;
+    tau = next;
+  }
+  return tau;
+}
+
 double SpeedProfile::SpeedAtTime(double t) const {
   const int n = points() - 1;
   if (n < 1 || !(t > 0.0)) return lambda.size() ? lambda(0) : 0.0;
   if (t >= time(n)) return lambda(n);
   const double* b = time.data();
   const int i = std::max(0, static_cast<int>(std::upper_bound(b, b + n + 1, t) - b) - 1);
+  if (cubic())
+    return CubicHermiteSpeed(time(i + 1) - time(i), lambda(i), lambda(i + 1), rate(i), rate(i + 1), t - time(i));
   return lambda(i) + lambda_dot(i) * (t - time(i));
 }
 
@@ -95,6 +133,11 @@ double SpeedProfile::SpeedAtPhase(double s) const {
   if (q >= n) return lambda(n);
   const int i = std::min(n - 1, static_cast<int>(q));
   const double th = q - i;
+  if (cubic()) {
+    const double dt = time(i + 1) - time(i);
+    const double tau = CubicHermiteTimeAt(dt, dir * lambda(i), dir * lambda(i + 1), dir * rate(i), dir * rate(i + 1), th * h);
+    return CubicHermiteSpeed(dt, lambda(i), lambda(i + 1), rate(i), rate(i + 1), tau);
+  }
   const double u = (1.0 - th) * lambda(i) * lambda(i) + th * lambda(i + 1) * lambda(i + 1);
   return dir * std::sqrt(std::max(0.0, u));
 }
@@ -212,6 +255,10 @@ void SpeedProfilePlanner::SetLimits(const ProfileLimits& limits) {
   };
   check(limits.vmax, "vmax", false);
   check(limits.amax, "amax", true);
+  for (Eigen::Index j = 0; j < limits.jmax.size(); ++j)
+    if (limits.jmax(j) < kInf)
+      throw InputError("jerk limits need the jerk-limited planner (jerk_profile.hpp): reachability profiles have an "
+                       "impulsive jerk");
   vmax_ = limits.vmax;
   if (limits.amax.size() == 0) amax_.setConstant(kInf); else amax_ = limits.amax;
   have_factors_ = false;
@@ -518,7 +565,6 @@ void SpeedProfilePlanner::Finish(ProfileDirection direction) {
   p.end_state = geometry_.state.row(p.end_point * stride_).transpose();
 }
 
-namespace {
 // The largest value of a smooth function sampled at m + 1 equally spaced
 // points r[0..m]: the samples' maximum, and at every interior local maximum
 // the vertex of the parabola through it and its two neighbours (the
@@ -537,7 +583,6 @@ double SampledMax(const double* r, int m) {
   }
   return best;
 }
-}  // namespace
 
 namespace {
 // The interpolation error estimates of kInterpolated are leading terms
@@ -828,6 +873,7 @@ ProfileFollower::ProfileFollower(RdmpSystem& system, int capacity) : system_(sys
     s->time.resize(capacity);
     s->lambda.resize(capacity);
     s->lambda_dot.resize(capacity);
+    s->rate.resize(capacity);
   }
 }
 
@@ -836,6 +882,8 @@ void ProfileFollower::Slot::Copy(const SpeedProfile& p) {
   time.head(n) = p.time.head(n);
   lambda.head(n) = p.lambda.head(n);
   lambda_dot.head(n - 1) = p.lambda_dot.head(n - 1);
+  cubic = p.cubic();
+  if (cubic) rate.head(n) = p.rate.head(n);
   end_phase = p.PhaseStateAt(p.end_point);
 }
 
@@ -845,6 +893,8 @@ double ProfileFollower::Slot::SpeedAt(double tp) const {
   if (tp >= time(last)) return lambda(last);
   const double* b = time.data();
   const int i = std::max(0, static_cast<int>(std::upper_bound(b, b + last + 1, tp) - b) - 1);
+  if (cubic)
+    return CubicHermiteSpeed(time(i + 1) - time(i), lambda(i), lambda(i + 1), rate(i), rate(i + 1), tp - time(i));
   return lambda(i) + lambda_dot(i) * (tp - time(i));
 }
 
@@ -864,7 +914,9 @@ void ProfileFollower::Swap(const SpeedProfile& p, double t_now, double s_now) {
   const double ds = std::max(0.0, sg - i * h);
   const double l = dir * p.lambda(i), x = dir * p.lambda_dot(i);  // |lambda| and its rate
   const double den = l + std::sqrt(std::max(0.0, l * l + 2.0 * x * ds));
-  const double tau = den > 0.0 ? 2.0 * ds / den : 0.0;
+  const double tau = p.cubic() ? CubicHermiteTimeAt(p.time(i + 1) - p.time(i), dir * p.lambda(i), dir * p.lambda(i + 1),
+                                                    dir * p.rate(i), dir * p.rate(i + 1), ds)
+                               : den > 0.0 ? 2.0 * ds / den : 0.0;
   t_offset_ = t_now - (p.time(i) + tau);
   active_ = true;
 }

@@ -91,14 +91,39 @@ struct SpeedProfileOptions {
 
 /// Per-DOF limits in the execution frame. vmax: size D, each >= 0 (inf = no
 /// limit). amax: size D or empty (no acceleration limit), each >= 0 or inf.
+/// jmax (jerk): size D or empty; only the jerk-limited planner
+/// (solvers/revdmp/solvers/jerk_profile.hpp) takes it: SpeedProfilePlanner
+/// refuses a finite one (its profiles' jerk is impulsive, §12.8).
 struct ProfileLimits {
-  Eigen::VectorXd vmax, amax;
+  Eigen::VectorXd vmax, amax, jmax;
 };
+
+/// One piece of a cubic Hermite speed profile (jerk-limited profiles,
+/// docs/formulation.md §12.8): on [0, dt] the speed is the cubic with values
+/// l0, l1 and rates r0, r1 at the ends. At tau: the speed, and (if not null)
+/// its first and second time derivatives.
+double CubicHermiteSpeed(double dt, double l0, double l1, double r0, double r1, double tau, double* rate = nullptr,
+                         double* accel = nullptr);
+/// The largest value of a smooth function sampled at m + 1 equally spaced
+/// points r[0..m]: the samples' maximum, refined at every interior local
+/// maximum by the vertex of the parabola through it and its neighbours.
+double SampledMax(const double* r, int m);
+/// The integral of that cubic over [0, tau] (the phase time travelled, for
+/// |lambda|).
+double CubicHermiteIntegral(double dt, double l0, double l1, double r0, double r1, double tau);
+/// The tau in [0, dt] at which the integral reaches ds (0 <= ds <= the
+/// piece's whole integral), for a nonnegative speed (l0, l1, r0, r1 of
+/// |lambda|): safeguarded Newton, to rounding.
+double CubicHermiteTimeAt(double dt, double l0, double l1, double r0, double r1, double ds);
 
 /// The planned profile: u = lambda^2 is linear in phase time sigma on each
 /// grid interval and lambda_dot = x_i is constant there, so lambda(t) is
 /// piecewise linear in time with knots (time(i), lambda(i)) - exact, not an
 /// interpolation. Sizes are those of the planner's grid (n + 1 points).
+/// A jerk-limited profile (jerk_profile.hpp) has `rate` (n + 1 values,
+/// d lambda / dt at the knots): lambda(t) is then the cubic Hermite through
+/// (time(i), lambda(i), rate(i)), continuous in speed and acceleration, and
+/// lambda_dot holds each piece's mean slope.
 struct SpeedProfile {
   ProfileStatus status = ProfileStatus::kNotPlanned;
   std::string message = "Plan() was not called";
@@ -112,6 +137,7 @@ struct SpeedProfile {
   Eigen::VectorXd lambda;       // signed speed at each grid point (<= 0 backwards)
   Eigen::VectorXd lambda_dot;   // n: d|lambda|/dt on each interval, signed like lambda
   Eigen::VectorXd time;         // time stamp of each grid point, time(0) = 0
+  Eigen::VectorXd rate;         // empty, or n + 1: d lambda / dt at each grid point (cubic Hermite in time)
   double traversal_time = 0.0;
   /// The last grid point the profile traverses: the path's end (points() - 1),
   /// or where a braking profile (PlanStop) comes to rest; lambda is 0 and
@@ -134,6 +160,7 @@ struct SpeedProfile {
 
   bool ok() const { return status == ProfileStatus::kOptimal || status == ProfileStatus::kInexact; }
   int points() const { return static_cast<int>(sigma.size()); }
+  bool cubic() const { return rate.size() > 0; }
   /// Phase state s at grid point i.
   double PhaseStateAt(int i) const;
   /// The signed speed at time t after the profile's start (lambda(t) held
@@ -284,8 +311,9 @@ class ProfileFollower final : public OdeSystem {
  private:
   // One profile's knots (the points up to its end_point) and where it ends.
   struct Slot {
-    Eigen::VectorXd time, lambda, lambda_dot;
+    Eigen::VectorXd time, lambda, lambda_dot, rate;
     int n = 0;  // points
+    bool cubic = false;
     double end_phase = 0.0;
     void Copy(const SpeedProfile& p);
     double SpeedAt(double tp) const;

@@ -1,6 +1,7 @@
 // Rollout driver. See rollout.hpp.
 #include "revdmp/workflow/rollout.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <limits>
@@ -24,6 +25,17 @@ SpeedSchedule::SpeedSchedule(std::vector<std::pair<double, double>> pieces, Inte
     if (i > 0 && !(pieces_[i].first > pieces_[i - 1].first))
       throw InputError("speed schedule times must increase (entry " + std::to_string(i + 1) + ")");
   }
+}
+
+SpeedSchedule::SpeedSchedule(std::vector<std::pair<double, double>> pieces, std::vector<double> rates)
+    : SpeedSchedule(std::move(pieces), Interpolation::kLinear) {
+  if (rates.size() != pieces_.size())
+    throw InputError("speed schedule: " + std::to_string(rates.size()) + " rates for " + std::to_string(pieces_.size()) +
+                     " knots");
+  for (size_t i = 0; i < rates.size(); ++i)
+    if (!std::isfinite(rates[i])) throw InputError("speed schedule rate " + std::to_string(i + 1) + " is not finite");
+  rates_ = std::move(rates);
+  interp_ = Interpolation::kCubic;
 }
 
 SpeedSchedule SpeedSchedule::Parse(const std::string& spec) {
@@ -56,14 +68,18 @@ SpeedSchedule SpeedSchedule::Parse(const std::string& spec) {
 }
 
 double SpeedSchedule::At(double t) const {
-  if (interp_ == Interpolation::kLinear) {
+  if (interp_ != Interpolation::kStep) {
     if (t <= pieces_.front().first) return pieces_.front().second;
-    for (size_t i = 1; i < pieces_.size(); ++i) {
-      if (t < pieces_[i].first) {
-        const auto& a = pieces_[i - 1];
-        const auto& b = pieces_[i];
-        return a.second + (b.second - a.second) * (t - a.first) / (b.first - a.first);
-      }
+    // The piece containing t (binary search: profiles have 10^3 knots).
+    const auto it = std::upper_bound(pieces_.begin(), pieces_.end(), t,
+                                     [](double v, const std::pair<double, double>& p) { return v < p.first; });
+    if (it != pieces_.end()) {
+      const size_t i = static_cast<size_t>(it - pieces_.begin());
+      const auto& a = pieces_[i - 1];
+      const auto& b = pieces_[i];
+      if (interp_ == Interpolation::kCubic)
+        return CubicHermiteSpeed(b.first - a.first, a.second, b.second, rates_[i - 1], rates_[i], t - a.first);
+      return a.second + (b.second - a.second) * (t - a.first) / (b.first - a.first);
     }
     return pieces_.back().second;
   }
@@ -78,7 +94,11 @@ std::string SpeedSchedule::ToString() const {
   std::ostringstream os;
   os.precision(17);
   if (interp_ == Interpolation::kLinear) os << "linear:";
-  for (size_t i = 0; i < pieces_.size(); ++i) os << (i ? "," : "") << pieces_[i].first << ":" << pieces_[i].second;
+  if (interp_ == Interpolation::kCubic) os << "cubic:";  // time:lambda:rate (no parser: profiles are files)
+  for (size_t i = 0; i < pieces_.size(); ++i) {
+    os << (i ? "," : "") << pieces_[i].first << ":" << pieces_[i].second;
+    if (interp_ == Interpolation::kCubic) os << ":" << rates_[i];
+  }
   return os.str();
 }
 
@@ -193,6 +213,7 @@ void SaveSpeedProfile(const std::string& path, const SpeedProfileFile& f) {
   j["start"] = ToJson(f.start);
   j["goal"] = ToJson(f.goal);
   j["limits"] = {{"vmax", ToJson(f.limits.vmax)}, {"amax", ToJson(f.limits.amax)}};
+  if (f.limits.jmax.size()) j["limits"]["jmax"] = ToJson(f.limits.jmax);
   j["direction"] = ToString(p.direction);
   j["status"] = ToString(p.status);
   j["message"] = p.message;
@@ -205,6 +226,13 @@ void SaveSpeedProfile(const std::string& path, const SpeedProfileFile& f) {
   j["time"] = ToJson(p.time);
   j["lambda"] = ToJson(p.lambda);
   j["sigma"] = ToJson(p.sigma);
+  if (p.cubic()) {
+    // Version 2: a jerk-limited profile, lambda(t) the cubic Hermite through
+    // (time, lambda, lambda_rate).
+    j["version"] = 2;
+    j["interpolation"] = "cubic-hermite";
+    j["lambda_rate"] = ToJson(p.rate);
+  }
   WriteFileAtomically(path, j.dump(1) + "\n");
 }
 
@@ -232,6 +260,7 @@ SpeedProfileFile LoadSpeedProfile(const std::string& path) {
   f.goal = VectorFrom(need("goal"), path + ": goal", false);
   f.limits.vmax = VectorFrom(need("limits").at("vmax"), path + ": limits.vmax", true);
   f.limits.amax = VectorFrom(need("limits").at("amax"), path + ": limits.amax", true);
+  if (j["limits"].contains("jmax")) f.limits.jmax = VectorFrom(j["limits"]["jmax"], path + ": limits.jmax", true);
   SpeedProfile& p = f.profile;
   if (!need("direction").is_string() || !FromString(j["direction"].get<std::string>(), &p.direction))
     throw InputError(path + ": direction must be forward or backward");
@@ -254,6 +283,11 @@ SpeedProfileFile LoadSpeedProfile(const std::string& path) {
     throw InputError(path + ": start, goal and start_state must match the " + std::to_string(D) + " DOFs");
   if (!(p.alpha_z > 0.0) || !std::isfinite(p.traversal_time) || !p.lambda.allFinite() || !p.start_state.allFinite())
     throw InputError(path + ": alpha_z, traversal_time, lambda and start_state must be finite (alpha_z > 0)");
+  if (j.contains("lambda_rate")) {  // version 2: cubic Hermite in time
+    p.rate = VectorFrom(j["lambda_rate"], path + ": lambda_rate", false);
+    if (p.rate.size() != n || !p.rate.allFinite())
+      throw InputError(path + ": lambda_rate must have as many finite values as time");
+  }
   p.lambda_dot.resize(n - 1);
   for (Eigen::Index i = 0; i + 1 < n; ++i) {
     const double dt = p.time(i + 1) - p.time(i);
@@ -269,7 +303,10 @@ void UseSpeedProfile(const SpeedProfileFile& f, RolloutOptions* o) {
   std::vector<std::pair<double, double>> knots;
   knots.reserve(static_cast<size_t>(p.points()));
   for (int i = 0; i < p.points(); ++i) knots.emplace_back(p.time(i), p.lambda(i));
-  o->schedule = SpeedSchedule(std::move(knots), SpeedSchedule::Interpolation::kLinear);
+  if (p.cubic())
+    o->schedule = SpeedSchedule(std::move(knots), std::vector<double>(p.rate.data(), p.rate.data() + p.rate.size()));
+  else
+    o->schedule = SpeedSchedule(std::move(knots), SpeedSchedule::Interpolation::kLinear);
   o->initial_state = p.start_state;
   o->start = f.start;
   o->goal = f.goal;
@@ -292,7 +329,8 @@ Trajectory Rollout(MovementSystem& system, const RolloutOptions& options) {
   }
   std::unique_ptr<Integrator> integ = MakeIntegrator(options);
   const auto& pieces = options.schedule.pieces();
-  const bool linear = options.schedule.interpolation() == SpeedSchedule::Interpolation::kLinear;
+  // Linear and cubic schedules vary lambda inside a step.
+  const bool linear = options.schedule.interpolation() != SpeedSchedule::Interpolation::kStep;
   ScheduledSystem scheduled(system, options.schedule);
   OdeSystem& integrated = linear ? static_cast<OdeSystem&>(scheduled) : static_cast<OdeSystem&>(system);
   system.SetSpeed(pieces.front().second);

@@ -20,12 +20,17 @@ namespace revdmp {
 /// (e.g. "0:1,3:-1": forward for 3 s, then backwards). Piecewise linear
 /// ("linear:" prefix, e.g. "linear:0:1,1:1,2:0,3:-1"): lambda interpolates
 /// between the knots and stays at the last value after the last knot — a
-/// speed that slows, halts and reverses smoothly. Default: lambda = 1.
+/// speed that slows, halts and reverses smoothly. Cubic (jerk-limited speed
+/// profiles; constructed from knots and rates, no text form): the cubic
+/// Hermite through (t_i, l_i) with d lambda / dt = r_i at the knots.
+/// Default: lambda = 1.
 class SpeedSchedule {
  public:
-  enum class Interpolation { kStep, kLinear };
+  enum class Interpolation { kStep, kLinear, kCubic };
   SpeedSchedule() : pieces_{{0.0, 1.0}} {}
   explicit SpeedSchedule(std::vector<std::pair<double, double>> pieces, Interpolation interp = Interpolation::kStep);
+  /// Cubic Hermite: one rate per knot.
+  SpeedSchedule(std::vector<std::pair<double, double>> pieces, std::vector<double> rates);
   /// Throws InputError naming the bad entry.
   static SpeedSchedule Parse(const std::string& text);
   double At(double t) const;
@@ -35,6 +40,7 @@ class SpeedSchedule {
 
  private:
   std::vector<std::pair<double, double>> pieces_;
+  std::vector<double> rates_;  // kCubic
   Interpolation interp_ = Interpolation::kStep;
 };
 
@@ -85,7 +91,8 @@ void SaveSpeedProfile(const std::string& path, const SpeedProfileFile& file);
 /// Throws InputError naming the file and the bad field.
 SpeedProfileFile LoadSpeedProfile(const std::string& path);
 /// Sets the options to execute the profile exactly: lambda(t) piecewise
-/// linear through the knots (the profile's own form), the path's start state
+/// linear through the knots, or the cubic Hermite through knots and rates
+/// for a jerk-limited profile (the profile's own form), the path's start state
 /// as the initial state, its start and goal, and the traversal time as the
 /// duration (unless `options` already has a duration or output times).
 void UseSpeedProfile(const SpeedProfileFile& file, RolloutOptions* options);

@@ -1,0 +1,68 @@
+// Jerk-limited time-optimal speed profiles (docs/formulation.md §12.8): the
+// fastest lambda(t) along a reversible DMP's path under per-DOF velocity,
+// acceleration and jerk limits, from rest to rest, forwards or backwards, as
+// a direct transcription solved by Ipopt.
+//
+// The profile class: lambda(t) is a cubic Hermite in time through knots at
+// the grid's phase times sigma_i (speed mu_i = |lambda|, rate a_i = mu_dot),
+// so speed and acceleration are continuous and the jerk
+//   j = mu_ddot ybar' + 3 mu mu_dot ybar'' + mu^3 ybar'''
+// finite (mu_ddot is linear in time on each piece). Variables mu_i, a_i and
+// the pieces' durations dt_i; the path constraint of piece i (the phase
+// time the cubic travels) is
+//   dt_i (mu_i + mu_{i+1}) / 2 + dt_i^2 (a_i - a_{i+1}) / 12 = h,
+// the objective sum dt_i (the traversal time, exact). Velocity limits bound
+// mu_i, the acceleration limits hold at the knots, the jerk limits at both
+// ends of every piece (mu_ddot jumps at the knots). Between knots the
+// executed profile is checked on the fine grid (the exact path geometry,
+// ybar''' from PathDerivatives, at the time the cubic reaches each fine
+// phase) and the limits of a piece that exceeds one are tightened and the
+// problem re-solved, as for the reachability planner (§12.5).
+//
+// The start: the reachability profile of the same grid (no jerk limit),
+// its speeds and mean rates at the knots, scaled by c (mu -> c mu,
+// a -> c^2 a, dt -> dt / c: the path constraint is invariant) until every
+// limit holds at the knots.
+#pragma once
+
+#include <Eigen/Core>
+#include <string>
+
+#include "revdmp/speed_profile.hpp"
+
+namespace revdmp {
+
+struct JerkProfileOptions {
+  double ipopt_tolerance = 1e-9;  // Ipopt's tol
+  int max_iterations = 500;       // per solve (measured: most converge in < 200)
+  int print_level = 0;
+  int max_tightenings = 30;  // re-solves after the dense check
+  /// Relative tolerance of every limit at the dense check (the planner's
+  /// options' tolerance is not used).
+  double tolerance = 1e-6;
+};
+
+struct JerkProfileResult {
+  /// The profile (cubic: rate set) or kInfeasible with a message and the
+  /// phase. velocity_ratio / acceleration_ratio at the knots; max_violation
+  /// the largest ratio of any limit at the dense check.
+  SpeedProfile profile;
+  Eigen::MatrixXd jerk_ratio;  // knots x DOFs: |j| / jmax, the larger side
+  /// The largest ratios at the dense check, per kind.
+  double velocity_ratio = 0.0, acceleration_ratio = 0.0, jerk_ratio_max = 0.0;
+  /// The reachability profile's time on the same grid (no jerk limit).
+  double reachability_time = 0.0;
+  int solves = 0, iterations = 0;  // Ipopt solves and their iterations
+  double seconds = 0.0;            // wall clock of the whole plan
+};
+
+/// Plans on `planner`'s path: its system's start and goal, its grid
+/// (intervals, check_subdivisions >= 2, CheckGeometry::kRollout) and
+/// max_speed; its limits are replaced by `limits` without the jerk part.
+/// From rest at x_from (a backward path ends at the phase's start, a forward
+/// one at its end) to rest. limits.jmax: size D, each >= 0 (inf = none).
+/// Throws InputError for bad sizes or planner options.
+JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLimits& limits, ProfileDirection direction,
+                                  const ConstVecRef& x_from, const JerkProfileOptions& options = JerkProfileOptions());
+
+}  // namespace revdmp

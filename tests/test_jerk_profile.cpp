@@ -1,0 +1,388 @@
+// Jerk-limited speed profiles (solvers/revdmp/solvers/jerk_profile.hpp,
+// docs/formulation.md §12.8) and the path's third derivative
+// (revdmp/path_derivatives.hpp).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <stdlib.h>
+
+#include "model_fixtures.hpp"
+#include "test_util.hpp"
+#include "revdmp/io/demo_io.hpp"
+#include "revdmp/models/builtin.hpp"
+#include "revdmp/models/model_json.hpp"
+#include "revdmp/path_derivatives.hpp"
+#include "revdmp/primitive.hpp"
+#include "revdmp/rdmp.hpp"
+#include "revdmp/solvers/jerk_profile.hpp"
+#include "revdmp/speed_profile.hpp"
+#include "revdmp/workflow/rollout.hpp"
+
+namespace revdmp {
+namespace {
+
+
+// The relative tolerance of every limit at the dense check.
+constexpr double kLimitTolerance = 1e-6;
+
+// Monotone in both DOFs, inside [y0, g] (no stabilisation kink: the path's
+// acceleration ybar'' is continuous, a jerk limit can hold).
+RdmpModel Monotone() {
+  RdmpOptions o;
+  o.forcing_terms = ForcingTerms::kSingle;
+  return LearnRdmp(testing::MonotoneTwoDofDemo(), o);
+}
+
+// Limits at fractions of the nominal path's peaks in `direction`: |ybar'|
+// over the path, |ybar''| and |ybar'''| over its middle 90 % (the gating's
+// onset makes them unbounded at the ends).
+ProfileLimits PeakLimits(SpeedProfilePlanner& planner, ProfileDirection direction, double vf, double af, double jf) {
+  const int D = planner.system().dofs();
+  ProfileLimits lim;
+  lim.vmax = Eigen::VectorXd::Constant(D, 1e9);
+  planner.SetLimits(lim);
+  planner.Plan(direction);
+  const PathGeometry& g = planner.geometry();
+  const Eigen::Index M = g.dy.rows();
+  PathDerivatives pd(planner.system());
+  Eigen::VectorXd jpeak = Eigen::VectorXd::Zero(D), d3(D), x(1 + D);
+  for (Eigen::Index k = M / 20; k < M - M / 20; ++k) {
+    x = g.state.row(k).transpose();
+    pd.At(direction == ProfileDirection::kForward ? 1.0 : -1.0, x, nullptr, nullptr, d3.data());
+    jpeak = jpeak.cwiseMax(d3.cwiseAbs());
+  }
+  lim.vmax = vf * g.dy.cwiseAbs().colwise().maxCoeff().transpose();
+  lim.amax = af * g.ddy.middleRows(M / 20, M - M / 10).cwiseAbs().colwise().maxCoeff().transpose();
+  lim.jmax = jf * jpeak;
+  return lim;
+}
+
+SpeedProfileOptions Grid(int n) {
+  SpeedProfileOptions so;
+  so.intervals = n;
+  so.check_subdivisions = 16;
+  return so;
+}
+
+TEST(PathDerivatives, MatchTheSystemAndFiniteDifferencesAlongThePath) {
+  // ybar' and ybar'' against the system's own right-hand side and Jacobian
+  // (the same equations, double fast path: round-off), ybar''' against the
+  // central difference of ybar'' along the RK4 path (step k: error
+  // k^2 / 6 |ybar^(5)| plus RK4's; halving k must shrink it about 4 times).
+  const RdmpModel model = Monotone();
+  for (ProfileDirection dir : {ProfileDirection::kForward, ProfileDirection::kBackward}) {
+    SpeedProfileOptions so = Grid(100);
+    SpeedProfilePlanner planner(model, so);
+    ProfileLimits lim;
+    lim.vmax = Eigen::VectorXd::Constant(2, 1e9);
+    planner.SetLimits(lim);
+    ASSERT_TRUE(planner.Plan(dir).ok());
+    const PathGeometry& g = planner.geometry();
+    PathDerivatives pd(planner.system());
+    const double d = dir == ProfileDirection::kForward ? 1.0 : -1.0;
+    const Eigen::Index M = g.state.rows();
+    Eigen::MatrixXd d3(M, 2);
+    double e1 = 0.0, e2 = 0.0, s1 = 0.0, s2 = 0.0;
+    for (Eigen::Index k = 0; k < M; ++k) {
+      double dy[2], ddy[2], dddy[2];
+      const Eigen::VectorXd x = g.state.row(k).transpose();
+      pd.At(d, x, dy, ddy, dddy);
+      for (int j = 0; j < 2; ++j) {
+        e1 = std::max(e1, std::abs(dy[j] - g.dy(k, j)));
+        e2 = std::max(e2, std::abs(ddy[j] - g.ddy(k, j)));
+        s1 = std::max(s1, std::abs(g.dy(k, j)));
+        s2 = std::max(s2, std::abs(g.ddy(k, j)));
+        d3(k, j) = dddy[j];
+      }
+    }
+    EXPECT_LT(e1, 1e-12 * s1);
+    EXPECT_LT(e2, 1e-9 * s2);
+    double err[2] = {0.0, 0.0}, scale = 0.0;
+    for (int q = 0; q < 2; ++q) {
+      const Eigen::Index st = q == 0 ? 2 : 1;  // spacing in fine steps
+      for (Eigen::Index k = M / 10; k < M - M / 10; ++k)
+        for (int j = 0; j < 2; ++j) {
+          const double fd = (g.ddy(k + st, j) - g.ddy(k - st, j)) / (2.0 * st * g.step);
+          err[q] = std::max(err[q], std::abs(fd - d3(k, j)));
+          scale = std::max(scale, std::abs(d3(k, j)));
+        }
+    }
+    if (getenv("REVDMP_PROFILE_VERBOSE"))
+      std::printf("%s: dy %.3g ddy %.3g dddy fd error %.3g (2k) %.3g (k) of %.3g\n", ToString(dir).c_str(), e1 / s1,
+                  e2 / s2, err[0], err[1], scale);
+    // Measured: 1.4 of a peak 280 at k = 1.25e-3 (the largest near the
+    // gating's onset, |ybar^(5)| ~ 5e6), 5.6 at 2k: the ratio 3.9 of a
+    // second-order difference converging to the exact value.
+    EXPECT_LT(err[1], 1e-2 * scale);
+    EXPECT_LT(err[1], 0.3 * err[0]) << "second-order convergence of the difference to the exact value";
+    EXPECT_GT(err[1], 0.2 * err[0]);
+  }
+}
+
+struct Dense {
+  double rv = 0.0, ra = 0.0, rj = 0.0;  // largest ratios at the samples (formula, ybar''' exact)
+  double rj_fd = 0.0;  // largest |central difference of a| / jmax (a mean of the jerk: <= its sup)
+  Trajectory tr;
+};
+
+// Executes the profile with CVODE (the cubic schedule rollout --speed-profile
+// uses) and evaluates at each output sample's state: v = lambda ybar',
+// a = lambda_dot ybar' + lambda^2 ybar'', j = lambda_ddot ybar' +
+// 3 lambda lambda_dot ybar'' + lambda^3 ybar''' (ybar''' from
+// PathDerivatives), lambda's derivatives from the profile's cubic at the
+// sample's time (both sides at a knot). Independently of ybar''', the
+// central difference of the sampled acceleration is the mean of the jerk
+// over two samples, so it is bounded by the jerk's supremum.
+Dense DenseRatios(const RdmpModel& model, const SpeedProfileFile& f, int samples) {
+  const SpeedProfile& p = f.profile;
+  RolloutOptions o = testing::TightCvode(1e-11);
+  UseSpeedProfile(f, &o);
+  o.dt = p.traversal_time / samples;
+  RdmpSystem sys(model);
+  Dense r;
+  r.tr = Rollout(sys, o);
+  const ProfileLimits& lim = f.limits;
+  RdmpSystem unit(model);
+  PathDerivatives pd(unit);
+  const double dir = p.direction == ProfileDirection::kForward ? 1.0 : -1.0;
+  const int D = model.dofs();
+  const Eigen::Index K = r.tr.t.size();
+  Eigen::MatrixXd acc(K, D);
+  for (Eigen::Index k = 0; k < K; ++k) {
+    const Eigen::VectorXd x = r.tr.state.row(k).transpose();
+    double dy[8], ddy[8], dddy[8];
+    pd.At(dir, x, dy, ddy, dddy);
+    const double t = r.tr.t(k);
+    const int n = p.points() - 1;
+    int i = 0;
+    while (i + 1 < n && p.time(i + 1) <= t) ++i;
+    for (int side = 0; side < 2; ++side) {
+      int piece = i;
+      if (side == 1) {  // at a knot: the piece ending there too
+        if (!(i > 0 && std::abs(t - p.time(i)) < 1e-12 * p.traversal_time)) continue;
+        piece = i - 1;
+      }
+      const double dt = p.time(piece + 1) - p.time(piece);
+      const double tau = std::min(std::max(t - p.time(piece), 0.0), dt);
+      double md, mdd;
+      const double mu = dir * CubicHermiteSpeed(dt, p.lambda(piece), p.lambda(piece + 1), p.rate(piece),
+                                                p.rate(piece + 1), tau, &md, &mdd);
+      md *= dir;
+      mdd *= dir;
+      for (int j = 0; j < D; ++j) {
+        r.rv = std::max(r.rv, mu * std::abs(dy[j]) / lim.vmax(j));
+        const double a = md * dy[j] + mu * mu * ddy[j];
+        if (side == 0) acc(k, j) = a;
+        r.ra = std::max(r.ra, std::abs(a) / lim.amax(j));
+        const double rj = std::abs(mdd * dy[j] + 3.0 * mu * md * ddy[j] + mu * mu * mu * dddy[j]) / lim.jmax(j);
+        if (rj > 1.0 + 1e-6 && getenv("REVDMP_PROFILE_VERBOSE"))
+          std::printf("  jerk excess %.3g at t = %.6f of %.6f (piece %d of %d, tau/dt %.4f), DOF %d, side %d\n", rj - 1.0, t,
+                      p.traversal_time, piece, n, tau / dt, j, side);
+        r.rj = std::max(r.rj, rj);
+      }
+    }
+  }
+  for (Eigen::Index k = 1; k + 1 < K; ++k)
+    for (int j = 0; j < D; ++j)
+      r.rj_fd = std::max(r.rj_fd, std::abs(acc(k + 1, j) - acc(k - 1, j)) / (r.tr.t(k + 1) - r.tr.t(k - 1)) / lim.jmax(j));
+  return r;
+}
+
+SpeedProfileFile FileOf(const SpeedProfilePlanner& planner, const ProfileLimits& lim, const SpeedProfile& p) {
+  SpeedProfileFile f;
+  f.dof_names = planner.options().intervals ? std::vector<std::string>{"a", "b"} : std::vector<std::string>{};
+  f.start = const_cast<SpeedProfilePlanner&>(planner).system().start();
+  f.goal = const_cast<SpeedProfilePlanner&>(planner).system().goal();
+  f.limits = lim;
+  f.profile = p;
+  return f;
+}
+
+TEST(JerkProfile, DenseCvodeRolloutRespectsEveryLimitBothWays) {
+  const RdmpModel model = Monotone();
+  for (ProfileDirection dir : {ProfileDirection::kForward, ProfileDirection::kBackward}) {
+    SpeedProfilePlanner planner(model, Grid(150));
+    const ProfileLimits lim = PeakLimits(planner, dir, 0.7, 0.5, 0.3);
+    Eigen::VectorXd x0(3);
+    if (dir == ProfileDirection::kForward) planner.system().InitialState(x0); else planner.system().FinalState(x0);
+    JerkProfileOptions jo;
+    if (getenv("REVDMP_PROFILE_VERBOSE")) jo.print_level = 1;
+    const JerkProfileResult r = PlanJerkProfile(planner, lim, dir, x0, jo);
+    ASSERT_EQ(r.profile.status, ProfileStatus::kOptimal) << r.profile.message;
+    ASSERT_TRUE(r.profile.cubic());
+    const Dense d = DenseRatios(model, FileOf(planner, lim, r.profile), 3000);
+    if (getenv("REVDMP_PROFILE_VERBOSE"))
+      std::printf("%s: T %.6f (reachability %.6f), %d solves %d iterations %.2f s, tightenings %d; dense v-1 %.3g a-1 "
+                  "%.3g j-1 %.3g (fd %.3g)\n",
+                  ToString(dir).c_str(), r.profile.traversal_time, r.reachability_time, r.solves, r.iterations,
+                  r.seconds, r.profile.tightenings, d.rv - 1, d.ra - 1, d.rj - 1, d.rj_fd - 1);
+    EXPECT_LE(d.rv, 1.0 + kLimitTolerance) << ToString(dir);
+    EXPECT_LE(d.ra, 1.0 + kLimitTolerance) << ToString(dir);
+    EXPECT_LE(d.rj, 1.0 + kLimitTolerance) << ToString(dir);
+    // The difference quotient's own error: CVODE's (rtol 1e-11) over 2 dt.
+    EXPECT_LE(d.rj_fd, 1.0 + 1e-4) << ToString(dir);
+    EXPECT_GT(d.rj, 0.999) << "the jerk limit binds";
+    // Slower than without the jerk limit, and the rollout ends at the path's end.
+    EXPECT_GT(r.profile.traversal_time, r.reachability_time);
+    const Eigen::VectorXd end = planner.geometry().state.bottomRows(1).transpose();
+    EXPECT_LT((d.tr.state.bottomRows(1).transpose() - end).norm(), 1e-5) << ToString(dir);
+  }
+}
+
+// As jmax grows (0.1 to 3 times the path's peak |d3y/dsigma3| at
+// lambda = 1) the profile's time falls, towards the time without a jerk
+// limit: the reachability profile's, which converges with its grid
+// (formulation §12.4, conservative) to the continuous optimum. Measured
+// (n = 150): 2.8312, 2.4153, 2.3559, 2.3388 s; reachability 2.3719
+// (n = 150), 2.3183 (600), 2.3082 (2400): at 3 x the peak the jerk-limited
+// profile is within 1.4 % of the finest reachability time, and faster than
+// reachability on its own coarse grid (the cubic class is not the
+// piecewise linear one). Beyond (10 x, 100 x) the transcription is not
+// reliable (formulation §12.8).
+TEST(JerkProfile, TimeFallsTowardsTheReachabilityTimeAsTheJerkLimitGrows) {
+  const RdmpModel model = Monotone();
+  SpeedProfilePlanner planner(model, Grid(150));
+  ProfileLimits lim = PeakLimits(planner, ProfileDirection::kForward, 0.7, 0.5, 1.0);
+  const Eigen::VectorXd j1 = lim.jmax;
+  Eigen::VectorXd x0(3);
+  planner.system().InitialState(x0);
+  double last = 1e300;
+  for (double f : {0.1, 0.3, 1.0, 3.0}) {
+    lim.jmax = f * j1;
+    const JerkProfileResult r = PlanJerkProfile(planner, lim, ProfileDirection::kForward, x0);
+    ASSERT_EQ(r.profile.status, ProfileStatus::kOptimal) << f << ": " << r.profile.message;
+    if (getenv("REVDMP_PROFILE_VERBOSE"))
+      std::printf("jmax x %g: T %.6f reachability %.6f (%d solves, %.2f s)\n", f, r.profile.traversal_time,
+                  r.reachability_time, r.solves, r.seconds);
+    EXPECT_LT(r.profile.traversal_time, last) << f;
+    last = r.profile.traversal_time;
+  }
+  ProfileLimits va = lim;
+  va.jmax.resize(0);
+  SpeedProfilePlanner fine(model, Grid(2400));
+  fine.SetLimits(va);
+  const double t_fine = fine.Plan(ProfileDirection::kForward).traversal_time;
+  if (getenv("REVDMP_PROFILE_VERBOSE")) std::printf("reachability n = 2400: %.6f\n", t_fine);
+  EXPECT_GT(last, t_fine) << "no faster than the (nearly continuous) optimum without a jerk limit";
+  EXPECT_LT(last, 1.02 * t_fine);
+}
+
+TEST(JerkProfile, BackwardProfileRetracesTheForwardPath) {
+  const RdmpModel model = Monotone();
+  SpeedProfilePlanner fwd(model, Grid(150)), bwd(model, Grid(150));
+  const ProfileLimits lim = PeakLimits(fwd, ProfileDirection::kForward, 0.8, 0.6, 0.5);
+  Eigen::VectorXd x0(3);
+  fwd.system().InitialState(x0);
+  const JerkProfileResult rf = PlanJerkProfile(fwd, lim, ProfileDirection::kForward, x0);
+  ASSERT_EQ(rf.profile.status, ProfileStatus::kOptimal) << rf.profile.message;
+  const Eigen::VectorXd end = fwd.geometry().state.bottomRows(1).transpose();
+  JerkProfileOptions jo;
+  if (getenv("REVDMP_PROFILE_VERBOSE")) jo.print_level = 1;
+  const JerkProfileResult rb = PlanJerkProfile(bwd, lim, ProfileDirection::kBackward, end, jo);
+  ASSERT_EQ(rb.profile.status, ProfileStatus::kOptimal) << rb.profile.message;
+  EXPECT_LE(rb.profile.lambda.maxCoeff(), 0.0);
+  // Executed backwards by CVODE, the motion passes the forward path's
+  // positions at the same phase (within the model's reversibility, 2.8e-5
+  // measured for the reachability profiles) and ends at its start.
+  const Dense d = DenseRatios(model, FileOf(bwd, lim, rb.profile), 2000);
+  const Eigen::MatrixXd& P = fwd.geometry().state;
+  const Eigen::Index M = P.rows();
+  const double s0 = P(0, 0), ds = (P(M - 1, 0) - s0) / (M - 1);
+  double worst = 0.0;
+  for (Eigen::Index k = 0; k < d.tr.t.size(); ++k) {
+    const double q = std::min(std::max((d.tr.state(k, 0) - s0) / ds, 0.0), M - 1.0);
+    const Eigen::Index i = std::min<Eigen::Index>(M - 2, static_cast<Eigen::Index>(q));
+    const double th = q - i;
+    const Eigen::Vector2d y = (1 - th) * P.row(i).tail(2) + th * P.row(i + 1).tail(2);
+    worst = std::max(worst, (d.tr.state.row(k).tail(2).transpose() - y).norm());
+  }
+  if (getenv("REVDMP_PROFILE_VERBOSE"))
+    std::printf("forward %.6f backward %.6f retrace %.3g\n", rf.profile.traversal_time, rb.profile.traversal_time, worst);
+  EXPECT_LT(worst, 1e-4);
+  EXPECT_LT((d.tr.state.bottomRows(1).rightCols(2) - P.topRows(1).rightCols(2)).norm(), 1e-4);
+  // The mirrored problem: the same time within the paths' difference.
+  // (measured: 2.2e-3 relative; the tightenings differ).
+  EXPECT_NEAR(rb.profile.traversal_time, rf.profile.traversal_time, 5e-3 * rf.profile.traversal_time);
+}
+
+TEST(JerkProfile, FollowerExecutesTheCubicAndSwapsContinuously) {
+  const RdmpModel model = Monotone();
+  SpeedProfilePlanner planner(model, Grid(100));
+  const ProfileLimits lim = PeakLimits(planner, ProfileDirection::kForward, 0.8, 0.6, 0.5);
+  Eigen::VectorXd x(3);
+  planner.system().InitialState(x);
+  const JerkProfileResult r = PlanJerkProfile(planner, lim, ProfileDirection::kForward, x);
+  ASSERT_TRUE(r.profile.ok()) << r.profile.message;
+  const SpeedProfile& p = r.profile;
+  RdmpSystem sys(model);
+  ProfileFollower follower(sys, p.points());
+  follower.Swap(p, 0.0, x(0));
+  for (double t : {0.1, 0.37, 0.5 * p.traversal_time, p.traversal_time - 0.01})
+    EXPECT_DOUBLE_EQ(follower.SpeedAt(t), p.SpeedAtTime(t)) << t;
+  // Swapped in again at the phase reached at time t: the speed continues
+  // (the time at a phase inverts the cubic's integral).
+  const double t = 0.4 * p.traversal_time;
+  FixedStepIntegrator rk4(FixedStepMethod::kRk4, 1e-4);
+  rk4.Reset(follower, 0.0, x);
+  double tt = 0.0;
+  while (tt + 1e-4 <= t) {
+    ASSERT_TRUE(rk4.Step(1e-4));
+    tt += 1e-4;
+  }
+  const double before = follower.SpeedAt(tt);
+  follower.Swap(p, tt, rk4.state()(0));
+  EXPECT_NEAR(follower.SpeedAt(tt), before, 1e-6 * before);
+  EXPECT_NEAR(p.SpeedAtPhase(rk4.state()(0)), before, 1e-6 * before);
+}
+
+TEST(JerkProfile, CliRoundTripAndInfeasibleLimits) {
+  char tmpl[] = "/tmp/revdmp_jerk_XXXXXX";
+  const std::string dir = mkdtemp(tmpl);
+  SaveModel(dir + "/m.json", MakePrimitive(Monotone()));
+  const std::string m = dir + "/m.json", pf = dir + "/p.json", tr = dir + "/t.csv";
+  auto r = testing::RunCli("profile " + m + " -o " + pf + " --vmax 70% --amax 50% --jmax 30% --intervals 120");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("jerk limit binds"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("without the jerk limit"), std::string::npos) << r.out;
+  const SpeedProfileFile f = LoadSpeedProfile(pf);
+  ASSERT_TRUE(f.profile.cubic());
+  ASSERT_EQ(f.limits.jmax.size(), 2);
+  EXPECT_EQ(f.profile.points(), 121);
+  // The file's profile, executed as rollout --speed-profile executes it,
+  // within every limit (the API's dense check on the loaded file).
+  const Dense d = DenseRatios(Monotone(), f, 2000);
+  EXPECT_LE(d.rv, 1.0 + kLimitTolerance);
+  EXPECT_LE(d.ra, 1.0 + kLimitTolerance);
+  EXPECT_LE(d.rj, 1.0 + kLimitTolerance);
+  r = testing::RunCli("rollout " + m + " --speed-profile " + pf + " -o " + tr + " --dt 0.001");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const Demonstration demo = LoadDemonstration(tr);
+  EXPECT_NEAR(demo.t(demo.t.size() - 1), f.profile.traversal_time, 1e-9);
+  EXPECT_LT((demo.y.bottomRows(1) - d.tr.y.bottomRows(1)).norm(), 1e-6) << "the CLI executes the same profile";
+  // Without --jmax: a version-1 file (piecewise linear), as before.
+  const std::string p1 = dir + "/p1.json";
+  r = testing::RunCli("profile " + m + " -o " + p1 + " --vmax 70% --amax 50% --intervals 120");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_FALSE(LoadSpeedProfile(p1).profile.cubic());
+  {
+    std::ifstream in(p1);
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    EXPECT_EQ(text.find("lambda_rate"), std::string::npos);
+  }
+  // Infeasible: a zero jerk limit on a moving DOF: exit 5, nothing written.
+  const std::string bad = dir + "/bad.json";
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1 --jmax 1,0 --intervals 120");
+  EXPECT_EQ(r.code, 5) << r.out;
+  EXPECT_NE(r.out.find("jerk limit of DOF 'b' is 0"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("phase z = "), std::string::npos) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1 --jmax 1 --initial-speed 0.5");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
+  std::system(("rm -rf " + dir).c_str());
+}
+
+}  // namespace
+}  // namespace revdmp
