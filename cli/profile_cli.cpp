@@ -217,6 +217,9 @@ int RunProfile(const ProfileArgs& a) {
                 jr.reachability_time, 100.0 * (p.traversal_time / jr.reachability_time - 1.0));
     std::printf("  Ipopt: %d solves, %d iterations; largest |v|/vmax %.9g, |a|/amax %.9g, |j|/jmax %.9g at the dense "
                 "check\n", jr.solves, jr.iterations, jr.velocity_ratio, jr.acceleration_ratio, jr.jerk_ratio_max);
+    if (jr.kink_crossings)
+      std::printf("  warning: the path crosses the stabilised LDE's kink %d times: the acceleration steps there (an "
+                  "impulse of jerk), by up to %.3g of its limit\n", jr.kink_crossings, jr.kink_step);
   }
   std::printf("  planned in %.3f ms (one run, wall clock%s)\n", plan_ms,
               jerk ? "" : "; bench/bench_profile.cpp measures it");

@@ -337,6 +337,71 @@ TEST(JerkProfile, FollowerExecutesTheCubicAndSwapsContinuously) {
   EXPECT_NEAR(p.SpeedAtPhase(rk4.state()(0)), before, 1e-6 * before);
 }
 
+// A path that leaves [y0, g] crosses the stabilised LDE's kink, where ybar''
+// jumps: the acceleration steps by mu^2 |jump| at any nonzero speed. The
+// speed there is capped so that the step stays within tolerance / 2 of the
+// acceleration limit; without an acceleration limit: infeasible.
+TEST(JerkProfile, StabilisationKinkCrossingsKeepTheAccelerationStepWithinTolerance) {
+  RdmpOptions o;
+  o.forcing_terms = ForcingTerms::kTwo;
+  const RdmpModel model = LearnRdmp(testing::LeavingDemo(), o);
+  SpeedProfilePlanner planner(model, Grid(100));
+  ProfileLimits lim = PeakLimits(planner, ProfileDirection::kForward, 0.7, 0.5, 0.3);
+  Eigen::VectorXd x0(3);
+  planner.system().InitialState(x0);
+  JerkProfileOptions jo;
+  if (getenv("REVDMP_PROFILE_VERBOSE")) jo.print_level = 1;
+  const JerkProfileResult free = PlanJerkProfile(planner, lim, ProfileDirection::kForward, x0, jo);
+  ASSERT_TRUE(free.profile.ok()) << free.profile.message;
+  EXPECT_GT(free.kink_crossings, 0);
+  jo.bound_kink_steps = true;
+  const JerkProfileResult r = PlanJerkProfile(planner, lim, ProfileDirection::kForward, x0, jo);
+  ASSERT_TRUE(r.profile.ok()) << r.profile.message;
+  EXPECT_EQ(r.kink_crossings, free.kink_crossings);
+  EXPECT_LE(r.kink_step, 0.5 * kLimitTolerance * (1.0 + 1e-6));
+  EXPECT_GT(free.kink_step, r.kink_step) << "unbounded, the step is larger";
+  // At every crossing on the fine path, the step mu^2 |jump of ybar''| of
+  // the executed cubic, relative to amax.
+  const PathGeometry& g = planner.geometry();
+  const int c = planner.options().check_subdivisions;
+  RdmpSystem& rs = planner.system();
+  Eigen::VectorXd roots(rs.num_roots()), prev(rs.num_roots()), x(3);
+  const SpeedProfile& p = r.profile;
+  double worst = 0.0;
+  int crossings = 0;
+  for (Eigen::Index k = 1; k < g.state.rows(); ++k) {
+    x = g.state.row(k - 1).transpose();
+    rs.Roots(0.0, x, prev);
+    x = g.state.row(k).transpose();
+    rs.Roots(0.0, x, roots);
+    for (int j = 0; j < 2; ++j) {
+      if (!(std::abs(prev(2 * j)) > 1e-9 && std::abs(roots(2 * j)) > 1e-9 && prev(2 * j) * roots(2 * j) < 0.0)) continue;
+      ++crossings;
+      const int i = static_cast<int>((k - 1) / c);
+      const double dt = p.time(i + 1) - p.time(i);
+      const double tau = CubicHermiteTimeAt(dt, p.lambda(i), p.lambda(i + 1), p.rate(i), p.rate(i + 1),
+                                            (k - 1 - i * c) * g.step);
+      const double mu = CubicHermiteSpeed(dt, p.lambda(i), p.lambda(i + 1), p.rate(i), p.rate(i + 1), tau);
+      worst = std::max(worst, mu * mu * std::abs(g.ddy(k, j) - g.ddy(k - 1, j)) / lim.amax(j));
+    }
+  }
+  if (getenv("REVDMP_PROFILE_VERBOSE"))
+    std::printf("kink crossings %d, largest acceleration step %.3g of amax, T %.6f (reachability %.6f)\n", crossings,
+                worst, p.traversal_time, r.reachability_time);
+  if (getenv("REVDMP_PROFILE_VERBOSE"))
+    std::printf("unbounded: step %.3g, T %.6f; bounded: step %.3g\n", free.kink_step, free.profile.traversal_time,
+                r.kink_step);
+  EXPECT_GT(crossings, 0);
+  // This estimate includes the smooth change of ybar'' over one fine step
+  // (measured 1.8e-6 against the planner's exact 5e-7).
+  EXPECT_LE(worst, 1e-5);
+  lim.amax.resize(0);
+  const JerkProfileResult q = PlanJerkProfile(planner, lim, ProfileDirection::kForward, x0, jo);
+  EXPECT_EQ(q.profile.status, ProfileStatus::kInfeasible);
+  EXPECT_NE(q.profile.message.find("kink of DOF"), std::string::npos) << q.profile.message;
+  EXPECT_TRUE(std::isfinite(q.profile.failed_phase));
+}
+
 TEST(JerkProfile, CliRoundTripAndInfeasibleLimits) {
   char tmpl[] = "/tmp/revdmp_jerk_XXXXXX";
   const std::string dir = mkdtemp(tmpl);

@@ -376,6 +376,77 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     }
   }
   const Eigen::VectorXd amax = limits.amax.size() ? limits.amax : Eigen::VectorXd::Constant(D, kInf);
+  // A crossing of the stabilised LDE's kink (ybar = y0_d forwards, g_d
+  // backwards: the flip of (13), (14)) makes J, hence ybar'' = (J F)_y, jump
+  // by Delta: the acceleration steps by mu^2 Delta there, an impulse of
+  // jerk at any nonzero speed. The speed at the crossing's knots is capped
+  // so that the step stays below tolerance / 2 of the acceleration limit
+  // (the jerk limit holds everywhere else); without an acceleration limit
+  // on that DOF no bound applies: infeasible. The path starts on the kink:
+  // only a sign change between values beyond rounding (|root| > 1e-9 of the
+  // range) is a crossing.
+  Eigen::VectorXd kink_cap = Eigen::VectorXd::Constant(n + 1, kInf);
+  struct Crossing {
+    double sigma, jump;
+    int dof;
+  };
+  std::vector<Crossing> crossings;
+  if (sys.model().options.stabilisation == Stabilisation::kStabilised) {
+    RdmpSystem& rs = planner.system();
+    Eigen::VectorXd r1(rs.num_roots()), r0 = Eigen::VectorXd::Zero(rs.num_roots()), xa(1 + D);
+    Eigen::VectorXi last = Eigen::VectorXi::Zero(D), last_row = Eigen::VectorXi::Zero(D);
+    const int side = direction == ProfileDirection::kForward ? 0 : 1;
+    for (Eigen::Index k = 0; k < M; ++k) {
+      xa = g.state.row(k).transpose();
+      rs.Roots(0.0, xa, r1);
+      for (int j = 0; j < D; ++j) {
+        const double r = r1(2 * j + side);
+        if (!(std::abs(r) > 1e-9)) continue;
+        const int sg = r > 0.0 ? 1 : -1;
+        if (last(j) != 0 && sg != last(j)) {
+          if (!(amax(j) < kInf) && options.bound_kink_steps) {
+            Infeasible(&res, k * hf,
+                       "the path crosses the stabilised LDE's kink of DOF '" + sys.dof_names()[static_cast<size_t>(j)] +
+                           "' (its " + (side == 0 ? "start" : "goal") +
+                           "), where its acceleration steps at any nonzero speed: a jerk limit needs an acceleration "
+                           "limit on that DOF to bound the step");
+            return res;
+          }
+          // The jump of ybar''_j across the kink: J F on either side of the
+          // crossing's state (interpolated between the rows), 1e-9 of the
+          // DOF's range away from it along y_j (the smooth change is
+          // negligible there, the flip's is not).
+          const double ra = r0(2 * j + side), th = ra / (ra - r);
+          const Eigen::VectorXd xc = (1.0 - th) * g.state.row(last_row(j)).transpose() + th * xa;
+          const double range = std::abs(sys.model().amplitude[static_cast<size_t>(j)].range) *
+                               std::abs(sys.map(j).S);
+          double jump = 0.0;
+          {
+            Eigen::VectorXd xs = xc, f(1 + D);
+            Eigen::MatrixXd J(1 + D, 1 + D);
+            double dd[2];
+            rs.SetSpeed(sgn);
+            for (int q = 0; q < 2; ++q) {
+              xs(1 + j) = xc(1 + j) + (q == 0 ? -1.0 : 1.0) * 1e-9 * std::max(range, 1e-300);
+              rs.Derivatives(0.0, xs, f);
+              rs.Jacobian(0.0, xs, J);
+              dd[q] = J.row(1 + j).dot(f);
+            }
+            jump = std::abs(dd[1] - dd[0]);
+          }
+          const double cap = jump > 0.0 ? std::sqrt(0.5 * options.tolerance * amax(j) / jump) : kInf;
+          const int i0 = static_cast<int>(last_row(j) / c), i1 = static_cast<int>((k + c - 1) / c);
+          if (options.bound_kink_steps)
+            for (int i = i0; i <= std::min(i1, n); ++i) kink_cap(i) = std::min(kink_cap(i), cap);
+          crossings.push_back({last_row(j) * hf + th * (k - last_row(j)) * hf, jump, j});
+          ++res.kink_crossings;
+        }
+        last(j) = sg;
+        last_row(j) = static_cast<int>(k);
+        r0(2 * j + side) = r;
+      }
+    }
+  }
   const Eigen::VectorXd& vmax = limits.vmax;
   const Eigen::VectorXd& jmax = limits.jmax;
   // A zero jerk limit on a DOF the path moves: from rest its speed could
@@ -393,7 +464,7 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
   // Velocity bounds on mu at the knots.
   Eigen::VectorXd ub(n + 1);
   for (int i = 0; i <= n; ++i) {
-    double u = std::min(so.max_speed, kIpoptInf);
+    double u = std::min(std::min(so.max_speed, kink_cap(i)), kIpoptInf);
     for (int j = 0; j < D; ++j) {
       const double v = std::abs(g.dy(i * c, j));
       if (v > 0.0 && vmax(j) < kInf) u = std::min(u, vmax(j) / v);
@@ -428,6 +499,13 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       }
     }
   }
+  // The capped speed at a kink crossing holds inside the piece too (at its
+  // midpoint; the crossing itself is checked below).
+  for (int i = 0; i < n; ++i)
+    if (kink_cap(i) < kInf && kink_cap(i + 1) < kInf) {
+      Row r{RowKind::kMidVelocity, i, 0, -1, 1.0, 0.0, 0.0, std::min(kink_cap(i), kink_cap(i + 1)), 1.0, 0.0, 0.0, h};
+      rows.push_back(r);
+    }
   // The speed leaves and approaches rest from above.
   rows.push_back({RowKind::kSpeedNonnegative, 0, 0, -1, 0, 0, 0, 0});
   rows.push_back({RowKind::kSpeedNonnegative, n - 1, 1, -1, 0, 0, 0, 0});
@@ -456,7 +534,7 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     double worst_v = 0.0, worst_a = 0.0, worst_j = 0.0;
     double v[5];
     for (const Row& r : rows) {
-      if (r.kind == RowKind::kPath || r.kind == RowKind::kSpeedNonnegative) continue;
+      if (r.kind == RowKind::kPath || r.kind == RowKind::kSpeedNonnegative || r.dof < 0) continue;
       v[0] = x0(r.piece); v[1] = x0(r.piece + 1); v[2] = x0(n + 1 + r.piece); v[3] = x0(n + 2 + r.piece);
       v[4] = x0(2 * n + 2 + r.piece);
       const double ratio = std::abs(RowValue(r, v)) / r.limit;
@@ -464,7 +542,10 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       else if (r.kind == RowKind::kMidVelocity) worst_v = std::max(worst_v, ratio);
       else worst_j = std::max(worst_j, ratio);
     }
-    for (int i = 0; i <= n; ++i) worst_v = std::max(worst_v, x0(i) / ub(i));
+    // (A kink crossing's speed cap is not scaled for: the start is clipped
+    // there, so that the rest of the profile keeps its speed.)
+    for (int i = 0; i <= n; ++i)
+      if (!(kink_cap(i) < kInf)) worst_v = std::max(worst_v, x0(i) / ub(i));
     double s = 1.0;
     if (worst_v > 0.0) s = std::min(s, 1.0 / worst_v);
     if (worst_a > 0.0) s = std::min(s, 1.0 / std::sqrt(worst_a));
@@ -473,6 +554,7 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     x0.head(n + 1) *= s;
     x0.segment(n + 1, n + 1) *= s * s;
     x0.tail(n) /= s;
+    for (int i = 0; i <= n; ++i) x0(i) = std::min(x0(i), ub(i));
   }
 
   Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
@@ -596,6 +678,15 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       res.acceleration_ratio = std::max(res.acceleration_ratio, ra);
       res.jerk_ratio_max = std::max(res.jerk_ratio_max, rj);
       worst = std::max(worst, std::max(rv, std::max(ra, rj)));
+      // The speed at the kink crossings in this piece against their caps.
+      for (const Crossing& x : crossings) {
+        if (std::min(n - 1, static_cast<int>(x.sigma / h)) != i || !(kink_cap(i) < kInf)) continue;
+        const double tau = CubicHermiteTimeAt(dt, m0, m1, a0, a1, x.sigma - i * h);
+        const double cap = std::min(kink_cap(i), kink_cap(i + 1));
+        rv = std::max(rv, CubicHermiteSpeed(dt, m0, m1, a0, a1, tau) / cap);
+      }
+      res.velocity_ratio = std::max(res.velocity_ratio, rv);
+      worst = std::max(worst, rv);
       if (!more) continue;
       // As the reachability planner (§12.5), the limits at the piece's two
       // knots scaled down by 1 / the excess, and by 1 / (1 + 3 excess) once
@@ -648,6 +739,17 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
         res.jerk_ratio(i, j) = std::max(res.jerk_ratio(i, j), std::abs(RowValue(r, v)) / jmax(j));
       }
     }
+  }
+  // The acceleration's step at each kink crossing: mu^2 |jump| there.
+  for (const Crossing& x : crossings) {
+    const int i = std::min(n - 1, static_cast<int>(x.sigma / h));
+    const double dt = sol(2 * n + 2 + i);
+    const double tau = CubicHermiteTimeAt(dt, sol(i), sol(i + 1), sol(n + 1 + i), sol(n + 2 + i), x.sigma - i * h);
+    const double mu = CubicHermiteSpeed(dt, sol(i), sol(i + 1), sol(n + 1 + i), sol(n + 2 + i), tau);
+    res.kink_step = std::max(res.kink_step, mu * mu * x.jump / amax(x.dof));
+    if (options.print_level > 0)
+      std::printf("kink crossing: DOF %d at sigma %.6g (piece %d), jump %.4g, mu %.4g, cap at knots %.4g %.4g\n", x.dof,
+                  x.sigma, i, x.jump, mu, kink_cap(i), kink_cap(i + 1));
   }
   out.max_violation = worst;
   out.tightenings = tightenings;

@@ -40,6 +40,12 @@ struct JerkProfileOptions {
   /// Relative tolerance of every limit at the dense check (the planner's
   /// options' tolerance is not used).
   double tolerance = 1e-6;
+  /// Cap the speed at crossings of the stabilised LDE's kink so that the
+  /// acceleration's step there (mu^2 |jump of ybar''|) stays within
+  /// tolerance / 2 of the acceleration limit (formulation §12.8). Off: the
+  /// step is only reported (kink_step); on, it costs time (measured: +9 % on
+  /// the test model, +17.5 % on Angle at n = 200).
+  bool bound_kink_steps = false;
 };
 
 struct JerkProfileResult {
@@ -53,6 +59,12 @@ struct JerkProfileResult {
   /// The reachability profile's time on the same grid (no jerk limit).
   double reachability_time = 0.0;
   int solves = 0, iterations = 0;  // Ipopt solves and their iterations
+  /// Crossings of the stabilised LDE's kink (formulation §12.8): there the
+  /// acceleration steps by mu^2 |jump of ybar''| (an impulse of jerk).
+  int kink_crossings = 0;
+  /// The largest acceleration step at a crossing, relative to that DOF's
+  /// acceleration limit (inf without one; 0 without crossings).
+  double kink_step = 0.0;
   double seconds = 0.0;            // wall clock of the whole plan
 };
 
