@@ -436,6 +436,18 @@ TEST(JerkProfile, CliRoundTripAndInfeasibleLimits) {
     const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     EXPECT_EQ(text.find("lambda_rate"), std::string::npos);
   }
+  // From rest at a phase: the profile starts there.
+  const std::string ph = dir + "/ph.json";
+  r = testing::RunCli("profile " + m + " -o " + ph + " --vmax 70% --amax 50% --jmax 30% --intervals 120 --from-phase 0");
+  ASSERT_EQ(r.code, 0) << r.out;
+  {
+    const SpeedProfileFile fp = LoadSpeedProfile(ph);
+    EXPECT_NEAR(std::tanh(fp.profile.start_state(0)), 0.0, 1e-9);
+    EXPECT_TRUE(fp.profile.cubic());
+    EXPECT_LT(fp.profile.traversal_time, f.profile.traversal_time);
+    const Dense dp = DenseRatios(Monotone(), fp, 1000);
+    EXPECT_LE(dp.rj, 1.0 + kLimitTolerance);
+  }
   // Infeasible: a zero jerk limit on a moving DOF: exit 5, nothing written.
   const std::string bad = dir + "/bad.json";
   r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1 --jmax 1,0 --intervals 120");

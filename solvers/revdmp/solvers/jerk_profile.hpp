@@ -43,8 +43,10 @@ struct JerkProfileOptions {
   /// Cap the speed at crossings of the stabilised LDE's kink so that the
   /// acceleration's step there (mu^2 |jump of ybar''|) stays within
   /// tolerance / 2 of the acceleration limit (formulation §12.8). Off: the
-  /// step is only reported (kink_step); on, it costs time (measured: +9 % on
-  /// the test model, +17.5 % on Angle at n = 200).
+  /// step is only reported (kink_step). Experimental: +9.2 % time on the
+  /// test model (LeavingDemo), but 68.4 s instead of 2.89 s on Angle at
+  /// n = 200 (the capped speed near the start cascades through the
+  /// tightening); not offered by the CLI.
   bool bound_kink_steps = false;
 };
 
