@@ -749,7 +749,7 @@ void SpeedProfilePlanner::Finish(ProfileDirection direction) {
 // largest sample at the interval's end, where the limit binds (measured: 4e-5
 // above the samples on 3D_sink #2): there the parabola through the end and
 // its two inner neighbours, if its vertex lies in that sub-interval.
-double SampledMax(const double* r, int m) {
+double SampledMax(const double* r, int m, bool end_vertices) {
   double best = r[0];
   for (int k = 1; k <= m; ++k) best = std::max(best, r[k]);
   for (int k = 1; k < m; ++k) {
@@ -760,7 +760,7 @@ double SampledMax(const double* r, int m) {
       best = std::max(best, r[k] + 0.5 * d * (d > 0.0 ? off : -off) - 0.5 * c * off * off);
     }
   }
-  if (m >= 2) {
+  if (end_vertices && m >= 2) {
     for (int e = 0; e < 2; ++e) {
       const int k = e == 0 ? 1 : m - 1;  // centre of the end triple
       const double c = 2.0 * r[k] - r[k - 1] - r[k + 1];

@@ -122,8 +122,10 @@ double CubicHermiteSpeed(double dt, double l0, double l1, double r0, double r1, 
                          double* accel = nullptr);
 /// The largest value of a smooth function sampled at m + 1 equally spaced
 /// points r[0..m]: the samples' maximum, refined at every interior local
-/// maximum by the vertex of the parabola through it and its neighbours.
-double SampledMax(const double* r, int m);
+/// maximum by the vertex of the parabola through it and its neighbours, and
+/// (end_vertices) at an end sample by the vertex of the end triple's parabola
+/// if it lies in the end sub-interval (formulation §12.6).
+double SampledMax(const double* r, int m, bool end_vertices = true);
 /// The integral of that cubic over [0, tau] (the phase time travelled, for
 /// |lambda|).
 double CubicHermiteIntegral(double dt, double l0, double l1, double r0, double r1, double tau);

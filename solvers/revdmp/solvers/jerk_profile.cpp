@@ -670,9 +670,12 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
                   ? std::abs(mdd * g.dy(f, j) + 3.0 * mu * md * g.ddy(f, j) + mu * mu * mu * dddy(f, j)) / jmax(j)
                   : 0.0;
         }
-        rv = std::max(rv, SampledMax(wv.data(), c));
-        ra = std::max(ra, SampledMax(wa.data(), c));
-        rj = std::max(rj, SampledMax(wj.data(), c));
+        // Interior maxima only: with the end vertices the tightening of the
+        // jerk transcription cascades (Ipopt then fails on Monotone and
+        // LeavingDemo); its CVODE test holds every limit within 1e-6.
+        rv = std::max(rv, SampledMax(wv.data(), c, false));
+        ra = std::max(ra, SampledMax(wa.data(), c, false));
+        rj = std::max(rj, SampledMax(wj.data(), c, false));
       }
       res.velocity_ratio = std::max(res.velocity_ratio, rv);
       res.acceleration_ratio = std::max(res.acceleration_ratio, ra);

@@ -34,7 +34,7 @@ namespace revdmp {
 
 struct JerkProfileOptions {
   double ipopt_tolerance = 1e-9;  // Ipopt's tol
-  int max_iterations = 500;       // per solve (measured: most converge in < 200)
+  int max_iterations = 3000;      // per solve (measured: most converge in < 200; 500 was hit on Monotone at 1 x the jerk peak)
   int print_level = 0;
   int max_tightenings = 30;  // re-solves after the dense check
   /// Relative tolerance of every limit at the dense check (the planner's
