@@ -374,7 +374,10 @@ TEST(SpeedProfile, NewGoalChangesThePathAndReplanningDoesNotAllocate) {
 // --- reuse_geometry (formulation §12.6): re-plans mapped from the reference path ---
 
 // The largest |a_i - b_i| over max |b|: the profiles' relative difference.
-double RelativeDifference(const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
+// Of vectors or matrices (the geometry's): a matrix passed as a VectorXd
+// trips Eigen's shape assertion in the sanitizer build.
+template <typename A, typename B>
+double RelativeDifference(const Eigen::MatrixBase<A>& a, const Eigen::MatrixBase<B>& b) {
   return (a - b).cwiseAbs().maxCoeff() / std::max(1e-300, b.cwiseAbs().maxCoeff());
 }
 
