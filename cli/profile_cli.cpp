@@ -124,9 +124,7 @@ int RunProfile(const ProfileArgs& a) {
   if (!a.start.empty()) sys.SetStart(Positions("--start", a.start, D));
   if (!a.goal.empty()) sys.SetGoal(Positions("--goal", a.goal, D));
   ProfileLimits lim;
-  // The nominal path's peaks (for limits given in %): |ybar'| over the whole
-  // path, |ybar''| over its middle 90 % (the gating's onset makes ybar''
-  // unbounded at the phase's ends).
+  // The nominal path's peaks (for limits given in %).
   Eigen::VectorXd vpeak(D), apeak(D);
   {
     lim.vmax = Eigen::VectorXd::Constant(D, std::numeric_limits<double>::infinity());
@@ -134,25 +132,13 @@ int RunProfile(const ProfileArgs& a) {
     Eigen::VectorXd xs(1 + D);
     sys.InitialState(xs);
     planner.Plan(ProfileDirection::kForward, xs, 0.0);
-    const PathGeometry& g = planner.geometry();
-    const Eigen::Index M = g.dy.rows();
-    vpeak = g.dy.cwiseAbs().colwise().maxCoeff().transpose();
-    apeak = g.ddy.middleRows(M / 20, M - M / 10).cwiseAbs().colwise().maxCoeff().transpose();
+    PathPeaks(planner.geometry(), &vpeak, &apeak);
   }
   lim.vmax = PerDof("--vmax", a.vmax, D, &vpeak);
   if (!a.amax.empty()) lim.amax = PerDof("--amax", a.amax, D, &apeak);
   planner.SetLimits(lim);
   if (jerk) {
-    // |ybar^(3)| over the nominal path's middle 90 % (for jmax in %).
-    const PathGeometry& g = planner.geometry();
-    const Eigen::Index M = g.dy.rows();
-    Eigen::VectorXd jpeak = Eigen::VectorXd::Zero(D), d3(D), xs(1 + D);
-    PathDerivatives pd(sys);
-    for (Eigen::Index k = M / 20; k < M - M / 20; ++k) {
-      xs = g.state.row(k).transpose();
-      pd.At(1.0, xs, nullptr, nullptr, d3.data());
-      jpeak = jpeak.cwiseMax(d3.cwiseAbs());
-    }
+    const Eigen::VectorXd jpeak = PathJerkPeak(sys, planner.geometry().state, 1.0);
     lim.jmax = PerDof("--jmax", a.jmax, D, &jpeak);
   }
 

@@ -44,18 +44,12 @@ ProfileLimits PeakLimits(SpeedProfilePlanner& planner, ProfileDirection directio
   lim.vmax = Eigen::VectorXd::Constant(D, 1e9);
   planner.SetLimits(lim);
   planner.Plan(direction);
-  const PathGeometry& g = planner.geometry();
-  const Eigen::Index M = g.dy.rows();
-  PathDerivatives pd(planner.system());
-  Eigen::VectorXd jpeak = Eigen::VectorXd::Zero(D), d3(D), x(1 + D);
-  for (Eigen::Index k = M / 20; k < M - M / 20; ++k) {
-    x = g.state.row(k).transpose();
-    pd.At(direction == ProfileDirection::kForward ? 1.0 : -1.0, x, nullptr, nullptr, d3.data());
-    jpeak = jpeak.cwiseMax(d3.cwiseAbs());
-  }
-  lim.vmax = vf * g.dy.cwiseAbs().colwise().maxCoeff().transpose();
-  lim.amax = af * g.ddy.middleRows(M / 20, M - M / 10).cwiseAbs().colwise().maxCoeff().transpose();
-  lim.jmax = jf * jpeak;
+  Eigen::VectorXd vpeak, apeak;
+  PathPeaks(planner.geometry(), &vpeak, &apeak);
+  lim.vmax = vf * vpeak;
+  lim.amax = af * apeak;
+  lim.jmax = jf * PathJerkPeak(planner.system(), planner.geometry().state,
+                               direction == ProfileDirection::kForward ? 1.0 : -1.0);
   return lim;
 }
 

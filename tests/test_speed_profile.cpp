@@ -73,15 +73,7 @@ RdmpModel MonotoneTwoDof() {
   return LearnRdmp(testing::MonotoneTwoDofDemo(), o);
 }
 
-// Peak |ybar'| per DOF and peak |ybar''| over the middle 90 % of the path at
-// lambda = 1 (the gating's onset makes ybar'' unbounded at the very start).
-void Peaks(const PathGeometry& g, Eigen::VectorXd* vpeak, Eigen::VectorXd* apeak) {
-  const Eigen::Index M = g.dy.rows();
-  *vpeak = g.dy.cwiseAbs().colwise().maxCoeff().transpose();
-  *apeak = g.ddy.middleRows(M / 20, M - M / 10).cwiseAbs().colwise().maxCoeff().transpose();
-}
-
-// Limits at fractions of the nominal path's peaks (Peaks) in `direction`;
+// Limits at fractions of the nominal path's peaks (PathPeaks) in `direction`;
 // leaves them set on the planner.
 ProfileLimits PeakLimits(SpeedProfilePlanner& planner, ProfileDirection direction, double vf, double af) {
   ProfileLimits lim;
@@ -89,7 +81,7 @@ ProfileLimits PeakLimits(SpeedProfilePlanner& planner, ProfileDirection directio
   planner.SetLimits(lim);
   planner.Plan(direction);
   Eigen::VectorXd vpeak, apeak;
-  Peaks(planner.geometry(), &vpeak, &apeak);
+  PathPeaks(planner.geometry(), &vpeak, &apeak);
   lim.vmax = vf * vpeak;
   lim.amax = af * apeak;
   planner.SetLimits(lim);
@@ -176,7 +168,7 @@ TEST(SpeedProfile, VelocityLimitedProfileIsTheDemonstratedTimingCapped) {
   EXPECT_NEAR(free_run.traversal_time, model.duration + 2.0 * h, 1e-9 * model.duration);
 
   Eigen::VectorXd vpeak, apeak;
-  Peaks(planner.geometry(), &vpeak, &apeak);
+  PathPeaks(planner.geometry(), &vpeak, &apeak);
   lim.vmax = 0.6 * vpeak;
   planner.SetLimits(lim);
   const SpeedProfile& p = planner.Plan(ProfileDirection::kForward);
@@ -207,7 +199,7 @@ void ExpectDenseLimits(const RdmpModel& model, double tolerance, CheckGeometry g
     planner.SetLimits(lim);
     planner.Plan(dir);
     Eigen::VectorXd vpeak, apeak;
-    Peaks(planner.geometry(), &vpeak, &apeak);
+    PathPeaks(planner.geometry(), &vpeak, &apeak);
     lim.vmax = 0.7 * vpeak;
     lim.amax = 0.5 * apeak;
     planner.SetLimits(lim);
@@ -803,7 +795,7 @@ TEST(SpeedProfile, IpoptTranscriptionAgreesWithReachability) {
       planner.SetLimits(lim);
       planner.Plan(dir);
       Eigen::VectorXd vpeak, apeak;
-      Peaks(planner.geometry(), &vpeak, &apeak);
+      PathPeaks(planner.geometry(), &vpeak, &apeak);
       lim.vmax = 0.7 * vpeak;
       lim.amax = 0.5 * apeak;
       planner.SetLimits(lim);

@@ -115,4 +115,17 @@ void PathDerivatives::At(double direction, const ConstVecRef& x, double* dy, dou
   }
 }
 
+Eigen::VectorXd PathJerkPeak(const RdmpSystem& system, const Eigen::MatrixXd& states, double dir) {
+  const int D = system.dofs();
+  const Eigen::Index M = states.rows();
+  Eigen::VectorXd peak = Eigen::VectorXd::Zero(D), d3(D), x(1 + D);
+  PathDerivatives pd(system);
+  for (Eigen::Index k = M / 20; k < M - M / 20; ++k) {
+    x = states.row(k).transpose();
+    pd.At(dir, x, nullptr, nullptr, d3.data());
+    peak = peak.cwiseMax(d3.cwiseAbs());
+  }
+  return peak;
+}
+
 }  // namespace revdmp

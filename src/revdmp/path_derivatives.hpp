@@ -51,6 +51,12 @@ Taylor2 tanh(const Taylor2& a);
 Taylor2 sqrt(const Taylor2& a);
 Taylor2 pow(const Taylor2& a, const Taylor2& b);
 
+/// |ybar'''| per DOF over the middle 90 % of a path's rows (`states`: rows
+/// of phase state and positions, e.g. PathGeometry::state), in direction
+/// `dir` (+1 forward, -1 backward): the reference of jerk limits given as
+/// fractions of the peak (`revdmp profile --jmax P%`).
+Eigen::VectorXd PathJerkPeak(const RdmpSystem& system, const Eigen::MatrixXd& states, double dir);
+
 /// ybar', ybar'', ybar''' of an RdmpSystem's path (its start, goal and the
 /// model as they are when At() is called). Allocation-free after
 /// construction.

@@ -453,6 +453,12 @@ void SpeedProfilePlanner::StoreReference(ProfileDirection direction, const Const
   plan_ref_ = &ref;
 }
 
+void PathPeaks(const PathGeometry& g, Eigen::VectorXd* vpeak, Eigen::VectorXd* apeak) {
+  const Eigen::Index M = g.dy.rows();
+  *vpeak = g.dy.cwiseAbs().colwise().maxCoeff().transpose();
+  *apeak = g.ddy.middleRows(M / 20, M - M / 10).cwiseAbs().colwise().maxCoeff().transpose();
+}
+
 bool SpeedProfilePlanner::EndStep(double dt) {
   // At a phase end the gating's onset makes the path singular (v ~ d^(1/2m)
   // at a distance d from the end): uniform RK4 steps lose their order there

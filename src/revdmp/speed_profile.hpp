@@ -210,6 +210,12 @@ struct PathGeometry {
   double step = 0.0;  // fine spacing in sigma
 };
 
+/// The path's peaks, the reference of limits given as fractions of them
+/// (`revdmp profile --vmax P%`, the profile experiment): |ybar'| per DOF over
+/// the whole path, |ybar''| over its middle 90 % (the gating's onset makes
+/// ybar'' unbounded at the phase's ends).
+void PathPeaks(const PathGeometry& g, Eigen::VectorXd* vpeak, Eigen::VectorXd* apeak);
+
 class SpeedProfilePlanner {
  public:
   /// The model must outlive the planner (it and its system reference it).

@@ -179,12 +179,6 @@ DemoResult RunDemo(const DemoItem& item, const ParamSet& p, ModelId id, const st
 
 }  // namespace
 
-void PathPeaks(const PathGeometry& g, Eigen::VectorXd* vpeak, Eigen::VectorXd* apeak) {
-  const Eigen::Index M = g.dy.rows();
-  *vpeak = g.dy.cwiseAbs().colwise().maxCoeff().transpose();
-  *apeak = g.ddy.middleRows(M / 20, M - M / 10).cwiseAbs().colwise().maxCoeff().transpose();
-}
-
 ConstantSpeed ConstantSpeedUnder(const PathGeometry& g, const ProfileLimits& lim) {
   const Eigen::Index M = g.dy.rows();
   const Eigen::VectorXd v = g.dy.cwiseAbs().colwise().maxCoeff().transpose();

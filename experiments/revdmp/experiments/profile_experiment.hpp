@@ -10,10 +10,6 @@
 
 namespace revdmp {
 
-/// Per-DOF peaks of a path (the CLI's "P%" reference, cli/profile_cli.cpp):
-/// |ybar'| over the whole path, |ybar''| over its middle 90 % (the gating's
-/// onset makes ybar'' unbounded at the phase's ends).
-void PathPeaks(const PathGeometry& g, Eigen::VectorXd* vpeak, Eigen::VectorXd* apeak);
 
 /// The constant speed lambda a run may keep from rest to rest along the path
 /// under the limits: at constant lambda v = lambda ybar' and a = lambda^2
