@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <functional>
 #include <map>
 #include <pwd.h>
 #include <random>
@@ -154,7 +155,8 @@ TEST_F(Sweep, KilledAndResumedGivesExactlyTheFullSet) {
 }
 
 // SIGKILL at 20 random moments (seeded), each time resuming the same
-// directory: start-up, manifest, points in flight, merge. The final result set
+// directory: start-up, manifest, points in flight, merge; before them, two
+// kills right after a point is written (part-way states whatever the load). The final result set
 // is exactly that of an uninterrupted run: the same files, byte for byte, and
 // nothing else (no temporary file, no duplicate, no missing point).
 TEST_F(Sweep, KilledAtRandomMomentsManyTimesResumesToExactlyTheFullSet) {
@@ -179,11 +181,10 @@ TEST_F(Sweep, KilledAtRandomMomentsManyTimesResumesToExactlyTheFullSet) {
   std::uniform_real_distribution<double> unit(0.0, 0.9);
   const std::string out = Path("killed");
   int killed = 0, finished = 0, before_any = 0, mid = 0, after_all = 0, last = 0;
-  for (int rep = 0; rep < 20; ++rep) {
-    const double remaining = static_cast<double>(kPoints - last) / kPoints;
-    const double expected_ms = noop_ms + remaining * std::max(0.0, full_ms - noop_ms);
+  // One resumed run, killed once `wait` returns; checks what it left.
+  auto run = [&](int rep, const std::function<void()>& wait) {
     const pid_t pid = Spawn({"sweep", config_, "--out", out, "--jobs", "2", "--resume"}, Path("run.log"));
-    std::this_thread::sleep_for(std::chrono::microseconds(static_cast<long>(1000.0 * expected_ms * unit(rng))));
+    wait();
     kill(pid, SIGKILL);
     int status = 0;
     waitpid(pid, &status, 0);
@@ -204,10 +205,29 @@ TEST_F(Sweep, KilledAtRandomMomentsManyTimesResumesToExactlyTheFullSet) {
       if (f[0] != 'p') continue;
       EXPECT_EQ(ReadAll(out + "/points/" + f), full.at("points/" + f)) << "run " << rep << ": " << f;
     }
+  };
+  // Two kills right after a new point is written, so that part-way states are
+  // covered however the machine's load stretches the random schedule below.
+  for (int rep = 0; rep < 2; ++rep) {
+    run(rep, [&] {
+      const auto t0 = std::chrono::steady_clock::now();
+      while (CountPoints(out) <= last && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60))
+        std::this_thread::sleep_for(std::chrono::microseconds(500));
+    });
   }
-  std::cout << "[          ] 20 runs: " << killed << " killed by SIGKILL, " << finished << " finished first; after them "
+  // The expected time follows the load: shortened after a run that finished
+  // before its kill, lengthened back after a kill.
+  double scale = 1.0;
+  for (int rep = 2; rep < 22; ++rep) {
+    const double remaining = static_cast<double>(kPoints - last) / kPoints;
+    const double expected_ms = scale * (noop_ms + remaining * std::max(0.0, full_ms - noop_ms));
+    const int finished_before = finished;
+    run(rep, [&] { std::this_thread::sleep_for(std::chrono::microseconds(static_cast<long>(1000.0 * expected_ms * unit(rng)))); });
+    scale = finished > finished_before ? 0.7 * scale : std::min(1.0, 1.2 * scale);
+  }
+  std::cout << "[          ] 22 runs: " << killed << " killed by SIGKILL, " << finished << " finished first; after them "
             << before_any << " with no point, " << mid << " part-way, " << after_all << " with every point\n";
-  EXPECT_GE(killed, 10);
+  EXPECT_GE(killed, 12);
   EXPECT_GE(mid, 2) << "the kills did not fall inside the sweep";
   ASSERT_EQ(RunCli({"sweep", config_, "--out", out, "--jobs", "2", "--resume"}, Path("final.log")), 0)
       << ReadAll(Path("final.log"));
