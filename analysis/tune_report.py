@@ -82,12 +82,20 @@ def main():
     w("")
     w("## What was run")
     w("")
-    lasa = [n for n in names if n.startswith("lasa_")]
-    robot = [n for n in names if n.startswith("robot3d_")]
-    w("- Files: %d LASA shapes (%s) and %d robot3d files (%s), the first demonstration (`--index 0`) of each, "
+    every = meta.get("demos", "first") == "all"  # names FILE@INDEX
+    files = sorted(set(n.split("@")[0] for n in names))
+    lasa = [n for n in files if n.startswith("lasa_")]
+    robot = [n for n in files if n.startswith("robot3d_")]
+    if every:
+        count = lambda prefix: sum(1 for n in names if n.startswith(prefix))
+        which = ("every demonstration of each (`--index i`, named FILE@i below): %d LASA and %d robot3d "
+                 "demonstrations, %d in all" % (count("lasa_"), count("robot3d_"), len(names)))
+    else:
+        which = "the first demonstration (`--index 0`) of each"
+    w("- Files: %d LASA shapes (%s) and %d robot3d files (%s), %s, "
       "at full resolution; robot3d with `--glitches repair --rate 100` (jumps re-timed; 100 Hz for the two "
       "Cshape files without `dt`)." % (len(lasa), ", ".join(n[5:] for n in lasa), len(robot),
-                                       ", ".join(n[8:] for n in robot)))
+                                       ", ".join(n[8:] for n in robot), which))
     w("- Limits: for each file, `revdmp tune --dry-run` gives the peak speed of each DOF of the default-gain "
       "model on a dense CVODE rollout (forward, and the reversal forward-then-back); level L sets "
       "v_max,j = L x peak_j. Levels: %s." % ", ".join(levels))
@@ -100,6 +108,8 @@ def main():
       % (", ".join(solvers), len(runs), meta["jobs"], meta["cores"], meta.get("load_average_start", "?"),
          meta.get("load_average_end", "?"), meta.get("started", "?"), meta.get("finished", "?"),
          meta.get("commit", "?")))
+    if meta.get("resumed"):
+        w("- Interrupted and resumed (`TUNE_RESUME=1`, the same settings and binary); last resumed %s." % meta["resumed"])
     w("")
     if meta.get("note"):
         w("- Note: " + meta["note"])
