@@ -16,6 +16,7 @@
 #include "revdmp/path_derivatives.hpp"
 #include "revdmp/solvers/jerk_profile.hpp"
 #include "revdmp/speed_profile.hpp"
+#include "revdmp/workflow/profile_verify.hpp"
 #include "revdmp/workflow/rollout.hpp"
 
 namespace revdmp {
@@ -27,6 +28,9 @@ struct ProfileArgs {
   double max_speed = std::numeric_limits<double>::infinity();
   double initial_speed = 0.0;
   int intervals = 1000, check = 16;
+  std::string verify = "cvode";
+  int max_refinements = 3;
+  double verify_tolerance = 1e-6;
 };
 
 // One value for every DOF, or one per DOF; "inf" = no limit; "P%" = P % of
@@ -164,15 +168,28 @@ int RunProfile(const ProfileArgs& a) {
       x0 = tr.state.bottomRows(1).transpose();
     }
   }
+  const bool cvode = a.verify == "cvode";
+  if (!cvode && a.verify != "none") throw InputError("--verify: '" + a.verify + "' (valid: cvode, none)");
+  ProfileVerifyOptions vo;
+  vo.max_refinements = a.max_refinements;
+  vo.tolerance = a.verify_tolerance;
   const auto t_plan = std::chrono::steady_clock::now();
   JerkProfileResult jr;
+  VerifiedProfile vp;
+  const bool verify = cvode && !jerk;  // a jerk-limited profile has its own dense check (PlanJerkProfile)
   if (jerk) jr = PlanJerkProfile(planner, lim, dir, x0);
-  const SpeedProfile& p = jerk ? jr.profile : planner.Plan(dir, x0, a.initial_speed);
-  const double plan_ms = 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t_plan).count();
+  else if (verify) vp = PlanVerified(planner, lim, dir, x0, a.initial_speed, vo);
+  const SpeedProfile& p = jerk ? jr.profile : verify ? vp.profile : planner.Plan(dir, x0, a.initial_speed);
+  const double plan_ms = verify ? vp.plan_ms
+                                : 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t_plan).count();
   if (p.status == ProfileStatus::kInfeasible) {
     std::fprintf(stderr, "revdmp: infeasible at phase z = %.6f: %s; no profile written\n", p.failed_phase, p.message.c_str());
     return 5;
   }
+  if (verify && !vp.verified)
+    throw NumericalError("profile verification: the dense CVODE execution " + vp.message + " (largest ratio at phase z = " +
+                         std::to_string(vp.execution.worst_phase) + "); no profile written (--max-refinements, --verify "
+                         "none to write the unverified profile)");
   // The constant lambda `tune` ends at: the velocity limits' slow-down on
   // the same path (never faster than demonstrated).
   const PathGeometry& g = planner.geometry();
@@ -210,6 +227,20 @@ int RunProfile(const ProfileArgs& a) {
   std::printf("  planned in %.3f ms (one run, wall clock%s)\n", plan_ms,
               jerk ? "" : "; bench/bench_profile.cpp measures it");
   std::printf("  largest |v|/vmax, |a|/amax at the dense check: %.9g (%d tightenings)\n", p.max_violation, p.tightenings);
+  if (verify) {
+    std::printf("  verified: CVODE (rtol %.0e) executes the profile, %d samples, largest |v|/vmax %.10g, |a|/amax %.10g "
+                "(tolerance %.3g)\n", vo.execution.rtol, vp.execution.samples, vp.execution.velocity_ratio,
+                vp.execution.acceleration_ratio, vo.tolerance);
+    if (vp.refinements)
+      std::printf("  the grid was refined %d times to n = %d: the first grid's largest ratio was %.10g\n", vp.refinements,
+                  vp.intervals, vp.first_worst);
+    std::printf("  verification: %.3f ms refining, %.3f ms executing (wall clock)\n", vp.refine_ms, vp.execute_ms);
+  } else if (jerk) {
+    std::printf("  verification: the jerk planner's own dense check above (--verify cvode refines reachability "
+                "profiles only)\n");
+  } else {
+    std::printf("  not verified by execution (--verify none): the planner's check only\n");
+  }
   for (int j = 0; j < D; ++j) {
     int nv = 0, na = 0;
     const std::string rv = BindingRanges(p, p.velocity_ratio, j, &nv);
@@ -257,6 +288,15 @@ void AddProfileCommand(CLI::App& app, SubcommandHooks* hooks) {
   c->add_option("--check-geometry", args->check_geometry,
                 "Geometry between grid points for the check: rollout (on the fine grid) or interpolated (the online "
                 "setting; rolled out only where the interpolation error estimate is too large)")
+      ->capture_default_str();
+  c->add_option("--verify", args->verify,
+                "cvode: execute the profile densely (CVODE, rtol 1e-12) and refine the grid until every output sample "
+                "is within --verify-tolerance of every limit (reachability profiles); none: the planner's check only")
+      ->capture_default_str();
+  c->add_option("--max-refinements", args->max_refinements, "Grid doublings the verification may make (exit 3 if not enough)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 20));
+  c->add_option("--verify-tolerance", args->verify_tolerance, "Relative excess of a limit the verification admits")
       ->capture_default_str();
   hooks->commands.emplace_back(c, [args] { return RunProfile(*args); });
 }

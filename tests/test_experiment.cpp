@@ -350,21 +350,57 @@ TEST_F(Experiment, ProfileSavesTimeWithinTheLimits) {
       }
     EXPECT_LE(saved["velocity+acceleration0.5" + dir + "inf"], saved["velocity0.5" + dir + "inf"] + 1e-9) << dir;
   }
+  // The executed profiles are verified (profile_verify.hpp): within the
+  // issue's 1e-6 at every one of 4 samples per grid interval.
   const auto checks = ReadCsv(out + "/metrics/profile_check.csv");
   ASSERT_EQ(checks.size(), 2u);
   for (const auto& c : checks) {
     EXPECT_EQ(c.at("status"), "ok");
-    EXPECT_LE(D(c, "velocity_ratio"), 1.0 + 1e-4);
-    EXPECT_LE(D(c, "acceleration_ratio"), 1.0 + 1e-4);
+    EXPECT_LE(D(c, "velocity_ratio"), 1.0 + 1e-6);
+    EXPECT_LE(D(c, "acceleration_ratio"), 1.0 + 1e-6);
     EXPECT_GT(std::max(D(c, "velocity_ratio"), D(c, "acceleration_ratio")), 0.999);  // a limit is reached
+    EXPECT_EQ(D(c, "samples"), 4.0 * D(c, "intervals") + 1.0);
   }
   EXPECT_EQ(ReadCsv(out + "/metrics/profile_timing.csv").size(), rows.size());
-  EXPECT_EQ(ReadCsv(out + "/trajectories/profile_0.csv").size(), 2001u);
+  const auto* fwd = Find(checks, {{"direction", "forward"}});
+  ASSERT_NE(fwd, nullptr);
+  EXPECT_EQ(static_cast<double>(ReadCsv(out + "/trajectories/profile_0.csv").size()), D(*fwd, "samples"));
   EXPECT_EQ(ReadCsv(out + "/metrics/summary.csv").size(), 2u * 2 * 2 * 2);
   // Every file but the plan times is reproduced byte for byte.
   const std::string again = Run(ProfileConfig("levels = [0.9, 0.5]\nfigure_level = 0.5\n"), "prof2", 1);
   for (const char* f : {"metrics/profile.csv", "metrics/profile_check.csv", "metrics/summary.csv", "trajectories/profile_0.csv"})
     EXPECT_EQ(ReadAll(out + "/" + f), ReadAll(again + "/" + f)) << f;
+}
+
+// On the real data 9 of the profile experiment's 590 CVODE executions
+// exceeded a limit by more than the 1e-6 before the verification
+// (docs/profile.md "Verified plans"); JShape #3 forward was one (2.2e-6:
+// the planner's interpolated check geometry misses it at n = 1000). Now the
+// experiment verifies every executed plan and refines the grid: every
+// execution within 1e-6, and the case that exceeded says so (first_worst,
+// refinements >= 1).
+TEST_F(Experiment, ProfileVerificationRefinesTheRealDataCasesThatExceeded) {
+  REVDMP_REQUIRE_DATA();
+  const std::string cfg = Path("profile_real.toml");
+  std::ofstream(cfg) << "[experiment]\nkind = \"profile\"\nmodels = [\"rdmp_two\"]\n"
+                     << "[data]\npaths = [\"" << testing::DataDir() << "/lasa\"]\nfiles = [\"JShape\"]\n"
+                     << "max_demos_per_file = 4\n"
+                     << "[profile]\nlevels = [0.7]\nintervals = 1000\ncheck_subdivisions = 16\n"
+                     << "check_geometry = \"interpolated\"\nfigure_demo = \"JShape.mat#3\"\nfigure_level = 0.7\n";
+  const std::string out = Run(cfg, "prof_real");
+  const auto checks = ReadCsv(out + "/metrics/profile_check.csv");
+  ASSERT_EQ(checks.size(), 8u);  // 4 demonstrations x 2 directions
+  for (const auto& c : checks) {
+    EXPECT_EQ(c.at("status"), "ok") << c.at("demo");
+    EXPECT_LE(D(c, "velocity_ratio"), 1.0 + 1e-6) << c.at("demo") << " " << c.at("direction");
+    EXPECT_LE(D(c, "acceleration_ratio"), 1.0 + 1e-6) << c.at("demo") << " " << c.at("direction");
+  }
+  const auto* j3 = Find(checks, {{"demo", "lasa/JShape.mat#3"}, {"direction", "forward"}});
+  ASSERT_NE(j3, nullptr);
+  EXPECT_GE(D(*j3, "refinements"), 1.0);
+  EXPECT_GT(D(*j3, "first_worst"), 1.0 + 1e-6);  // measured 1.0000022 on n = 1000
+  EXPECT_EQ(D(*j3, "intervals"), 1000.0 * std::pow(2.0, D(*j3, "refinements")));
+  for (const auto& r : ReadCsv(out + "/metrics/profile.csv")) EXPECT_EQ(r.at("status"), "optimal") << r.at("demo");
 }
 
 TEST_F(Experiment, ProfileBadValuesAreRejectedNamingTheKey) {

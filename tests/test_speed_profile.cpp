@@ -19,6 +19,7 @@
 #include "revdmp/rdmp.hpp"
 #include "revdmp/solvers/ipopt_profile.hpp"
 #include "revdmp/speed_profile.hpp"
+#include "revdmp/workflow/profile_verify.hpp"
 #include "revdmp/workflow/rollout.hpp"
 
 // C++ allocations of the whole binary are counted while the flag is set
@@ -816,6 +817,51 @@ TEST(SpeedProfile, IpoptTranscriptionAgreesWithReachability) {
   }
 }
 
+// The off-line verification (profile_verify.hpp): a plan that passes the
+// dense CVODE check is returned as planned (no refinement, the caller's
+// planner keeps it). A plan without the planner's dense check
+// (check_subdivisions = 1: the limits hold at the grid points only) exceeds
+// them between grid points by O(h^2) (measured: 4 % on JShape at n = 400);
+// a finer grid reaches closer to the gating's onset, where ybar'' is
+// largest (measured on this model: 4.9 % at n = 200, 34 % at n = 800): the
+// verification stops at the cap of 2 doublings with a clear message and
+// status kInexact.
+TEST(SpeedProfile, VerifiedPlansPassTheDenseCheckOrStopAtTheCap) {
+  const RdmpModel model = TwoDofModel();
+  SpeedProfileOptions so;
+  so.intervals = 200;
+  SpeedProfilePlanner planner(model, so);
+  const ProfileLimits lim = PeakLimits(planner, ProfileDirection::kForward, 0.7, 0.5);
+  Eigen::VectorXd x0(3);
+  planner.system().InitialState(x0);
+  ProfileVerifyOptions vo;
+  const VerifiedProfile v = PlanVerified(planner, lim, ProfileDirection::kForward, x0, 0.0, vo);
+  ASSERT_TRUE(v.verified) << v.message;
+  EXPECT_EQ(v.refinements, 0);
+  EXPECT_EQ(v.intervals, 200);
+  EXPECT_EQ(v.execution.samples, 4 * 200 + 1);
+  EXPECT_LE(v.execution.worst(), 1.0 + kLimitTolerance);
+  EXPECT_GT(v.execution.worst(), 0.999);  // a limit is reached
+  EXPECT_EQ(v.profile.traversal_time, planner.profile().traversal_time);
+  // The library's execution agrees with this file's independent one.
+  const auto [rv, ra] = DenseRatios(model, v.profile, lim, v.profile.traversal_time / 3000.0);
+  EXPECT_NEAR(std::max(rv, ra), v.execution.worst(), 1e-4);
+
+  so.check_subdivisions = 1;
+  SpeedProfilePlanner grid_only(model, so);
+  vo.max_refinements = 2;
+  const VerifiedProfile f = PlanVerified(grid_only, lim, ProfileDirection::kForward, x0, 0.0, vo);
+  EXPECT_FALSE(f.verified);
+  EXPECT_EQ(f.refinements, 2);
+  EXPECT_EQ(f.intervals, 800);
+  EXPECT_EQ(f.profile.status, ProfileStatus::kInexact);
+  EXPECT_NE(f.message.find("after 2 grid refinements (n = 800)"), std::string::npos) << f.message;
+  EXPECT_GT(f.first_worst, 1.0 + 1e-3);
+  EXPECT_GT(f.execution.worst(), 1.0 + kLimitTolerance);
+  vo.max_refinements = -1;
+  EXPECT_THROW(PlanVerified(planner, lim, ProfileDirection::kForward, x0, 0.0, vo), InputError);
+}
+
 TEST(SpeedProfile, CliWritesAProfileThatRolloutExecutesAndRefusesInfeasibleLimits) {
   char tmpl[] = "/tmp/revdmp_profile_XXXXXX";
   const std::string dir = mkdtemp(tmpl);
@@ -847,7 +893,19 @@ TEST(SpeedProfile, CliWritesAProfileThatRolloutExecutesAndRefusesInfeasibleLimit
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NEAR(LoadSpeedProfile(pi).profile.traversal_time, f.profile.traversal_time, 1e-3 * f.profile.traversal_time);
 
+  // Verified by default (CVODE at every output sample); a verification
+  // that cannot meet its tolerance within the cap is exit 3, no file.
+  EXPECT_NE(r.out.find("verified: CVODE"), std::string::npos) << r.out;
   const std::string bad = dir + "/bad.json";
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 0.8,0.8 --amax 4 --intervals 200 --check 1 "
+                      "--max-refinements 1");
+  EXPECT_EQ(r.code, 3) << r.out;
+  EXPECT_NE(r.out.find("after 1 grid refinements (n = 400)"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("no profile written"), std::string::npos) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 0.8,0.8 --verify fast");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
   r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1 --check-geometry fine");
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_NE(r.out.find("--check-geometry: 'fine'"), std::string::npos) << r.out;

@@ -14,6 +14,7 @@
 
 #include "revdmp/error.hpp"
 #include "revdmp/experiments/experiment_internal.hpp"
+#include "revdmp/workflow/profile_verify.hpp"
 
 namespace revdmp {
 
@@ -32,8 +33,6 @@ std::string RatioNum(double v) {
   std::snprintf(b, sizeof b, "%.10g", v);
   return b;
 }
-// Samples of the CVODE execution behind the check and the figure.
-constexpr int kCheckSamples = 2000;
 
 const char* const kSets[2] = {"velocity", "velocity+acceleration"};
 const ProfileDirection kDirections[2] = {ProfileDirection::kForward, ProfileDirection::kBackward};
@@ -43,14 +42,14 @@ struct Case {
   int set = 0, level = 0, dir = 0, capped = 0;
   double nominal = NAN, lambda_c = NAN, lambda_all = NAN, ratio_all = NAN, t_const = NAN, t_profile = NAN,
          saved = NAN, saved_all = NAN, max_violation = NAN, v_bind = NAN, a_bind = NAN, a_bind_ends = NAN,
-         peak_lambda = NAN, plan_ms = NAN;
-  int tightenings = 0;
+         peak_lambda = NAN, plan_ms = NAN, refine_ms = NAN, execute_ms = NAN;
+  int tightenings = 0, refinements = 0, intervals = 0;
   std::string status;
 };
 
 struct Check {
-  int dir = 0;
-  double v = NAN, a = NAN;
+  int dir = 0, samples = 0, refinements = 0, intervals = 0;
+  double v = NAN, a = NAN, first_worst = NAN;
   std::string status;
 };
 
@@ -82,7 +81,8 @@ ProfileLimits LimitsAt(int set, double level, const Eigen::VectorXd& vpeak, cons
 }
 
 DemoResult RunDemo(const DemoItem& item, const ParamSet& p, ModelId id, const std::vector<double>& levels,
-                   const SpeedProfileOptions& so, double figure_level, bool figure, bool check) {
+                   const SpeedProfileOptions& so, const ProfileVerifyOptions& verify, double figure_level, bool figure,
+                   bool check) {
   DemoResult r;
   const ModelSet set = ModelSet::Learn(item.demo, p, {id});
   const Primitive* prim = set.Model(id);
@@ -135,9 +135,31 @@ DemoResult RunDemo(const DemoItem& item, const ParamSet& p, ModelId id, const st
           k.lambda_c = cs.lambda;
           k.lambda_all = cs.lambda_everywhere;
           k.ratio_all = cs.ratio_everywhere;
-          const auto t0 = std::chrono::steady_clock::now();
-          const SpeedProfile& pr = planner.Plan(kDirections[d]);
-          k.plan_ms = 1e3 * std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+          // Every plan is verified (profile_verify.hpp): the executed ones
+          // (both limits, at figure_level, free, each direction) by CVODE at
+          // every output sample, the others by the planner's own check; a
+          // plan that fails is re-planned on a refined grid.
+          const bool execute = check && s == 1 && c == 0 && levels[l] == figure_level;
+          ProfileVerifyOptions vo = verify;
+          vo.execute = execute;
+          Eigen::VectorXd x0(1 + D);
+          if (kDirections[d] == ProfileDirection::kForward) planner.system().InitialState(x0);
+          else planner.system().FinalState(x0);
+          Check ch;
+          ch.dir = d;
+          VerifiedProfile vp;
+          try {
+            vp = PlanVerified(planner, lim, kDirections[d], x0, 0.0, vo);
+          } catch (const NumericalError& e) {
+            ch.status = std::string("execution failed: ") + e.what();
+            vp.profile = planner.profile();
+          }
+          const SpeedProfile& pr = vp.profile;
+          k.plan_ms = vp.plan_ms;
+          k.refine_ms = vp.refine_ms;
+          k.execute_ms = vp.execute_ms;
+          k.refinements = vp.refinements;
+          k.intervals = vp.intervals;
           k.nominal = pr.length;
           k.t_const = pr.length / cs.lambda;
           k.status = ToString(pr.status);
@@ -153,19 +175,24 @@ DemoResult RunDemo(const DemoItem& item, const ParamSet& p, ModelId id, const st
               k.a_bind_ends = BindingShare(pr.acceleration_ratio, true);
             }
             k.peak_lambda = pr.lambda.cwiseAbs().maxCoeff();
-            // The independent check: CVODE executes the profile (both
-            // limits, at figure_level, free, each direction).
-            if ((check || figure) && s == 1 && c == 0 && levels[l] == figure_level) {
-              Check ch;
-              ch.dir = d;
+            if (execute && ch.status.empty()) {
+              ch.v = vp.execution.velocity_ratio;
+              ch.a = vp.execution.acceleration_ratio;
+              ch.samples = vp.execution.samples;
+              ch.first_worst = vp.first_worst;
+              ch.refinements = vp.refinements;
+              ch.intervals = vp.intervals;
+              ch.status = vp.verified ? "ok" : "exceeds: " + vp.message;
+            }
+            if (execute) r.checks.push_back(ch);
+            // The figure: the final profile's execution, traced.
+            if (figure && s == 1 && c == 0 && levels[l] == figure_level && d == 0) {
               try {
-                Eigen::MatrixXd* trace = figure && d == 0 ? &r.trace : nullptr;
-                std::tie(ch.v, ch.a) = ExecutedRatios(*model, pr, lim, kCheckSamples, trace);
-                ch.status = "ok";
-              } catch (const NumericalError& e) {
-                ch.status = std::string("execution failed: ") + e.what();
+                ExecuteProfile(*model, planner.system().start(), planner.system().goal(), pr, lim, verify.execution,
+                               &r.trace);
+              } catch (const NumericalError&) {
+                r.trace.resize(0, 0);
               }
-              if (check) r.checks.push_back(ch);
             }
           } else {
             k.status += ": " + pr.message;
@@ -203,60 +230,6 @@ ConstantSpeed ConstantSpeedUnder(const PathGeometry& g, const ProfileLimits& lim
   return c;
 }
 
-std::pair<double, double> ExecutedRatios(const RdmpModel& model, const SpeedProfile& p, const ProfileLimits& lim,
-                                         int samples, Eigen::MatrixXd* trace) {
-  std::vector<std::pair<double, double>> knots;
-  for (int i = 0; i <= p.end_point; ++i) knots.emplace_back(p.time(i), p.lambda(i));
-  RolloutOptions o;
-  o.integrator = IntegratorKind::kCvode;
-  o.cvode.rtol = 1e-10;
-  o.cvode.atol = 1e-12;
-  o.cvode.max_num_steps = 1000000;
-  o.schedule = SpeedSchedule(knots, SpeedSchedule::Interpolation::kLinear);
-  o.initial_state = p.start_state;
-  o.output_times = Eigen::VectorXd::LinSpaced(samples + 1, 0.0, p.traversal_time);
-  RdmpSystem sys(model);
-  const Trajectory tr = Rollout(sys, o);
-  const int D = model.dofs();
-  RdmpSystem unit(model);
-  unit.SetSpeed(p.direction == ProfileDirection::kForward ? 1.0 : -1.0);
-  Eigen::VectorXd x(1 + D), f(1 + D), dd(1 + D);
-  Eigen::MatrixXd J(1 + D, 1 + D);
-  const bool acc = lim.amax.size() > 0;
-  if (trace) trace->setZero(tr.t.size(), 2 + 2 * D);
-  double rv = 0.0, ra = 0.0;
-  const double eps = 1e-9 * std::max(1.0, p.traversal_time);
-  for (Eigen::Index k = 0; k < tr.t.size(); ++k) {
-    x = tr.state.row(k).transpose();
-    unit.Derivatives(0.0, x, f);
-    unit.Jacobian(0.0, x, J);
-    dd.noalias() = J * f;
-    const double t = tr.t(k), mu = std::abs(p.SpeedAtTime(t));
-    // |lambda|'s slope on each side of t (both differ at a knot).
-    const double slope[2] = {(mu - std::abs(p.SpeedAtTime(t - eps))) / eps, (std::abs(p.SpeedAtTime(t + eps)) - mu) / eps};
-    if (trace) {
-      (*trace)(k, 0) = t;
-      (*trace)(k, 1) = p.SpeedAtTime(t);
-    }
-    for (int j = 0; j < D; ++j) {
-      const double v = std::isfinite(lim.vmax(j)) ? mu * std::abs(f(1 + j)) / lim.vmax(j) : 0.0;
-      double a = 0.0;
-      if (acc && std::isfinite(lim.amax(j)))
-        for (int side = 0; side < 2; ++side) {
-          if ((side == 0 && k == 0) || (side == 1 && k + 1 == tr.t.size())) continue;
-          a = std::max(a, std::abs(slope[side] * f(1 + j) + mu * mu * dd(1 + j)) / lim.amax(j));
-        }
-      rv = std::max(rv, v);
-      ra = std::max(ra, a);
-      if (trace) {
-        (*trace)(k, 2 + j) = v;
-        (*trace)(k, 2 + D + j) = a;
-      }
-    }
-  }
-  return {rv, ra};
-}
-
 ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& data, int jobs) {
   const std::vector<double>& levels = p.FloatList("profile.levels");
   if (levels.empty()) throw InputError("config: profile.levels is empty (give fractions of the peak, e.g. [0.9, 0.7, 0.5])");
@@ -275,6 +248,7 @@ ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& dat
   if (std::find(levels.begin(), levels.end(), figure_level) == levels.end())
     throw InputError("config: profile.figure_level = " + Num(figure_level) + " is not one of profile.levels");
   const bool check = p.Bool("profile.cvode_check");
+  const ProfileVerifyOptions verify;  // CVODE rtol 1e-12, 4 samples per interval, tolerance 1e-6, 3 doublings
   const std::vector<ModelId> models = SelectedModels(p);
   if (models.size() != 1)
     throw InputError("config: experiment.models: the profile kind plans for one model (e.g. [\"rdmp_two\"]), got " +
@@ -296,7 +270,7 @@ ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& dat
   const int N = static_cast<int>(data.size());
   std::vector<DemoResult> res(static_cast<size_t>(N));
   ParallelFor(N, jobs, [&](int i) {
-    res[static_cast<size_t>(i)] = RunDemo(data[static_cast<size_t>(i)], p, id, levels, so, figure_level, i == figure, check);
+    res[static_cast<size_t>(i)] = RunDemo(data[static_cast<size_t>(i)], p, id, levels, so, verify, figure_level, i == figure, check);
   });
 
   Table cases, timing, checks;
@@ -304,18 +278,23 @@ ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& dat
   cases.header = {"demo", "model", "limits", "level", "direction", "max_speed", "nominal_s", "lambda_const",
                   "t_const_s", "t_profile_s", "saved_pct", "lambda_const_everywhere", "saved_everywhere_pct",
                   "const_ratio_everywhere", "peak_lambda", "velocity_binds_pct", "acceleration_binds_pct",
-                  "acceleration_binds_ends_pct", "max_violation", "tightenings", "status"};
+                  "acceleration_binds_ends_pct", "max_violation", "tightenings", "intervals", "refinements", "status"};
   // Wall-clock times: the one file of this kind whose bytes differ between runs.
   timing.name = "profile_timing";
-  timing.header = {"demo", "limits", "level", "direction", "max_speed", "plan_ms"};
+  // plan_ms: the first plan (the grid of profile.intervals); refine_ms: the
+  // plans on refined grids; execute_ms: the CVODE executions of the check.
+  timing.header = {"demo", "limits", "level", "direction", "max_speed", "plan_ms", "refine_ms", "execute_ms"};
   checks.name = "profile_check";
-  checks.header = {"demo", "limits", "level", "direction", "samples", "velocity_ratio", "acceleration_ratio", "status"};
+  // first_worst: the largest ratio of the first grid's execution if it was
+  // refined (nan otherwise).
+  checks.header = {"demo",          "limits",     "level",       "direction",   "samples", "velocity_ratio",
+                   "acceleration_ratio", "intervals", "refinements", "first_worst", "status"};
   for (int i = 0; i < N; ++i) {
     const DemoResult& r = res[static_cast<size_t>(i)];
     const std::string& name = data[static_cast<size_t>(i)].name;
     if (!r.failure.empty()) {
       cases.Add({name, ToString(id), "", "", "", "", "nan", "nan", "nan", "nan", "nan", "nan", "nan", "nan", "nan", "nan",
-                 "nan", "nan", "nan", "0", "failed: " + r.failure});
+                 "nan", "nan", "nan", "0", "0", "0", "failed: " + r.failure});
       continue;
     }
     for (const Case& k : r.cases) {
@@ -324,12 +303,13 @@ ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& dat
       cases.Add({name, ToString(id), kSets[k.set], level, dir, cap, Num(k.nominal), Num(k.lambda_c), Num(k.t_const),
                  Num(k.t_profile), Num(k.saved), Num(k.lambda_all), Num(k.saved_all), Num(k.ratio_all),
                  Num(k.peak_lambda), Num(k.v_bind), Num(k.a_bind), Num(k.a_bind_ends), RatioNum(k.max_violation),
-                 std::to_string(k.tightenings), k.status});
-      timing.Add({name, kSets[k.set], level, dir, cap, Num(k.plan_ms)});
+                 std::to_string(k.tightenings), std::to_string(k.intervals), std::to_string(k.refinements), k.status});
+      timing.Add({name, kSets[k.set], level, dir, cap, Num(k.plan_ms), Num(k.refine_ms), Num(k.execute_ms)});
     }
     for (const Check& ch : r.checks)
-      checks.Add({name, kSets[1], Num(figure_level), ToString(kDirections[ch.dir]), std::to_string(kCheckSamples + 1),
-                  RatioNum(ch.v), RatioNum(ch.a), ch.status});
+      checks.Add({name, kSets[1], Num(figure_level), ToString(kDirections[ch.dir]), std::to_string(ch.samples),
+                  RatioNum(ch.v), RatioNum(ch.a), std::to_string(ch.intervals), std::to_string(ch.refinements),
+                  RatioNum(ch.first_worst), ch.status});
   }
   {
     const DemoResult& r = res[static_cast<size_t>(figure)];

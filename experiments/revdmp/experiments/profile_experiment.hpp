@@ -36,15 +36,7 @@ struct ConstantSpeed {
 /// `lim.amax` may be empty. Infinite limits are ignored.
 ConstantSpeed ConstantSpeedUnder(const PathGeometry& g, const ProfileLimits& lim);
 
-/// Executes `p` with CVODE (rtol 1e-10; lambda(t) piecewise linear through
-/// its knots, as the profile is) at `samples` outputs and evaluates |v|/vmax
-/// and |a|/amax at each from the model's own right-hand side and Jacobian
-/// (a = lambda_dot ybar' + lambda^2 ybar'', lambda_dot on both sides of a
-/// knot). Rows of `trace` (if given): t, lambda, then per DOF the velocity
-/// ratio, then per DOF the acceleration ratio (0 without amax). Returns the
-/// largest velocity and acceleration ratios. Throws NumericalError if the
-/// integration fails.
-std::pair<double, double> ExecutedRatios(const RdmpModel& model, const SpeedProfile& p, const ProfileLimits& lim,
-                                         int samples, Eigen::MatrixXd* trace = nullptr);
+// The CVODE check of the executed profiles: ExecuteProfile and
+// PlanVerified (revdmp/workflow/profile_verify.hpp).
 
 }  // namespace revdmp
