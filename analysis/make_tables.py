@@ -395,6 +395,7 @@ def findings_profile(res, m, put):
     put("fProfCases", str(len(rows)))
     bad = [r for r in rows if r["status"] != "optimal"]
     put("fProfNotOptimal", str(len(bad)))
+    put("fProfRefinedPlans", str(sum(1 for r in rows if float(r.get("refinements", 0)) > 0)))
     put("fProfInexactWorst", "%.1e" % max(r["max_violation"] - 1.0 for r in bad) if bad else "0")
     acc = [r for r in rows if r["limits"] == "velocity+acceleration"]
     put("fProfConstRatio", median([r["const_ratio_everywhere"] for r in acc]))
@@ -418,6 +419,9 @@ def findings_profile(res, m, put):
         put("fProfCheckRuns", str(len(chk)))
         put("fProfCheckFailed", str(len(chk) - len(ok)))
         put("fProfCheckOver", str(sum(1 for r in ok if max(r["velocity_ratio"], r["acceleration_ratio"]) > 1 + 1e-6)))
+        # The verification (docs/profile.md "Verified plans"): first grids above 1e-6, refined.
+        put("fProfCheckFirstOver", str(sum(1 for r in chk if float(r.get("first_worst", "nan")) > 1 + 1e-6)))
+        put("fProfCheckSamples", "%d" % round((float(chk[0]["samples"]) - 1) / float(chk[0]["intervals"])))
         put("fProfCheckWorst", "%.1e" % (worst - 1.0) if worst > 1 else "0")
         put("fProfCheckLevel", "%g" % (100 * chk[0]["level"]))
 

@@ -351,7 +351,7 @@ TEST_F(Experiment, ProfileSavesTimeWithinTheLimits) {
     EXPECT_LE(saved["velocity+acceleration0.5" + dir + "inf"], saved["velocity0.5" + dir + "inf"] + 1e-9) << dir;
   }
   // The executed profiles are verified (profile_verify.hpp): within the
-  // issue's 1e-6 at every one of 4 samples per grid interval.
+  // issue's 1e-6 at every one of 16 samples per grid interval.
   const auto checks = ReadCsv(out + "/metrics/profile_check.csv");
   ASSERT_EQ(checks.size(), 2u);
   for (const auto& c : checks) {
@@ -359,12 +359,12 @@ TEST_F(Experiment, ProfileSavesTimeWithinTheLimits) {
     EXPECT_LE(D(c, "velocity_ratio"), 1.0 + 1e-6);
     EXPECT_LE(D(c, "acceleration_ratio"), 1.0 + 1e-6);
     EXPECT_GT(std::max(D(c, "velocity_ratio"), D(c, "acceleration_ratio")), 0.999);  // a limit is reached
-    EXPECT_EQ(D(c, "samples"), 4.0 * D(c, "intervals") + 1.0);
+    EXPECT_EQ(D(c, "samples"), 16.0 * D(c, "intervals") + 1.0);
   }
   EXPECT_EQ(ReadCsv(out + "/metrics/profile_timing.csv").size(), rows.size());
   const auto* fwd = Find(checks, {{"direction", "forward"}});
   ASSERT_NE(fwd, nullptr);
-  EXPECT_EQ(static_cast<double>(ReadCsv(out + "/trajectories/profile_0.csv").size()), D(*fwd, "samples"));
+  EXPECT_EQ(static_cast<double>(ReadCsv(out + "/trajectories/profile_0.csv").size()), 2.0 * D(*fwd, "intervals") + 1.0);
   EXPECT_EQ(ReadCsv(out + "/metrics/summary.csv").size(), 2u * 2 * 2 * 2);
   // Every file but the plan times is reproduced byte for byte.
   const std::string again = Run(ProfileConfig("levels = [0.9, 0.5]\nfigure_level = 0.5\n"), "prof2", 1);

@@ -839,7 +839,7 @@ TEST(SpeedProfile, VerifiedPlansPassTheDenseCheckOrStopAtTheCap) {
   ASSERT_TRUE(v.verified) << v.message;
   EXPECT_EQ(v.refinements, 0);
   EXPECT_EQ(v.intervals, 200);
-  EXPECT_EQ(v.execution.samples, 4 * 200 + 1);
+  EXPECT_EQ(v.execution.samples, 16 * 200 + 1);
   EXPECT_LE(v.execution.worst(), 1.0 + kLimitTolerance);
   EXPECT_GT(v.execution.worst(), 0.999);  // a limit is reached
   EXPECT_EQ(v.profile.traversal_time, planner.profile().traversal_time);

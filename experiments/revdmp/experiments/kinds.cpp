@@ -81,7 +81,9 @@ std::vector<ExperimentKind> BuiltinKinds() {
     {"intervals", ParamType::kInt, 1000LL, {}, "Grid intervals along the phase"},
     {"check_subdivisions", ParamType::kInt, 16LL, {}, "Check points per interval of the dense limit check (1 = grid only)"},
     {"check_geometry", ParamType::kString, std::string("interpolated"), {"rollout", "interpolated"}, "Geometry of the dense check between grid points: rollout (off-line) or interpolated (online, docs/formulation.md 12.6)"},
-    {"cvode_check", ParamType::kBool, true, {}, "Execute the profiles at figure_level (both limits, lambda free) with CVODE and record the largest ratios"},
+    {"cvode_check", ParamType::kBool, true, {}, "Verify the profiles at figure_level (both limits, lambda free) by CVODE's execution, refining the grid until every sample is within 1e-6 (docs/profile.md, Verified plans), and record the largest ratios"},
+    {"check_samples_per_interval", ParamType::kInt, 16LL, {}, "CVODE output samples per grid interval of the verification"},
+    {"max_refinements", ParamType::kInt, 3LL, {}, "Grid doublings the verification may make (a plan still outside is inexact)"},
     {"figure_demo", ParamType::kString, std::string("lasa/Angle.mat#0"), {}, "The figure's demonstration: the first whose name contains this (else the first)"},
     {"figure_level", ParamType::kFloat, 0.7, {}, "The figure's and the CVODE check's level (one of levels)"},
     };

@@ -185,11 +185,13 @@ DemoResult RunDemo(const DemoItem& item, const ParamSet& p, ModelId id, const st
               ch.status = vp.verified ? "ok" : "exceeds: " + vp.message;
             }
             if (execute) r.checks.push_back(ch);
-            // The figure: the final profile's execution, traced.
+            // The figure: the final profile's execution, traced at 2 samples
+            // per interval (2001 at n = 1000: enough for a plot).
             if (figure && s == 1 && c == 0 && levels[l] == figure_level && d == 0) {
+              ProfileExecutionOptions fo = verify.execution;
+              fo.samples_per_interval = 2;
               try {
-                ExecuteProfile(*model, planner.system().start(), planner.system().goal(), pr, lim, verify.execution,
-                               &r.trace);
+                ExecuteProfile(*model, planner.system().start(), planner.system().goal(), pr, lim, fo, &r.trace);
               } catch (const NumericalError&) {
                 r.trace.resize(0, 0);
               }
@@ -248,7 +250,13 @@ ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& dat
   if (std::find(levels.begin(), levels.end(), figure_level) == levels.end())
     throw InputError("config: profile.figure_level = " + Num(figure_level) + " is not one of profile.levels");
   const bool check = p.Bool("profile.cvode_check");
-  const ProfileVerifyOptions verify;  // CVODE rtol 1e-12, 4 samples per interval, tolerance 1e-6, 3 doublings
+  ProfileVerifyOptions verify;  // CVODE rtol 1e-12, tolerance 1e-6 (profile_verify.hpp)
+  const long long spi = p.Int("profile.check_samples_per_interval"), cap = p.Int("profile.max_refinements");
+  if (spi < 1 || spi > 1000)
+    throw InputError("config: profile.check_samples_per_interval = " + std::to_string(spi) + " is not in [1, 1000]");
+  if (cap < 0 || cap > 10) throw InputError("config: profile.max_refinements = " + std::to_string(cap) + " is not in [0, 10]");
+  verify.execution.samples_per_interval = static_cast<int>(spi);
+  verify.max_refinements = static_cast<int>(cap);
   const std::vector<ModelId> models = SelectedModels(p);
   if (models.size() != 1)
     throw InputError("config: experiment.models: the profile kind plans for one model (e.g. [\"rdmp_two\"]), got " +

@@ -3,7 +3,7 @@
 // checked at every output sample from the model's own right-hand side, and
 // the grid refined until every sample is within the tolerance. The on-line
 // path (SpeedProfilePlanner::Plan with reuse_geometry, ProfileFollower) does
-// not use it: it needs an ODE solve per plan (about 15 cold plans' time).
+// not use it: it needs an ODE solve per plan (0.1-0.5 s at n = 1000).
 #pragma once
 
 #include <Eigen/Core>
@@ -17,8 +17,11 @@ namespace revdmp {
 /// The dense execution check of a profile.
 struct ProfileExecutionOptions {
   /// Output samples per grid interval of the profile (uniform in time over
-  /// the traversal: samples_per_interval * n + 1 outputs). Constraint: >= 1.
-  int samples_per_interval = 4;
+  /// the traversal: samples_per_interval * n + 1 outputs), as many as the
+  /// planner's check points. Constraint: >= 1. Fewer find fewer excesses:
+  /// on the profile experiment's 590 first plans (n = 1000) 2 per interval
+  /// found 9 above 1e-6, 4 found 15, 16 found 61 (up to 1.7e-3).
+  int samples_per_interval = 16;
   /// CVODE's tolerances. At rtol 1e-10 the state's error near the phase's
   /// end (where ybar'' varies fastest) moved acceleration ratios by up to
   /// 4.9e-6 (measured on 3D_viapoint_1 #1, 3D_Cshape_top #8, Sharpc #3
