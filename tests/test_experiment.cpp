@@ -338,7 +338,9 @@ TEST_F(Experiment, ProfileSavesTimeWithinTheLimits) {
     EXPECT_EQ(r.at("status"), "optimal");
     EXPECT_GT(D(r, "saved_pct"), 0.0) << r.at("limits") << " " << r.at("level");
     EXPECT_LE(D(r, "max_violation"), 1.0 + 1e-6);
-    if (r.at("max_speed") == "1") EXPECT_LE(D(r, "peak_lambda"), 1.0 + 1e-12);
+    if (r.at("max_speed") == "1") {
+      EXPECT_LE(D(r, "peak_lambda"), 1.0 + 1e-12);
+    }
     saved[r.at("limits") + r.at("level") + r.at("direction") + r.at("max_speed")] = D(r, "saved_pct");
   }
   for (const std::string dir : {"forward", "backward"}) {

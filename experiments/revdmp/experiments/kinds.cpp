@@ -201,7 +201,7 @@ void RegisterExperimentKind(ExperimentKind kind) {
     if (p.key.empty() || p.key.find('.') != std::string::npos)
       throw std::invalid_argument("RegisterExperimentKind: kind '" + kind.name + "': key '" + p.key +
                                   "' must be a plain name (its section is the kind's name)");
-  for (const std::string& reserved : {"experiment", "data", "rollout", "sweep"})
+  for (const char* reserved : {"experiment", "data", "rollout", "sweep"})
     if (kind.name == reserved) throw std::invalid_argument("RegisterExperimentKind: '" + kind.name + "' is a reserved section");
   KindRegistry& r = Kinds();
   std::lock_guard<std::mutex> lock(r.mutex);
