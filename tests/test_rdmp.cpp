@@ -12,6 +12,7 @@
 #include "model_fixtures.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/rdmp.hpp"
+#include "revdmp/rdmp_path.hpp"
 
 namespace revdmp {
 namespace {
@@ -500,6 +501,82 @@ TEST(RdmpKernel, PhaseCacheGivesTheUncachedResult) {
     }
   }
   EXPECT_EQ(compared, 1200);
+}
+
+TEST(RdmpPathEvaluator, EqualsTheSystemBitForBit) {
+  // The path planners' evaluator (rdmp_path.hpp) memoises the phase part of
+  // the right-hand side per phase state and evaluates the DOFs with
+  // RdmpSystem's own expressions: Derivatives, Roots and the path's second
+  // derivative (dF/dx F)_y must be the system's bits, for every option that
+  // enters those expressions, both speed signs and a speed that is not +-1,
+  // start and goal changed between calls (the memo holds no DOF map), states
+  // revisited (memo hits) and a memo small enough to be emptied many times.
+  const Demonstration demo = testing::InsertionDemo();
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int compared = 0;
+  for (const GatingSupport support : {GatingSupport::kPhaseEnd, GatingSupport::kAsymptotic})
+    for (const ForcingTerms terms : {ForcingTerms::kTwo, ForcingTerms::kSingle})
+      for (const Stabilisation st : {Stabilisation::kStabilised, Stabilisation::kRaw})
+        for (const LdeForm form : {LdeForm::kNormalised, LdeForm::kPrinted}) {
+          RdmpOptions o;
+          o.gating_support = support;
+          o.gating_m = support == GatingSupport::kPhaseEnd ? 3.0 : 2.5;
+          o.forcing_terms = terms;
+          o.stabilisation = st;
+          o.lde_form = form;
+          const RdmpModel m = LearnRdmp(demo, o);
+          RdmpSystem sys(m), ref(m);
+          RdmpPathEvaluator path(sys, 16);
+          const double s_end = -m.s_start;
+          std::vector<double> phases;
+          for (int k = 0; k <= 60; ++k) phases.push_back(-s_end + 2.0 * s_end * k / 60.0);  // both ends exactly
+          for (int k = 0; k < 40; ++k) phases.push_back(1.1 * s_end * u(rng));
+          Eigen::VectorXd x(4), a(4), b(4), ga(8), gb(8);
+          Eigen::MatrixXd J(4, 4);
+          double ddy[3];
+          for (int round = 0; round < 3; ++round)
+            for (const double lambda : {1.0, -1.0, 0.6}) {
+              path.SetSpeed(lambda);
+              ref.SetSpeed(lambda);
+              Eigen::VectorXd g = sys.goal(), y0 = sys.start();
+              g(round % 3) += 0.05 * m.amplitude[static_cast<size_t>(round % 3)].range;
+              y0((round + 1) % 3) -= 0.02 * m.amplitude[static_cast<size_t>((round + 1) % 3)].range;
+              for (RdmpSystem* s : {&sys, &ref}) {
+                s->SetGoal(g);
+                s->SetStart(y0);
+              }
+              for (const double s : phases) {
+                x(0) = s;
+                for (int j = 0; j < 3; ++j)
+                  x(1 + j) = m.amplitude[static_cast<size_t>(j)].y0 + 1.2 * u(rng) * m.amplitude[static_cast<size_t>(j)].range;
+                ref.Derivatives(0.0, x, b);
+                ref.Jacobian(0.0, x, J);
+                ref.Roots(0.0, x, gb);
+                path.Derivatives(0.0, x, a);
+                for (int i = 0; i < 4; ++i) ASSERT_EQ(a(i), b(i)) << "s = " << s << " lambda " << lambda << " component " << i;
+                a.setConstant(std::nan(""));
+                path.PathDerivatives(x, a, ddy);
+                for (int i = 0; i < 4; ++i) ASSERT_EQ(a(i), b(i)) << "s = " << s << " component " << i;
+                for (int j = 0; j < 3; ++j) ASSERT_EQ(ddy[j], J.row(1 + j).dot(b)) << "s = " << s << " DOF " << j;
+                path.Roots(0.0, x, ga);
+                for (int i = 0; i < 8; ++i) ASSERT_EQ(ga(i), gb(i)) << "s = " << s << " root " << i;
+                ++compared;
+              }
+            }
+          EXPECT_GT(path.hits(), 0);
+        }
+  EXPECT_EQ(compared, 16 * 3 * 3 * 101);
+  // A non-finite phase: the system's own non-finite values.
+  const RdmpModel m = LearnRdmp(demo, {});
+  RdmpSystem sys(m);
+  RdmpPathEvaluator path(sys, 64);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(4), xdot(4);
+  x(0) = std::nan("");
+  double ddy[3];
+  path.PathDerivatives(x, xdot, ddy);
+  EXPECT_FALSE(xdot.tail(3).allFinite());
+  EXPECT_THROW(RdmpPathEvaluator(sys, 8), InputError);
 }
 
 TEST(RdmpKernel, TemplatedRk4RolloutEqualsTheFixedStepIntegrator) {

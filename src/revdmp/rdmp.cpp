@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "revdmp/error.hpp"
+#include "revdmp/rdmp_eval.hpp"
 #include "revdmp/rdmp_kernel.hpp"
 #include "revdmp/simd.hpp"
 
@@ -425,31 +426,32 @@ void RdmpSystem::Derivatives(double /*t*/, const ConstVecRef& x, VecRef xdot) {
 void RdmpSystem::Jacobian(double /*t*/, const ConstVecRef& x, MatRef J) {
   const RdmpOptions& o = model_.options;
   const double s = x(0);
-  double z, w, v, dv_ds;
+  double z, w;
   PhaseOfState(s, &z, &w);
-  gating_.ValueAndDerivative(s, z, w, &v, &dv_ds);
-  model_.basis.EvaluateWithDerivative(z, phi_, dphi_);
-  const bool fwd = lambda_ >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
-  const Eigen::MatrixXd& W = fwd ? model_.w_fwd : model_.w_rev;
-  f_.noalias() = W * phi_;
-  df_.noalias() = W * dphi_;
-  const double cl = o.speed_scales_forcing ? lambda_ : 1.0;
+  rdmp_eval::ForcingPhaseDerivative(model_, gating_, lambda_, s, z, w, phi_, dphi_, f_, df_);  // df_ = dp/ds
   const double sigma = 0.5 * (1.0 + z);
   J.setZero();
   for (int j = 0; j < dofs_; ++j) {
-    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
-    const DofMap& m = maps_[static_cast<size_t>(j)];
     const FastDof& fd = fast_[static_cast<size_t>(j)];
-    const double ybar = rdmp_kernel::DemoFrame(a, m, fd.inv_S, x(1 + j), sigma);
-    const double flip = Flip(o.stabilisation, lambda_, ybar, a.y0, a.g, a.amplitude);
-    const double dF_dybar = lambda_ * flip * rdmp_kernel::LdeSlope(fd.kappa_alpha, a, ybar);
-    // d/dy: ybar' = 1/S, times the outer S.
-    J(1 + j, 1 + j) = dF_dybar;
-    // d/ds: through ybar (goal offset; dsigma/ds = w/2), the forcing, and the offset rate (dw/ds = -2 z w).
-    const double dybar_ds = -m.delta * 0.5 * w * fd.inv_S;
-    const double dp_ds = cl * a.amplitude * (df_(j) * v * w + f_(j) * dv_ds);
-    J(1 + j, 0) = m.S * (dF_dybar * dybar_ds + dp_ds) + m.delta * lambda_ * o.alpha_z * (-z * w);
+    rdmp_eval::DofJacobian(o, lambda_, model_.amplitude[static_cast<size_t>(j)], maps_[static_cast<size_t>(j)], fd.inv_S,
+                           fd.kappa_alpha, x(1 + j), sigma, z, w, df_(j), &J(1 + j, 0), &J(1 + j, 1 + j));
   }
+}
+
+void rdmp_eval::ForcingPhaseDerivative(const RdmpModel& model, const FastGating& gating, double lambda, double s,
+                                       double z, double w, Eigen::VectorXd& phi, Eigen::VectorXd& dphi,
+                                       Eigen::VectorXd& f, Eigen::VectorXd& df) {
+  const RdmpOptions& o = model.options;
+  double v, dv_ds;
+  gating.ValueAndDerivative(s, z, w, &v, &dv_ds);
+  model.basis.EvaluateWithDerivative(z, phi, dphi);
+  const bool fwd = lambda >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
+  const Eigen::MatrixXd& W = fwd ? model.w_fwd : model.w_rev;
+  f.noalias() = W * phi;
+  df.noalias() = W * dphi;
+  const double cl = o.speed_scales_forcing ? lambda : 1.0;
+  for (Eigen::Index j = 0; j < f.size(); ++j)
+    df(j) = cl * model.amplitude[static_cast<size_t>(j)].amplitude * (df(j) * v * w + f(j) * dv_ds);
 }
 
 void RdmpSystem::Roots(double /*t*/, const ConstVecRef& x, VecRef g) {
@@ -457,20 +459,8 @@ void RdmpSystem::Roots(double /*t*/, const ConstVecRef& x, VecRef g) {
   // The phase's ends, where a phase-end gating switches the forcing off.
   g(2 * dofs_) = x(0) + model_.s_start;
   g(2 * dofs_ + 1) = x(0) - model_.s_start;
-  for (int j = 0; j < dofs_; ++j) {
-    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
-    const double ybar = DemoFrame(j, x);
-    if (o.stabilisation == Stabilisation::kStabilised) {
-      // The kinks of (13) and (14): ybar = y0_d and ybar = g_d.
-      g(2 * j) = (ybar - a.y0) / a.range;
-      g(2 * j + 1) = (ybar - a.g) / a.range;
-    } else {
-      // Raw LDE: the escape bounds on either side.
-      const double mid = 0.5 * (a.y0 + a.g);
-      g(2 * j) = (ybar - mid) / a.range + o.escape_bound;
-      g(2 * j + 1) = o.escape_bound - (ybar - mid) / a.range;
-    }
-  }
+  for (int j = 0; j < dofs_; ++j)
+    rdmp_eval::DofRoots(o, model_.amplitude[static_cast<size_t>(j)], DemoFrame(j, x), &g(2 * j), &g(2 * j + 1));
 }
 
 void RdmpSystem::StateScale(VecRef scale) const {

@@ -39,6 +39,15 @@ constexpr int kEndCheckDensity = 8;
 constexpr int kEndCheckIntervals = 1;  // at each end (measured: 6 removed 2 more of 9 misses, at +0.8 ms a cold plan)
 constexpr double kEndCheckBand = 1e-3;
 constexpr double kMissLimit = 10.0;
+// The path evaluator's memo (rdmp_path.hpp): room for twice the phase states
+// of one plan (the grid's three per step, the check's midpoints, rolled-out
+// intervals and end intervals), at most 2^17 entries and 2^22 values.
+int PathMemoCapacity(const SpeedProfileOptions& o, int dofs) {
+  const int stride = o.check_geometry == CheckGeometry::kRollout ? o.check_subdivisions : 1;
+  const double need = 2.0 * (3.0 * o.intervals * stride + 2.0 * o.intervals + 64.0 * o.check_subdivisions + 512.0);
+  const double cap = std::min({need, 131072.0, 4194304.0 / (5.0 + 2.0 * dofs)});
+  return std::max(16, static_cast<int>(cap));
+}
 // reuse_geometry: two paths share the reference's demonstration-frame path
 // if their offsets Delta / S and demonstration-frame starts differ by at
 // most this many units of rounding of the DOF's demonstrated positions
@@ -162,7 +171,12 @@ double SpeedProfile::SpeedAtPhase(double s) const {
 }
 
 SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProfileOptions& options)
-    : model_(model), options_(options), system_(model), rk4_(FixedStepMethod::kRk4, 1.0), D_(model.dofs()) {
+    : model_(model),
+      options_(options),
+      system_(model),
+      path_(system_, PathMemoCapacity(options, model.dofs())),
+      rk4_(FixedStepMethod::kRk4, 1.0),
+      D_(model.dofs()) {
   std::string err;
   if (!options.IsValid(&err)) throw InputError("speed profile options: " + err);
   if (!model.options.speed_scales_forcing)
@@ -269,7 +283,7 @@ SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProf
   end_ddy_.assign(static_cast<size_t>(onset), Eigen::MatrixXd(m_ * kEndCheckDensity + 1, D_));
   end_ready_.assign(static_cast<size_t>(onset), 0);
   end_w_.resize(m_ * kEndCheckDensity + 1);
-  jac_.resize(ns, ns);
+  ddy_.resize(D_);
   SpeedProfile& p = profile_;
   p.alpha_z = model.options.alpha_z;
   p.start_state.resize(ns);
@@ -283,7 +297,7 @@ SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProf
   p.message.reserve(512);
   Eigen::VectorXd x0(ns);
   system_.InitialState(x0);
-  rk4_.Reset(system_, 0.0, x0);  // sizes the stepper's buffers once
+  rk4_.Reset(path_, 0.0, x0);  // sizes the stepper's buffers once
 }
 
 void SpeedProfilePlanner::SetLimits(const ProfileLimits& limits) {
@@ -337,12 +351,12 @@ bool SpeedProfilePlanner::ComputeGeometry(ProfileDirection direction, const Cons
   std::fill(end_ready_.begin(), end_ready_.end(), 0);
   geometry_.step = hf;
   h_ = length / n_;
-  system_.SetSpeed(dir);
+  path_.SetSpeed(dir);
   if (options_.reuse_geometry) {
     PathKey(x_from);
     if (MapReference(direction, x_from)) return true;
   }
-  rk4_.Reset(system_, 0.0, x_from);  // no allocation: same size as at construction
+  rk4_.Reset(path_, 0.0, x_from);  // no allocation: same size as at construction
   for (int k = 0; k < M; ++k) {
     // The last point is put exactly on the phase's end (the RK4 phase is
     // exact up to rounding: ds/dsigma is constant).
@@ -350,11 +364,10 @@ bool SpeedProfilePlanner::ComputeGeometry(ProfileDirection direction, const Cons
     if (k == M - 1) xs_(0) = s_end;
     geometry_.state.row(k) = xs_.transpose();
     const Eigen::VectorXd& xk = xs_;
-    system_.Derivatives(0.0, xk, xdot_);
-    system_.Jacobian(0.0, xk, jac_);
+    path_.PathDerivatives(xk, xdot_, ddy_.data());
     for (int j = 0; j < D_; ++j) {
       geometry_.dy(k, j) = xdot_(1 + j);
-      geometry_.ddy(k, j) = jac_.row(1 + j).dot(xdot_);
+      geometry_.ddy(k, j) = ddy_(j);
     }
     if (!geometry_.dy.row(k).allFinite() || !geometry_.ddy.row(k).allFinite()) {
       Fail(k * hf, "the model's path is not finite at phase z = %.9g", std::tanh(xk(0)));
@@ -468,15 +481,15 @@ bool SpeedProfilePlanner::EndStep(double dt) {
   // accepted when they agree to kEndStepTolerance of the state scale,
   // otherwise halved; the accepted steps form a graded mesh towards the end.
   end_x0_ = rk4_.state();
-  system_.StateScale(end_scale_);
+  path_.StateScale(end_scale_);
   double remaining = dt, d = dt;
   const double dmin = dt * 1e-14;
   while (remaining > 0.0) {
     d = std::min(d, remaining);
-    rk4_.Reset(system_, 0.0, end_x0_);
+    rk4_.Reset(path_, 0.0, end_x0_);
     if (!rk4_.Step(d)) return false;
     end_a_ = rk4_.state();
-    rk4_.Reset(system_, 0.0, end_x0_);
+    rk4_.Reset(path_, 0.0, end_x0_);
     if (!rk4_.Step(0.5 * d) || !rk4_.Step(0.5 * d)) return false;
     double err = 0.0;
     for (Eigen::Index q = 0; q < end_a_.size(); ++q)
@@ -491,7 +504,7 @@ bool SpeedProfilePlanner::EndStep(double dt) {
       d *= 0.5;
     }
   }
-  rk4_.Reset(system_, 0.0, end_x0_);
+  rk4_.Reset(path_, 0.0, end_x0_);
   return true;
 }
 
@@ -516,7 +529,7 @@ bool SpeedProfilePlanner::StepResolvingKinks(int k, double dt) {
     return EndStep(dt);
   }
   xprev_ = rk4_.state();
-  system_.Roots(0.0, xprev_, roots_);
+  path_.Roots(0.0, xprev_, roots_);
   // The roots are also evaluated at the stages' states: a path that crosses
   // a kink and comes back within one step (grazing y0 or g) is caught there.
   // At the path's ends the gating's onset makes ybar's derivatives singular:
@@ -526,35 +539,35 @@ bool SpeedProfilePlanner::StepResolvingKinks(int k, double dt) {
     const Eigen::Index ns = xprev_.size();
     const double hh = 0.5 * dt, h6 = dt / 6.0;
     for (Eigen::Index q = 0; q < ns; ++q) tmp_(q) = xprev_(q) + hh * xdot_(q);
-    system_.Roots(0.0, tmp_, roots_next_);
+    path_.Roots(0.0, tmp_, roots_next_);
     kink = kink || crossed();
-    system_.Derivatives(0.0, tmp_, k2_);
+    path_.Derivatives(0.0, tmp_, k2_);
     for (Eigen::Index q = 0; q < ns; ++q) tmp_(q) = xprev_(q) + hh * k2_(q);
-    system_.Roots(0.0, tmp_, roots_next_);
+    path_.Roots(0.0, tmp_, roots_next_);
     kink = kink || crossed();
-    system_.Derivatives(0.0, tmp_, k3_);
+    path_.Derivatives(0.0, tmp_, k3_);
     for (Eigen::Index q = 0; q < ns; ++q) tmp_(q) = xprev_(q) + dt * k3_(q);
-    system_.Derivatives(0.0, tmp_, k4_);
+    path_.Derivatives(0.0, tmp_, k4_);
     for (Eigen::Index q = 0; q < ns; ++q) tmp_(q) = xprev_(q) + h6 * (xdot_(q) + 2.0 * k2_(q) + 2.0 * k3_(q) + k4_(q));
     if (!tmp_.allFinite()) return false;
   }
   if (!kink) {
-    system_.Roots(0.0, tmp_, roots_next_);
+    path_.Roots(0.0, tmp_, roots_next_);
     if (!crossed()) {
-      rk4_.Reset(system_, 0.0, tmp_);
+      rk4_.Reset(path_, 0.0, tmp_);
       return true;
     }
   }
   kink_(k) = 1;
-  rk4_.Reset(system_, 0.0, xprev_);
+  rk4_.Reset(path_, 0.0, xprev_);
   const double ds = dt / m_;
   for (int q = 0; q < m_; ++q) {
     xprev_ = rk4_.state();
-    system_.Roots(0.0, xprev_, roots_);
+    path_.Roots(0.0, xprev_, roots_);
     if (!rk4_.Step(ds)) return false;
-    system_.Roots(0.0, rk4_.state(), roots_next_);
+    path_.Roots(0.0, rk4_.state(), roots_next_);
     if (!crossed()) continue;
-    rk4_.Reset(system_, 0.0, xprev_);
+    rk4_.Reset(path_, 0.0, xprev_);
     for (int r = 0; r < m_; ++r)
       if (!rk4_.Step(ds / m_)) return false;
   }
@@ -857,11 +870,10 @@ double SpeedProfilePlanner::InterpolateInterval(int i) {
   xs_(0) = 0.5 * (g.state(i, 0) + g.state(i + 1, 0));
   for (int j = 0; j < D_; ++j)
     xs_(1 + j) = 0.5 * (g.state(i, 1 + j) + g.state(i + 1, 1 + j)) + 0.125 * h_ * (g.dy(i, j) - g.dy(i + 1, j));
-  system_.Derivatives(0.0, xs_, xdot_);
-  system_.Jacobian(0.0, xs_, jac_);
+  path_.PathDerivatives(xs_, xdot_, ddy_.data());
   Eigen::Matrix<double, 6, 1> data;
   for (int j = 0; j < D_; ++j) {
-    data << g.dy(i, j), xdot_(1 + j), g.dy(i + 1, j), h_ * g.ddy(i, j), h_ * jac_.row(1 + j).dot(xdot_),
+    data << g.dy(i, j), xdot_(1 + j), g.dy(i + 1, j), h_ * g.ddy(i, j), h_ * ddy_(j),
         h_ * g.ddy(i + 1, j);
     for (int k = 0; k <= m_; ++k) {
       fdy_(i * m_ + k, j) = quintic_.row(k).dot(data);
@@ -885,14 +897,13 @@ void SpeedProfilePlanner::RollOutInterval(int i) {
   if (FineFromReference(i, 2)) return;
   const double hf = h_ / m_;
   xs_ = geometry_.state.row(i).transpose();
-  rk4_.Reset(system_, 0.0, xs_);  // same size as at construction: no allocation
+  rk4_.Reset(path_, 0.0, xs_);  // same size as at construction: no allocation
   for (int k = 0; k <= m_; ++k) {
     xs_ = rk4_.state();
-    system_.Derivatives(0.0, xs_, xdot_);
-    system_.Jacobian(0.0, xs_, jac_);
+    path_.PathDerivatives(xs_, xdot_, ddy_.data());
     for (int j = 0; j < D_; ++j) {
       fdy_(i * m_ + k, j) = xdot_(1 + j);
-      fddy_(i * m_ + k, j) = jac_.row(1 + j).dot(xdot_);
+      fddy_(i * m_ + k, j) = ddy_(j);
     }
     if (k < m_) {
       if (i == 0) EndStep(hf);
@@ -927,16 +938,15 @@ void SpeedProfilePlanner::EndIntervalRatios(int i, double* rv, double* ra) {
     // Rolled out from the grid point (EndStep next to the singular end),
     // the interval's own grid points keep the grid's values.
     xs_ = g.state.row(i * stride_).transpose();
-    rk4_.Reset(system_, 0.0, xs_);  // same size as at construction: no allocation
+    rk4_.Reset(path_, 0.0, xs_);  // same size as at construction: no allocation
     const double hs = h_ / K;
     for (int k = 0; k <= K; ++k) {
       if (k > 0 && k < K) {
         xs_ = rk4_.state();
-        system_.Derivatives(0.0, xs_, xdot_);
-        system_.Jacobian(0.0, xs_, jac_);
+        path_.PathDerivatives(xs_, xdot_, ddy_.data());
         for (int j = 0; j < D_; ++j) {
           dy(k, j) = xdot_(1 + j);
-          ddy(k, j) = jac_.row(1 + j).dot(xdot_);
+          ddy(k, j) = ddy_(j);
         }
       }
       const bool singular_step = (i == 0 && k == 0) || (i == n_ - 1 && k == K - 1);

@@ -24,6 +24,7 @@
 
 #include "revdmp/fixed_step.hpp"
 #include "revdmp/rdmp.hpp"
+#include "revdmp/rdmp_path.hpp"
 
 namespace revdmp {
 
@@ -292,6 +293,11 @@ class SpeedProfilePlanner {
   const RdmpModel& model_;
   SpeedProfileOptions options_;
   RdmpSystem system_;
+  // The model's right-hand side along the path with its phase part memoised
+  // (rdmp_path.hpp): every rollout (the grid, the check's intervals, the
+  // path's end intervals) from a start phase seen before evaluates only the
+  // DOFs' transformation systems. Same bits as system_'s own evaluations.
+  RdmpPathEvaluator path_;
   FixedStepIntegrator rk4_;
   int D_, n_, m_;
   int stride_;  // geometry rows per interval: m_ (kRollout) or 1
@@ -320,7 +326,7 @@ class SpeedProfilePlanner {
   Eigen::VectorXd ubar_, kmin_, kmax_, u_, x_, cv_, ca_;
   Eigen::VectorXd xdot_, xs_;  // state derivative and state scratch
   Eigen::VectorXd rv_, ra_;    // one interval's ratios at the check points
-  Eigen::MatrixXd jac_;
+  Eigen::VectorXd ddy_;  // PathDerivatives' ybar'' (D)
   double h_ = 0.0;
   // reuse_geometry. A reference path per direction (the last fresh rollout
   // in it; one that starts at the path's end phase - the phase's start

@@ -1,0 +1,196 @@
+// RdmpPathEvaluator (rdmp_path.hpp). The DOF parts are RdmpSystem's own
+// (rdmp_kernel::DofRate, rdmp_eval.hpp), the phase parts written as in
+// RdmpSystem::Derivatives and ::Jacobian (rdmp.cpp), in the same order, so
+// that the results are the same bits (test_rdmp.cpp compares them).
+#include "revdmp/rdmp_path.hpp"
+
+#include <cmath>
+#include <cstring>
+#include <limits>
+
+#include "revdmp/error.hpp"
+#include "revdmp/rdmp_eval.hpp"
+#include "revdmp/rdmp_kernel.hpp"
+
+namespace revdmp {
+
+namespace {
+// Entry layout (rdmp_path.hpp): z, w, sigma, offset rate, derivative flag,
+// p (D), dp/ds (D).
+constexpr int kZ = 0, kW = 1, kSigma = 2, kOffsetRate = 3, kHasDerivative = 4, kP = 5;
+
+std::uint64_t Bits(double x) {
+  std::uint64_t b;
+  std::memcpy(&b, &x, sizeof b);
+  return b;
+}
+}  // namespace
+
+RdmpPathEvaluator::RdmpPathEvaluator(RdmpSystem& system, int capacity)
+    : system_(system), model_(system.model()), D_(system.dofs()), lambda_(system.speed()) {
+  if (capacity < 16) throw InputError("path evaluator: capacity = " + std::to_string(capacity) + ". Violated constraint: >= 16");
+  if (capacity > (1 << 24)) throw InputError("path evaluator: capacity = " + std::to_string(capacity) + " exceeds 2^24");
+  capacity_ = 16;
+  while (capacity_ < capacity) capacity_ *= 2;
+  stride_ = kP + 2 * D_;
+  key_s_.reset(new double[static_cast<size_t>(capacity_)]);
+  key_l_.reset(new double[static_cast<size_t>(capacity_)]);
+  key_gen_.reset(new std::uint32_t[static_cast<size_t>(capacity_)]());  // 0: empty
+  entries_.reset(new double[static_cast<size_t>(capacity_) * static_cast<size_t>(stride_)]);
+  gating_ = FastGating(model_.options, -model_.s_start);
+  const int N = model_.basis.size();
+  psi_.resize(N);
+  phi_.resize(N);
+  dphi_.resize(N);
+  f_.resize(D_);
+  df_.resize(D_);
+  xdot_.resize(1 + D_);
+  jac_.resize(1 + D_, 1 + D_);
+  last_S_ = Eigen::VectorXd::Constant(D_, std::numeric_limits<double>::quiet_NaN());
+  inv_S_.resize(D_);
+  kappa_alpha_.resize(D_);
+}
+
+void RdmpPathEvaluator::SetSpeed(double lambda) {
+  lambda_ = lambda;
+  system_.SetSpeed(lambda);
+}
+
+void RdmpPathEvaluator::DofConstants(int j, double* inv_S, double* kappa_alpha) {
+  const DofMap& m = system_.map(j);
+  if (!(m.S == last_S_(j))) {  // as RdmpSystem::UpdateMaps
+    const RdmpOptions& o = model_.options;
+    last_S_(j) = m.S;
+    inv_S_(j) = 1.0 / m.S;
+    kappa_alpha_(j) = o.alpha_y * rdmp_kernel::Kappa(o.lde_form, model_.amplitude[static_cast<size_t>(j)].amplitude, m.S);
+  }
+  *inv_S = inv_S_(j);
+  *kappa_alpha = kappa_alpha_(j);
+}
+
+const double* RdmpPathEvaluator::Phase(double s, bool derivative) {
+  const std::uint64_t bs = Bits(s), bl = Bits(lambda_);
+  const std::uint64_t mask = static_cast<std::uint64_t>(capacity_) - 1;
+  const std::uint64_t start = ((bs ^ (bl * 0x9E3779B97F4A7C15ull)) * 0xBF58476D1CE4E5B9ull) >> 32 & mask;
+  std::uint64_t k = start;
+  while (key_gen_[k] == generation_) {
+    if (Bits(key_s_[k]) == bs && Bits(key_l_[k]) == bl) {
+      double* e = entries_.get() + k * static_cast<std::uint64_t>(stride_);
+      ++hits_;
+      if (derivative && e[kHasDerivative] == 0.0) ComputePhaseDerivative(s, e);
+      return e;
+    }
+    k = (k + 1) & mask;
+  }
+  ++misses_;
+  if (2 * used_ >= capacity_) {
+    // Half full: emptied (probe sequences stay short).
+    if (++generation_ == 0) {
+      std::fill(key_gen_.get(), key_gen_.get() + capacity_, 0u);
+      generation_ = 1;
+    }
+    used_ = 0;
+    k = start;
+  }
+  key_gen_[k] = generation_;
+  key_s_[k] = s;
+  key_l_[k] = lambda_;
+  ++used_;
+  double* e = entries_.get() + k * static_cast<std::uint64_t>(stride_);
+  ComputePhase(s, e);
+  if (derivative) ComputePhaseDerivative(s, e);
+  return e;
+}
+
+// RdmpSystem::Derivatives' phase part.
+void RdmpPathEvaluator::ComputePhase(double s, double* e) {
+  const RdmpOptions& o = model_.options;
+  double z, w;
+  PhaseOfState(s, &z, &w);
+  const double v = gating_.Value(s, z, w);
+  int lo = 1, hi = 0;
+  double sum = 1.0;
+  if (!(v == 0.0 && z == z)) sum = model_.basis.Window(z, psi_.data(), &lo, &hi, &hint_);
+  const bool fwd = lambda_ >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
+  const double* W = (fwd ? model_.w_fwd : model_.w_rev).data();
+  const double cl = o.speed_scales_forcing ? lambda_ : 1.0;
+  const double gate = cl * v / sum;
+  for (int j = 0; j < D_; ++j) {
+    double f = 0.0;  // the forcing sum of the window, in RdmpSystem's order
+    for (int i = lo; i <= hi; ++i) f += W[D_ * i + j] * psi_(i);
+    e[kP + j] = f * gate * model_.amplitude[static_cast<size_t>(j)].amplitude;
+  }
+  e[kZ] = z;
+  e[kW] = w;
+  e[kSigma] = 0.5 * (1.0 + z);
+  e[kOffsetRate] = lambda_ * o.alpha_z * 0.5 * w;
+  e[kHasDerivative] = 0.0;
+}
+
+// RdmpSystem::Jacobian's phase part: dp_j/ds.
+void RdmpPathEvaluator::ComputePhaseDerivative(double s, double* e) {
+  rdmp_eval::ForcingPhaseDerivative(model_, gating_, lambda_, s, e[kZ], e[kW], phi_, dphi_, f_, df_);
+  for (int j = 0; j < D_; ++j) e[kP + D_ + j] = df_(j);
+  e[kHasDerivative] = 1.0;
+}
+
+void RdmpPathEvaluator::Derivatives(double t, const ConstVecRef& x, VecRef xdot) {
+  const double s = x(0);
+  if (!std::isfinite(s)) {
+    system_.Derivatives(t, x, xdot);
+    return;
+  }
+  const double* e = Phase(s, false);
+  const RdmpOptions& o = model_.options;
+  xdot(0) = lambda_ * o.alpha_z;
+  for (int j = 0; j < D_; ++j) {
+    double inv_S, ka;
+    DofConstants(j, &inv_S, &ka);
+    xdot(1 + j) = rdmp_kernel::DofRate(o.stabilisation, lambda_, model_.amplitude[static_cast<size_t>(j)], system_.map(j),
+                                       inv_S, ka, x(1 + j), e[kSigma], e[kP + j], e[kOffsetRate]);
+  }
+}
+
+void RdmpPathEvaluator::PathDerivatives(const ConstVecRef& x, VecRef xdot, double* ddy) {
+  const double s = x(0);
+  if (!std::isfinite(s)) {
+    system_.Derivatives(0.0, x, xdot);
+    system_.Jacobian(0.0, x, jac_);
+    for (int j = 0; j < D_; ++j) ddy[j] = jac_.row(1 + j).dot(xdot);
+    return;
+  }
+  const double* e = Phase(s, true);
+  const RdmpOptions& o = model_.options;
+  xdot(0) = lambda_ * o.alpha_z;
+  for (int j = 0; j < D_; ++j) {
+    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
+    const DofMap& m = system_.map(j);
+    double inv_S, ka;
+    DofConstants(j, &inv_S, &ka);
+    xdot(1 + j) = rdmp_kernel::DofRate(o.stabilisation, lambda_, a, m, inv_S, ka, x(1 + j), e[kSigma], e[kP + j],
+                                       e[kOffsetRate]);
+    double d_ds, d_dy;  // the Jacobian's row 1 + j
+    rdmp_eval::DofJacobian(o, lambda_, a, m, inv_S, ka, x(1 + j), e[kSigma], e[kZ], e[kW], e[kP + D_ + j], &d_ds, &d_dy);
+    ddy[j] = d_ds * xdot(0) + d_dy * xdot(1 + j);
+  }
+}
+
+void RdmpPathEvaluator::Roots(double t, const ConstVecRef& x, VecRef g) {
+  const double s = x(0);
+  if (!std::isfinite(s)) {
+    system_.Roots(t, x, g);
+    return;
+  }
+  const double sigma = Phase(s, false)[kSigma];
+  const RdmpOptions& o = model_.options;
+  g(2 * D_) = x(0) + model_.s_start;
+  g(2 * D_ + 1) = x(0) - model_.s_start;
+  for (int j = 0; j < D_; ++j) {
+    const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
+    double inv_S, ka;
+    DofConstants(j, &inv_S, &ka);
+    rdmp_eval::DofRoots(o, a, rdmp_kernel::DemoFrame(a, system_.map(j), inv_S, x(1 + j), sigma), &g(2 * j), &g(2 * j + 1));
+  }
+}
+
+}  // namespace revdmp

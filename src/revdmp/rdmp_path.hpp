@@ -1,0 +1,91 @@
+// The right-hand side of an RdmpSystem along paths of one speed, for path
+// planners that roll the model out many times (speed_profile.hpp): the same
+// values as RdmpSystem::Derivatives, ::Jacobian and ::Roots, bit for bit
+// (tested, test_rdmp.cpp), with the part that depends on the phase state s
+// alone memoised per s.
+//
+// A reversible DMP's phase does not depend on the positions (ds/dt =
+// lambda alpha_z), so every path rolled out from the same phase state with
+// the same steps visits the same phase states, whatever its start, goal or
+// start position. The phase part - z and w (one expm1), the gating (one
+// pow), the kernels of the basis' window and the forcing terms p_j =
+// c(lambda) f_j(z) v(z) A_j, and for the path's second derivative the whole
+// basis with its derivative and dp_j/ds - is most of an evaluation's cost;
+// the DOFs' transformation systems (rdmp_kernel::DofRate, a few flops per
+// DOF) are the rest. A re-plan after a new goal or start, or from a start
+// off the previous path, then evaluates only the latter.
+//
+// Memory: a table of `capacity` entries (open addressing on the bits of s and
+// lambda) allocated at construction. When half of it is used it is emptied
+// (a generation counter: O(1)), so the evaluator never allocates afterwards
+// and the results never depend on what it holds.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "revdmp/ode_system.hpp"
+#include "revdmp/rdmp.hpp"
+
+namespace revdmp {
+
+class RdmpPathEvaluator final : public OdeSystem {
+ public:
+  /// The system must outlive the evaluator; its start and goal may change
+  /// at any time (the memo holds no DOF map). capacity >= 16, rounded up to
+  /// a power of two.
+  RdmpPathEvaluator(RdmpSystem& system, int capacity);
+
+  RdmpSystem& system() { return system_; }
+  /// The speed of the evaluator and of its system.
+  void SetSpeed(double lambda);
+  double speed() const { return lambda_; }
+
+  int state_size() const override { return system_.state_size(); }
+  /// = RdmpSystem::Derivatives.
+  void Derivatives(double t, const ConstVecRef& x, VecRef xdot) override;
+  /// xdot = F(x) and the path's second derivative per DOF, ddy[j] =
+  /// (dF/dx F)_{1+j} = RdmpSystem::Jacobian(x).row(1 + j).dot(xdot) (the
+  /// Jacobian's row has two nonzeros: the same sum).
+  void PathDerivatives(const ConstVecRef& x, VecRef xdot, double* ddy);
+  int num_roots() const override { return system_.num_roots(); }
+  /// = RdmpSystem::Roots.
+  void Roots(double t, const ConstVecRef& x, VecRef g) override;
+  void StateScale(VecRef scale) const override { system_.StateScale(scale); }
+  std::string CheckState(double t, const ConstVecRef& x) const override { return system_.CheckState(t, x); }
+
+  /// Phase states found in the memo, and computed (since construction).
+  long hits() const { return hits_; }
+  long misses() const { return misses_; }
+
+ private:
+  // The entry of phase state s at the current speed (computed if absent;
+  // with its phase derivatives if `derivative`): z, w, sigma, offset rate,
+  // derivative flag, then p (D values) and dp/ds (D values).
+  const double* Phase(double s, bool derivative);
+  void ComputePhase(double s, double* e);
+  void ComputePhaseDerivative(double s, double* e);
+  // 1 / S and alpha_y kappa of DOF j for the system's current map.
+  void DofConstants(int j, double* inv_S, double* kappa_alpha);
+
+  RdmpSystem& system_;
+  const RdmpModel& model_;
+  int D_;
+  double lambda_ = 1.0;
+  FastGating gating_;
+  GaussianBasis::WindowHint hint_;
+  Eigen::VectorXd psi_, phi_, dphi_, f_, df_, xdot_;
+  Eigen::MatrixXd jac_;  // non-finite states: the system's own Jacobian
+  // The table: keys (s, lambda, generation) and entries of stride_ values.
+  int capacity_ = 0, used_ = 0, stride_ = 0;
+  std::uint32_t generation_ = 1;
+  std::unique_ptr<double[]> key_s_, key_l_, entries_;
+  std::unique_ptr<std::uint32_t[]> key_gen_;
+  // DofConstants' last S per DOF and its constants.
+  Eigen::VectorXd last_S_, inv_S_, kappa_alpha_;
+  long hits_ = 0, misses_ = 0;
+};
+
+}  // namespace revdmp
