@@ -4,6 +4,7 @@
 // that the results are the same bits (test_rdmp.cpp compares them).
 #include "revdmp/rdmp_path.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -15,9 +16,9 @@
 namespace revdmp {
 
 namespace {
-// Entry layout (rdmp_path.hpp): z, w, sigma, offset rate, derivative flag,
-// p (D), dp/ds (D).
-constexpr int kZ = 0, kW = 1, kSigma = 2, kOffsetRate = 3, kHasDerivative = 4, kP = 5;
+// Entry layout (rdmp_path.hpp): the key (s, lambda), z, w, sigma, offset
+// rate, derivative flag, p (D), dp/ds (D): one record per lookup.
+constexpr int kS = 0, kLambda = 1, kZ = 2, kW = 3, kSigma = 4, kOffsetRate = 5, kHasDerivative = 6, kP = 7;
 
 std::uint64_t Bits(double x) {
   std::uint64_t b;
@@ -33,8 +34,6 @@ RdmpPathEvaluator::RdmpPathEvaluator(RdmpSystem& system, int capacity)
   capacity_ = 16;
   while (capacity_ < capacity) capacity_ *= 2;
   stride_ = kP + 2 * D_;
-  key_s_.reset(new double[static_cast<size_t>(capacity_)]);
-  key_l_.reset(new double[static_cast<size_t>(capacity_)]);
   key_gen_.reset(new std::uint32_t[static_cast<size_t>(capacity_)]());  // 0: empty
   entries_.reset(new double[static_cast<size_t>(capacity_) * static_cast<size_t>(stride_)]);
   gating_ = FastGating(model_.options, -model_.s_start);
@@ -70,19 +69,24 @@ void RdmpPathEvaluator::DofConstants(int j, double* inv_S, double* kappa_alpha) 
 
 const double* RdmpPathEvaluator::Phase(double s, bool derivative) {
   const std::uint64_t bs = Bits(s), bl = Bits(lambda_);
+  const auto found = [&](std::uint64_t k) {
+    double* e = entries_.get() + k * static_cast<std::uint64_t>(stride_);
+    return key_gen_[k] == generation_ && Bits(e[kS]) == bs && Bits(e[kLambda]) == bl ? e : nullptr;
+  };
+  // The last state's phase first: an RK4 step's two middle stages, and the
+  // roots and derivatives of one state, share it.
   const std::uint64_t mask = static_cast<std::uint64_t>(capacity_) - 1;
   const std::uint64_t start = ((bs ^ (bl * 0x9E3779B97F4A7C15ull)) * 0xBF58476D1CE4E5B9ull) >> 32 & mask;
+  double* e = found(last_);
   std::uint64_t k = start;
-  while (key_gen_[k] == generation_) {
-    if (Bits(key_s_[k]) == bs && Bits(key_l_[k]) == bl) {
-      double* e = entries_.get() + k * static_cast<std::uint64_t>(stride_);
-      ++hits_;
-      if (derivative && e[kHasDerivative] == 0.0) ComputePhaseDerivative(s, e);
-      return e;
-    }
-    k = (k + 1) & mask;
+  for (; !e && key_gen_[k] == generation_; k = (k + 1) & mask)
+    if ((e = found(k))) last_ = k;
+  if (e) {
+    ++hits_;
+    if (derivative && e[kHasDerivative] == 0.0) ComputePhaseDerivative(s, e);
+    return e;
   }
-  ++misses_;
+  ++misses_;  // k: the probe's first free slot
   if (2 * used_ >= capacity_) {
     // Half full: emptied (probe sequences stay short).
     if (++generation_ == 0) {
@@ -93,10 +97,11 @@ const double* RdmpPathEvaluator::Phase(double s, bool derivative) {
     k = start;
   }
   key_gen_[k] = generation_;
-  key_s_[k] = s;
-  key_l_[k] = lambda_;
   ++used_;
-  double* e = entries_.get() + k * static_cast<std::uint64_t>(stride_);
+  last_ = k;
+  e = entries_.get() + k * static_cast<std::uint64_t>(stride_);
+  e[kS] = s;
+  e[kLambda] = lambda_;
   ComputePhase(s, e);
   if (derivative) ComputePhaseDerivative(s, e);
   return e;

@@ -62,8 +62,7 @@ class RdmpPathEvaluator final : public OdeSystem {
 
  private:
   // The entry of phase state s at the current speed (computed if absent;
-  // with its phase derivatives if `derivative`): z, w, sigma, offset rate,
-  // derivative flag, then p (D values) and dp/ds (D values).
+  // with its phase derivatives if `derivative`): layout in rdmp_path.cpp.
   const double* Phase(double s, bool derivative);
   void ComputePhase(double s, double* e);
   void ComputePhaseDerivative(double s, double* e);
@@ -78,11 +77,13 @@ class RdmpPathEvaluator final : public OdeSystem {
   GaussianBasis::WindowHint hint_;
   Eigen::VectorXd psi_, phi_, dphi_, f_, df_, xdot_;
   Eigen::MatrixXd jac_;  // non-finite states: the system's own Jacobian
-  // The table: keys (s, lambda, generation) and entries of stride_ values.
+  // The table: each slot's generation (the current one: in use) and its
+  // entry of stride_ values (key and data); the slot of the last lookup.
   int capacity_ = 0, used_ = 0, stride_ = 0;
   std::uint32_t generation_ = 1;
-  std::unique_ptr<double[]> key_s_, key_l_, entries_;
+  std::unique_ptr<double[]> entries_;
   std::unique_ptr<std::uint32_t[]> key_gen_;
+  std::uint64_t last_ = 0;
   // DofConstants' last S per DOF and its constants.
   Eigen::VectorXd last_S_, inv_S_, kappa_alpha_;
   long hits_ = 0, misses_ = 0;

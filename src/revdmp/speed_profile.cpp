@@ -357,6 +357,7 @@ bool SpeedProfilePlanner::ComputeGeometry(ProfileDirection direction, const Cons
     if (MapReference(direction, x_from)) return true;
   }
   rk4_.Reset(path_, 0.0, x_from);  // no allocation: same size as at construction
+  roots_ready_ = false;
   for (int k = 0; k < M; ++k) {
     // The last point is put exactly on the phase's end (the RK4 phase is
     // exact up to rounding: ds/dsigma is constant).
@@ -526,10 +527,14 @@ bool SpeedProfilePlanner::StepResolvingKinks(int k, double dt) {
     // The path's first interval, from a phase end: singular (EndStep); no
     // kink of the LDE that close to the end is resolved separately.
     kink_(k) = 1;
+    roots_ready_ = false;
     return EndStep(dt);
   }
   xprev_ = rk4_.state();
-  path_.Roots(0.0, xprev_, roots_);
+  // The roots at the grid point: those of the previous plain step's end
+  // state (the same state), or evaluated.
+  if (roots_ready_) roots_.swap(roots_next_); else path_.Roots(0.0, xprev_, roots_);
+  roots_ready_ = false;
   // The roots are also evaluated at the stages' states: a path that crosses
   // a kink and comes back within one step (grazing y0 or g) is caught there.
   // At the path's ends the gating's onset makes ybar's derivatives singular:
@@ -555,6 +560,7 @@ bool SpeedProfilePlanner::StepResolvingKinks(int k, double dt) {
     path_.Roots(0.0, tmp_, roots_next_);
     if (!crossed()) {
       rk4_.Reset(path_, 0.0, tmp_);
+      roots_ready_ = true;
       return true;
     }
   }

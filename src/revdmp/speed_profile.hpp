@@ -313,6 +313,7 @@ class SpeedProfilePlanner {
   Eigen::Matrix<double, 5, 1> quartic_mid_;
   Eigen::VectorXi fine_state_, kink_;  // kink_: a root of the system (a kink of its right-hand side) in interval i
   Eigen::VectorXd roots_, roots_next_, xprev_, tmp_, k2_, k3_, k4_;
+  bool roots_ready_ = false;  // StepResolvingKinks: roots_next_ holds the roots at the current grid point
   Eigen::VectorXd end_x0_, end_a_, end_scale_;  // EndStep's workspace
   bool have_factors_ = false;
   // EndIntervalRatios' geometry, per onset interval (the first ones, then
