@@ -34,7 +34,8 @@ RdmpPathEvaluator::RdmpPathEvaluator(RdmpSystem& system, int capacity)
   capacity_ = 16;
   while (capacity_ < capacity) capacity_ *= 2;
   stride_ = kP + 2 * D_;
-  key_gen_.reset(new std::uint32_t[static_cast<size_t>(capacity_)]());  // 0: empty
+  slot_gen_.reset(new std::uint32_t[2 * static_cast<size_t>(capacity_)]());  // 0: empty
+  slot_idx_.reset(new std::uint32_t[2 * static_cast<size_t>(capacity_)]);
   entries_.reset(new double[static_cast<size_t>(capacity_) * static_cast<size_t>(stride_)]);
   gating_ = FastGating(model_.options, -model_.s_start);
   const int N = model_.basis.size();
@@ -55,51 +56,55 @@ void RdmpPathEvaluator::SetSpeed(double lambda) {
   system_.SetSpeed(lambda);
 }
 
-void RdmpPathEvaluator::DofConstants(int j, double* inv_S, double* kappa_alpha) {
-  const DofMap& m = system_.map(j);
-  if (!(m.S == last_S_(j))) {  // as RdmpSystem::UpdateMaps
-    const RdmpOptions& o = model_.options;
-    last_S_(j) = m.S;
-    inv_S_(j) = 1.0 / m.S;
-    kappa_alpha_(j) = o.alpha_y * rdmp_kernel::Kappa(o.lde_form, model_.amplitude[static_cast<size_t>(j)].amplitude, m.S);
-  }
-  *inv_S = inv_S_(j);
-  *kappa_alpha = kappa_alpha_(j);
+void RdmpPathEvaluator::RefreshDofConstants(int j) {
+  // As RdmpSystem::UpdateMaps.
+  const RdmpOptions& o = model_.options;
+  const double S = system_.map(j).S;
+  last_S_(j) = S;
+  inv_S_(j) = 1.0 / S;
+  kappa_alpha_(j) = o.alpha_y * rdmp_kernel::Kappa(o.lde_form, model_.amplitude[static_cast<size_t>(j)].amplitude, S);
 }
 
 const double* RdmpPathEvaluator::Phase(double s, bool derivative) {
   const std::uint64_t bs = Bits(s), bl = Bits(lambda_);
-  const auto found = [&](std::uint64_t k) {
-    double* e = entries_.get() + k * static_cast<std::uint64_t>(stride_);
-    return key_gen_[k] == generation_ && Bits(e[kS]) == bs && Bits(e[kLambda]) == bl ? e : nullptr;
+  const auto match = [&](std::uint64_t i) -> double* {
+    if (i >= used_) return nullptr;
+    double* e = entries_.get() + i * static_cast<std::uint64_t>(stride_);
+    return Bits(e[kS]) == bs && Bits(e[kLambda]) == bl ? e : nullptr;
   };
-  // The last state's phase first: an RK4 step's two middle stages, and the
-  // roots and derivatives of one state, share it.
-  const std::uint64_t mask = static_cast<std::uint64_t>(capacity_) - 1;
+  // The same phase state as the last lookup (an RK4 step's two middle
+  // stages; the roots and derivatives of one state), the one after it in the
+  // log (a rollout repeating an earlier one's sequence), then the index.
+  double* e = match(last_);
+  if (!e && (e = match(cursor_))) last_ = cursor_++;
+  const std::uint64_t mask = static_cast<std::uint64_t>(2 * capacity_) - 1;
   const std::uint64_t start = ((bs ^ (bl * 0x9E3779B97F4A7C15ull)) * 0xBF58476D1CE4E5B9ull) >> 32 & mask;
-  double* e = found(last_);
   std::uint64_t k = start;
-  for (; !e && key_gen_[k] == generation_; k = (k + 1) & mask)
-    if ((e = found(k))) last_ = k;
+  for (; !e && slot_gen_[k] == generation_; k = (k + 1) & mask)
+    if ((e = match(slot_idx_[k]))) {
+      last_ = slot_idx_[k];
+      cursor_ = last_ + 1;
+    }
   if (e) {
     ++hits_;
     if (derivative && e[kHasDerivative] == 0.0) ComputePhaseDerivative(s, e);
     return e;
   }
   ++misses_;  // k: the probe's first free slot
-  if (2 * used_ >= capacity_) {
-    // Half full: emptied (probe sequences stay short).
+  if (used_ == static_cast<std::uint64_t>(capacity_)) {
+    // The log is full: emptied.
     if (++generation_ == 0) {
-      std::fill(key_gen_.get(), key_gen_.get() + capacity_, 0u);
+      std::fill(slot_gen_.get(), slot_gen_.get() + 2 * capacity_, 0u);
       generation_ = 1;
     }
     used_ = 0;
     k = start;
   }
-  key_gen_[k] = generation_;
-  ++used_;
-  last_ = k;
-  e = entries_.get() + k * static_cast<std::uint64_t>(stride_);
+  slot_gen_[k] = generation_;
+  slot_idx_[k] = static_cast<std::uint32_t>(used_);
+  last_ = used_++;
+  cursor_ = used_;
+  e = entries_.get() + last_ * static_cast<std::uint64_t>(stride_);
   e[kS] = s;
   e[kLambda] = lambda_;
   ComputePhase(s, e);
@@ -149,8 +154,8 @@ void RdmpPathEvaluator::Derivatives(double t, const ConstVecRef& x, VecRef xdot)
   const RdmpOptions& o = model_.options;
   xdot(0) = lambda_ * o.alpha_z;
   for (int j = 0; j < D_; ++j) {
-    double inv_S, ka;
-    DofConstants(j, &inv_S, &ka);
+    if (!(system_.map(j).S == last_S_(j))) RefreshDofConstants(j);
+    const double inv_S = inv_S_(j), ka = kappa_alpha_(j);
     xdot(1 + j) = rdmp_kernel::DofRate(o.stabilisation, lambda_, model_.amplitude[static_cast<size_t>(j)], system_.map(j),
                                        inv_S, ka, x(1 + j), e[kSigma], e[kP + j], e[kOffsetRate]);
   }
@@ -170,8 +175,8 @@ void RdmpPathEvaluator::PathDerivatives(const ConstVecRef& x, VecRef xdot, doubl
   for (int j = 0; j < D_; ++j) {
     const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
     const DofMap& m = system_.map(j);
-    double inv_S, ka;
-    DofConstants(j, &inv_S, &ka);
+    if (!(system_.map(j).S == last_S_(j))) RefreshDofConstants(j);
+    const double inv_S = inv_S_(j), ka = kappa_alpha_(j);
     xdot(1 + j) = rdmp_kernel::DofRate(o.stabilisation, lambda_, a, m, inv_S, ka, x(1 + j), e[kSigma], e[kP + j],
                                        e[kOffsetRate]);
     double d_ds, d_dy;  // the Jacobian's row 1 + j
@@ -192,9 +197,9 @@ void RdmpPathEvaluator::Roots(double t, const ConstVecRef& x, VecRef g) {
   g(2 * D_ + 1) = x(0) - model_.s_start;
   for (int j = 0; j < D_; ++j) {
     const DofAmplitude& a = model_.amplitude[static_cast<size_t>(j)];
-    double inv_S, ka;
-    DofConstants(j, &inv_S, &ka);
-    rdmp_eval::DofRoots(o, a, rdmp_kernel::DemoFrame(a, system_.map(j), inv_S, x(1 + j), sigma), &g(2 * j), &g(2 * j + 1));
+    if (!(system_.map(j).S == last_S_(j))) RefreshDofConstants(j);
+    rdmp_eval::DofRoots(o, a, rdmp_kernel::DemoFrame(a, system_.map(j), inv_S_(j), x(1 + j), sigma), &g(2 * j),
+                        &g(2 * j + 1));
   }
 }
 

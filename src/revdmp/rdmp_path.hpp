@@ -15,10 +15,10 @@
 // DOF) are the rest. A re-plan after a new goal or start, or from a start
 // off the previous path, then evaluates only the latter.
 //
-// Memory: a table of `capacity` entries (open addressing on the bits of s and
-// lambda) allocated at construction. When half of it is used it is emptied
-// (a generation counter: O(1)), so the evaluator never allocates afterwards
-// and the results never depend on what it holds.
+// Memory: `capacity` entries (7 + 2 D values each, and an index on the bits
+// of s and lambda) allocated at construction. When they are all used the
+// memo is emptied (a generation counter: O(1)), so the evaluator never
+// allocates afterwards, and its results never depend on what it holds.
 #pragma once
 
 #include <Eigen/Core>
@@ -66,8 +66,9 @@ class RdmpPathEvaluator final : public OdeSystem {
   const double* Phase(double s, bool derivative);
   void ComputePhase(double s, double* e);
   void ComputePhaseDerivative(double s, double* e);
-  // 1 / S and alpha_y kappa of DOF j for the system's current map.
-  void DofConstants(int j, double* inv_S, double* kappa_alpha);
+  // inv_S_(j) = 1 / S and kappa_alpha_(j) = alpha_y kappa of DOF j for the
+  // system's current map (called when its S is not last_S_(j)).
+  void RefreshDofConstants(int j);
 
   RdmpSystem& system_;
   const RdmpModel& model_;
@@ -77,14 +78,18 @@ class RdmpPathEvaluator final : public OdeSystem {
   GaussianBasis::WindowHint hint_;
   Eigen::VectorXd psi_, phi_, dphi_, f_, df_, xdot_;
   Eigen::MatrixXd jac_;  // non-finite states: the system's own Jacobian
-  // The table: each slot's generation (the current one: in use) and its
-  // entry of stride_ values (key and data); the slot of the last lookup.
-  int capacity_ = 0, used_ = 0, stride_ = 0;
+  // The memo: a log of capacity_ entries of stride_ values (key and data)
+  // in the order they were computed, used_ of them valid, and an index of
+  // 2 capacity_ slots (open addressing; a slot is in use if its generation
+  // is the current one) to their positions. last_: the last lookup's entry;
+  // cursor_: the entry after it in the log, the next lookup's first guess
+  // (a rollout that repeats an earlier one reads the log in order).
+  int capacity_ = 0, stride_ = 0;
+  std::uint64_t used_ = 0, last_ = 0, cursor_ = 0;
   std::uint32_t generation_ = 1;
   std::unique_ptr<double[]> entries_;
-  std::unique_ptr<std::uint32_t[]> key_gen_;
-  std::uint64_t last_ = 0;
-  // DofConstants' last S per DOF and its constants.
+  std::unique_ptr<std::uint32_t[]> slot_gen_, slot_idx_;
+  // The S per DOF the constants are for, and the constants.
   Eigen::VectorXd last_S_, inv_S_, kappa_alpha_;
   long hits_ = 0, misses_ = 0;
 };

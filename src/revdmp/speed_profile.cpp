@@ -41,11 +41,12 @@ constexpr double kEndCheckBand = 1e-3;
 constexpr double kMissLimit = 10.0;
 // The path evaluator's memo (rdmp_path.hpp): room for twice the phase states
 // of one plan (the grid's three per step, the check's midpoints, rolled-out
-// intervals and end intervals), at most 2^17 entries and 2^22 values.
+// intervals and end intervals), at most 2^17 entries and about 2^22 values
+// (an entry: 9 + 2 D).
 int PathMemoCapacity(const SpeedProfileOptions& o, int dofs) {
   const int stride = o.check_geometry == CheckGeometry::kRollout ? o.check_subdivisions : 1;
   const double need = 2.0 * (3.0 * o.intervals * stride + 2.0 * o.intervals + 64.0 * o.check_subdivisions + 512.0);
-  const double cap = std::min({need, 131072.0, 4194304.0 / (5.0 + 2.0 * dofs)});
+  const double cap = std::min({need, 131072.0, 4194304.0 / (9.0 + 2.0 * dofs)});
   return std::max(16, static_cast<int>(cap));
 }
 // reuse_geometry: two paths share the reference's demonstration-frame path
