@@ -12,8 +12,14 @@
 // reference path's mapped to it), the reachability passes and the check.
 // BM_ProfileReplanStart: a new start each plan instead; BM_ProfileColdPlan:
 // setting 3 with a key that never matches (a start off the path each plan:
-// a fresh rollout, stored as the new reference). Also the Ipopt
-// transcription of the same problem (grid only), for comparison.
+// a fresh rollout, stored as the new reference); BM_ProfileReplanDegenerate:
+// setting 3, a new goal of the degenerate DOF 1 each plan (its Delta
+// changes: a fresh rollout too); BM_ProfileReplanMidRun: setting 3 from rest
+// at a phase state no plan has started from (a point of the nominal path,
+// moved along it by a different amount each plan): a fresh rollout whose
+// phase states are all new, so the path evaluator's memo (rdmp_path.hpp)
+// holds none of them. Also the Ipopt transcription of the same problem
+// (grid only), for comparison.
 #include <benchmark/benchmark.h>
 
 #include "bench_common.hpp"
@@ -53,7 +59,7 @@ SpeedProfileOptions ReplanOptions(int check_subdivisions, int setting) {
   return so;
 }
 
-enum class Change { kGoal, kStart, kOffPath };
+enum class Change { kGoal, kStart, kOffPath, kDegenerateGoal, kMidRun };
 
 // Plans once per iteration after `change` (a cycle of ten values: a new
 // path each time).
@@ -63,18 +69,30 @@ void Replan(benchmark::State& state, const SpeedProfileOptions& so, Change chang
   RdmpSystem& sys = planner.system();
   const Eigen::VectorXd g0 = sys.goal(), y0 = sys.start();
   Eigen::VectorXd goal = g0, start = y0, x(1 + sys.dofs());
+  // kMidRun: the nominal path's state at its middle grid point.
+  const Eigen::VectorXd x_mid = planner.geometry().state.row(planner.geometry().state.rows() / 2).transpose();
   int k = 0;
+  long plan_count = 0;
   double tightenings = 0.0, rolled_out = 0.0, midpoint = 0.0, reused = 0.0, reused_intervals = 0.0, plans = 0.0;
   for (auto _ : state) {
     const double f = 0.01 * (k++ % 10);
     if (change == Change::kGoal) {
-      goal(0) = g0(0) * (1.0 + f);
+      goal(0) = g0(0) + f * (g0(0) - y0(0));  // DOF 0 (scaled; LASA goals are 0: a relative change moves none)
       sys.SetGoal(goal);
+    } else if (change == Change::kDegenerateGoal) {
+      goal(1) = g0(1) + f * (g0(1) - y0(1));  // DOF 1 (degenerate on Angle: translated, Delta changes)
+      sys.SetGoal(goal);
+    } else if (change == Change::kMidRun) {
+      ++plan_count;  // each plan from a phase state of its own (below)
     } else {
       start(0) = y0(0) + f * (g0(0) - y0(0));  // DOF 0 (scaled; DOF 1 is degenerate: Delta changes)
       sys.SetStart(start);
     }
     sys.InitialState(x);
+    if (change == Change::kMidRun) {
+      x = x_mid;
+      x(0) += 1e-9 * static_cast<double>(plan_count) * std::abs(sys.model().s_start);
+    }
     // Off the path: a start state 1e-6 of the displacement beside the
     // start (the demonstration-frame start differs: the key never matches).
     if (change == Change::kOffPath) x(1) += 1e-6 * (1.0 + k % 10) * (g0(0) - y0(0));
@@ -115,6 +133,12 @@ BENCHMARK(BM_ProfileReplanStart)->Unit(benchmark::kMicrosecond);
 
 void BM_ProfileColdPlan(benchmark::State& state) { Replan(state, ReplanOptions(16, 3), Change::kOffPath); }
 BENCHMARK(BM_ProfileColdPlan)->Unit(benchmark::kMicrosecond);
+
+void BM_ProfileReplanDegenerate(benchmark::State& state) { Replan(state, ReplanOptions(16, 3), Change::kDegenerateGoal); }
+BENCHMARK(BM_ProfileReplanDegenerate)->Unit(benchmark::kMicrosecond);
+
+void BM_ProfileReplanMidRun(benchmark::State& state) { Replan(state, ReplanOptions(16, 3), Change::kMidRun); }
+BENCHMARK(BM_ProfileReplanMidRun)->Unit(benchmark::kMicrosecond);
 
 void BM_ProfileIpopt(benchmark::State& state) {
   SpeedProfileOptions so;
