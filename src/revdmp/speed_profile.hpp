@@ -14,7 +14,14 @@
 //
 // Model / data split: SpeedProfilePlanner is built once for a model and grid
 // size (all memory allocated there); Plan() then never allocates (tested), so
-// a new goal, start or phase can be re-planned inside a control loop.
+// a new goal, start or phase can be re-planned inside a control loop. The
+// model is evaluated through RdmpPathEvaluator (rdmp_path.hpp): the phase
+// part of the right-hand side is computed once per phase state and kept, so
+// a re-plan from a start phase planned from before (a new goal or start, a
+// start off the previous path) evaluates only the DOFs' transformation
+// systems; the same bits as the system's own evaluations. Its memory: about
+// 2 (3 n s + 2 n) entries (s = c with kRollout, 1 with kInterpolated; at most
+// 2^17, rounded up to a power of two) of 9 + 2 D values.
 #pragma once
 
 #include <Eigen/Core>
