@@ -622,6 +622,63 @@ TEST(SpeedProfile, ReusedGeometryReplanningDoesNotAllocate) {
   for (int k = 0; k < 4; ++k) EXPECT_EQ(data[k], after[k]) << k;
 }
 
+// The planner keeps the phase part of the model's right-hand side across
+// plans (RdmpPathEvaluator, rdmp_path.hpp). Cold plans - from a start off
+// the path at the start phase, and mid-run from new phases in both
+// directions - must give a fresh planner's profile bit for bit whatever its
+// memo holds: the nominal plan's phase states, the same plans' (second
+// pass), or nothing after it was emptied when full (a plan here computes
+// 1700-10300 phase states, the memo holds 32768: measured, it is emptied
+// three times over the 21 plans) - and allocate nothing.
+TEST(SpeedProfile, ColdReplansEqualAFreshPlannersAndDoNotAllocate) {
+  const RdmpModel model = LearnRdmp(testing::InsertionDemo(), {});
+  SpeedProfileOptions so;
+  so.intervals = 300;
+  so.check_geometry = CheckGeometry::kInterpolated;
+  SpeedProfilePlanner planner(model, so);
+  const ProfileLimits lim = PeakLimits(planner, ProfileDirection::kForward, 0.7, 0.5);
+  const Eigen::MatrixXd nominal = planner.geometry().state;
+  constexpr int kPlans = 10;
+  const int n1 = so.intervals + 1;
+  Eigen::MatrixXd starts(nominal.cols(), kPlans);
+  ProfileDirection dirs[kPlans];
+  for (int k = 0; k < kPlans; ++k) {
+    starts.col(k) = nominal.row(25 * k).transpose();
+    dirs[k] = k % 3 == 2 ? ProfileDirection::kBackward : ProfileDirection::kForward;
+  }
+  starts(1, 0) += 1e-6 * model.amplitude[0].range;  // off the path at the start phase
+  Eigen::MatrixXd fresh_lambda(n1, kPlans), fresh_time(n1, kPlans);
+  for (int k = 0; k < kPlans; ++k) {
+    SpeedProfilePlanner fresh(model, so);
+    fresh.SetLimits(lim);
+    const SpeedProfile& p = fresh.Plan(dirs[k], starts.col(k), 0.0);
+    ASSERT_TRUE(p.ok()) << k << ": " << p.message;
+    fresh_lambda.col(k) = p.lambda;
+    fresh_time.col(k) = p.time;
+  }
+  Eigen::MatrixXd lambda(n1, 2 * kPlans), time(n1, 2 * kPlans);
+  bool ok = true;
+  g_profile_news = 0;
+  g_profile_counting = true;
+  for (int pass = 0; pass < 2; ++pass)
+    for (int k = 0; k < kPlans; ++k) {
+      const SpeedProfile& p = planner.Plan(dirs[k], starts.col(k), 0.0);
+      ok = ok && p.ok();
+      lambda.col(pass * kPlans + k) = p.lambda;
+      time.col(pass * kPlans + k) = p.time;
+    }
+  g_profile_counting = false;
+  EXPECT_EQ(g_profile_news.load(), 0);
+  ASSERT_TRUE(ok);
+  for (int c = 0; c < 2 * kPlans; ++c) {
+    const int k = c % kPlans;
+    int differ = 0;
+    for (int i = 0; i < n1; ++i)
+      differ += !(lambda(i, c) == fresh_lambda(i, k)) || !(time(i, c) == fresh_time(i, k));
+    EXPECT_EQ(differ, 0) << "plan " << k << " pass " << c / kPlans << " (" << ToString(dirs[k]) << ")";
+  }
+}
+
 TEST(SpeedProfile, FollowerSwapsMidRunWithoutAllocationAndContinuousSpeed) {
   const RdmpModel model = TwoDofModel();
   SpeedProfileOptions so;

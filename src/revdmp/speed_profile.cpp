@@ -39,13 +39,16 @@ constexpr int kEndCheckDensity = 8;
 constexpr int kEndCheckIntervals = 1;  // at each end (measured: 6 removed 2 more of 9 misses, at +0.8 ms a cold plan)
 constexpr double kEndCheckBand = 1e-3;
 constexpr double kMissLimit = 10.0;
-// The path evaluator's memo (rdmp_path.hpp): room for twice the phase states
-// of one plan (the grid's three per step, the check's midpoints, rolled-out
-// intervals and end intervals), at most 2^17 entries and about 2^22 values
-// (an entry: 9 + 2 D).
+// The path evaluator's memo (rdmp_path.hpp): room for twice the grid's phase
+// states (three or four per step) and the check's midpoints, and 16384 for
+// the rest of a plan (the sub-stepped onset, kink and end intervals, EndStep,
+// the rolled-out intervals; measured: a plan from a new phase computes 1700 -
+// 10300 phase states in all at n = 300 on the insertion test model, the Angle
+// benchmark's nominal and cold plans 4500 - 7100 together at n = 1000), at
+// most 2^17 entries and about 2^22 values (an entry: 9 + 2 D).
 int PathMemoCapacity(const SpeedProfileOptions& o, int dofs) {
   const int stride = o.check_geometry == CheckGeometry::kRollout ? o.check_subdivisions : 1;
-  const double need = 2.0 * (3.0 * o.intervals * stride + 2.0 * o.intervals + 64.0 * o.check_subdivisions + 512.0);
+  const double need = 2.0 * (3.0 * o.intervals * stride + 2.0 * o.intervals) + 16384.0;
   const double cap = std::min({need, 131072.0, 4194304.0 / (9.0 + 2.0 * dofs)});
   return std::max(16, static_cast<int>(cap));
 }

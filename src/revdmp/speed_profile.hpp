@@ -20,8 +20,9 @@
 // a re-plan from a start phase planned from before (a new goal or start, a
 // start off the previous path) evaluates only the DOFs' transformation
 // systems; the same bits as the system's own evaluations. Its memory: about
-// 2 (3 n s + 2 n) entries (s = c with kRollout, 1 with kInterpolated; at most
-// 2^17, rounded up to a power of two) of 9 + 2 D values.
+// 2 (3 n s + 2 n) + 16384 entries (s = c with kRollout, 1 with kInterpolated;
+// at most 2^17, rounded up to a power of two) of 9 + 2 D values: 3.4 MB for
+// D = 2, n = 1000, kInterpolated.
 #pragma once
 
 #include <Eigen/Core>
