@@ -14,7 +14,15 @@
 //
 // Model / data split: SpeedProfilePlanner is built once for a model and grid
 // size (all memory allocated there); Plan() then never allocates (tested), so
-// a new goal, start or phase can be re-planned inside a control loop.
+// a new goal, start or phase can be re-planned inside a control loop. The
+// model is evaluated through RdmpPathEvaluator (rdmp_path.hpp): the phase
+// part of the right-hand side is computed once per phase state and kept, so
+// a re-plan from a start phase planned from before (a new goal or start, a
+// start off the previous path) evaluates only the DOFs' transformation
+// systems; the same bits as the system's own evaluations. Its memory: about
+// 2 (3 n s + 2 n) + 16384 entries (s = c with kRollout, 1 with kInterpolated;
+// at most 2^17, rounded up to a power of two) of 9 + 2 D values: 3.4 MB for
+// D = 2, n = 1000, kInterpolated.
 #pragma once
 
 #include <Eigen/Core>
@@ -24,6 +32,7 @@
 
 #include "revdmp/fixed_step.hpp"
 #include "revdmp/rdmp.hpp"
+#include "revdmp/rdmp_path.hpp"
 
 namespace revdmp {
 
@@ -292,6 +301,11 @@ class SpeedProfilePlanner {
   const RdmpModel& model_;
   SpeedProfileOptions options_;
   RdmpSystem system_;
+  // The model's right-hand side along the path with its phase part memoised
+  // (rdmp_path.hpp): every rollout (the grid, the check's intervals, the
+  // path's end intervals) from a start phase seen before evaluates only the
+  // DOFs' transformation systems. Same bits as system_'s own evaluations.
+  RdmpPathEvaluator path_;
   FixedStepIntegrator rk4_;
   int D_, n_, m_;
   int stride_;  // geometry rows per interval: m_ (kRollout) or 1
@@ -307,6 +321,7 @@ class SpeedProfilePlanner {
   Eigen::Matrix<double, 5, 1> quartic_mid_;
   Eigen::VectorXi fine_state_, kink_;  // kink_: a root of the system (a kink of its right-hand side) in interval i
   Eigen::VectorXd roots_, roots_next_, xprev_, tmp_, k2_, k3_, k4_;
+  bool roots_ready_ = false;  // StepResolvingKinks: roots_next_ holds the roots at the current grid point
   Eigen::VectorXd end_x0_, end_a_, end_scale_;  // EndStep's workspace
   bool have_factors_ = false;
   // EndIntervalRatios' geometry, per onset interval (the first ones, then
@@ -320,7 +335,7 @@ class SpeedProfilePlanner {
   Eigen::VectorXd ubar_, kmin_, kmax_, u_, x_, cv_, ca_;
   Eigen::VectorXd xdot_, xs_;  // state derivative and state scratch
   Eigen::VectorXd rv_, ra_;    // one interval's ratios at the check points
-  Eigen::MatrixXd jac_;
+  Eigen::VectorXd ddy_;  // PathDerivatives' ybar'' (D)
   double h_ = 0.0;
   // reuse_geometry. A reference path per direction (the last fresh rollout
   // in it; one that starts at the path's end phase - the phase's start
