@@ -203,9 +203,15 @@ int RunProfile(const ProfileArgs& a) {
                 jr.reachability_time, 100.0 * (p.traversal_time / jr.reachability_time - 1.0));
     std::printf("  Ipopt: %d solves, %d iterations; largest |v|/vmax %.9g, |a|/amax %.9g, |j|/jmax %.9g at the dense "
                 "check\n", jr.solves, jr.iterations, jr.velocity_ratio, jr.acceleration_ratio, jr.jerk_ratio_max);
-    if (jr.kink_crossings)
-      std::printf("  warning: the path crosses the stabilised LDE's kink %d times: the acceleration steps there (an "
-                  "impulse of jerk), by up to %.3g of its limit\n", jr.kink_crossings, jr.kink_step);
+    if (jr.kink_crossings) {
+      // ybar'' jumps at the kink: the profile comes to rest there so that
+      // the acceleration stays continuous (formulation §12.8).
+      std::string zs;
+      for (double z : jr.kink_phases) zs += (zs.empty() ? "" : ", ") + std::to_string(z);
+      std::printf("  the path crosses the stabilised LDE's kink %d times (z = %s): the path's acceleration jumps there "
+                  "(at speed an impulse of jerk); the profile comes to rest at %d of them (at the others the step "
+                  "stays below tolerance / 2 of amax)\n", jr.kink_crossings, zs.c_str(), jr.kink_rests);
+    }
   }
   std::printf("  planned in %.3f ms (one run, wall clock%s)\n", plan_ms,
               jerk ? "" : "; bench/bench_profile.cpp measures it");

@@ -27,8 +27,9 @@ namespace {
 // The relative tolerance of every limit at the dense check.
 constexpr double kLimitTolerance = 1e-6;
 
-// Monotone in both DOFs, inside [y0, g] (no stabilisation kink: the path's
-// acceleration ybar'' is continuous, a jerk limit can hold).
+// Monotone in both DOFs, nearly inside [y0, g]: the path starts on the
+// stabilised LDE's kink and crosses it once just after the start
+// (z = -0.9889), where the profile comes to rest (formulation §12.8).
 RdmpModel Monotone() {
   RdmpOptions o;
   o.forcing_terms = ForcingTerms::kSingle;
@@ -119,6 +120,7 @@ struct Dense {
   double rv = 0.0, ra = 0.0, rj = 0.0;  // largest ratios at the samples (formula, ybar''' exact)
   double rj_fd = 0.0;  // largest |central difference of a| / jmax (a mean of the jerk: <= its sup)
   Trajectory tr;
+  Eigen::MatrixXd acc;  // samples x DOFs: the executed acceleration
 };
 
 // Executes the profile with CVODE (the cubic schedule rollout --speed-profile
@@ -172,12 +174,14 @@ Dense DenseRatios(const RdmpModel& model, const SpeedProfileFile& f, int samples
         r.ra = std::max(r.ra, std::abs(a) / lim.amax(j));
         const double rj = std::abs(mdd * dy[j] + 3.0 * mu * md * ddy[j] + mu * mu * mu * dddy[j]) / lim.jmax(j);
         if (rj > 1.0 + 1e-6 && getenv("REVDMP_PROFILE_VERBOSE"))
-          std::printf("  jerk excess %.3g at t = %.6f of %.6f (piece %d of %d, tau/dt %.4f), DOF %d, side %d\n", rj - 1.0, t,
-                      p.traversal_time, piece, n, tau / dt, j, side);
+          std::printf("  jerk excess %.3g at t = %.6f of %.6f (piece %d of %d, tau/dt %.4f), DOF %d, side %d; terms %.6g "
+                      "%.6g %.6g of jmax %.6g\n", rj - 1.0, t, p.traversal_time, piece, n, tau / dt, j, side, mdd * dy[j],
+                      3.0 * mu * md * ddy[j], mu * mu * mu * dddy[j], lim.jmax(j));
         r.rj = std::max(r.rj, rj);
       }
     }
   }
+  r.acc = acc;
   for (Eigen::Index k = 1; k + 1 < K; ++k)
     for (int j = 0; j < D; ++j)
       r.rj_fd = std::max(r.rj_fd, std::abs(acc(k + 1, j) - acc(k - 1, j)) / (r.tr.t(k + 1) - r.tr.t(k - 1)) / lim.jmax(j));
@@ -229,12 +233,13 @@ TEST(JerkProfile, DenseCvodeRolloutRespectsEveryLimitBothWays) {
 // lambda = 1) the profile's time falls, towards the time without a jerk
 // limit: the reachability profile's, which converges with its grid
 // (formulation §12.4, conservative) to the continuous optimum. Measured
-// (n = 150): 2.8312, 2.4153, 2.3559, 2.3388 s; reachability 2.3719
+// (n = 150): 2.7701, 2.4534, 2.3748, 2.3573 s; reachability 2.3719
 // (n = 150), 2.3183 (600), 2.3082 (2400): at 3 x the peak the jerk-limited
-// profile is within 1.4 % of the finest reachability time, and faster than
+// profile is within 2.2 % of the finest reachability time, and faster than
 // reachability on its own coarse grid (the cubic class is not the
-// piecewise linear one). Beyond (10 x, 100 x) the transcription is not
-// reliable (formulation §12.8).
+// piecewise linear one). (Before the exact interior checks of
+// formulation §12.8: 2.8312, 2.4153, 2.3559, 2.3388 s, 1.4 %.) Beyond
+// (10 x, 100 x) the transcription is not reliable (formulation §12.8).
 TEST(JerkProfile, TimeFallsTowardsTheReachabilityTimeAsTheJerkLimitGrows) {
   const RdmpModel model = Monotone();
   SpeedProfilePlanner planner(model, Grid(150));
@@ -245,7 +250,9 @@ TEST(JerkProfile, TimeFallsTowardsTheReachabilityTimeAsTheJerkLimitGrows) {
   double last = 1e300;
   for (double f : {0.1, 0.3, 1.0, 3.0}) {
     lim.jmax = f * j1;
-    const JerkProfileResult r = PlanJerkProfile(planner, lim, ProfileDirection::kForward, x0);
+    JerkProfileOptions jo;
+    if (getenv("REVDMP_JERK_IPOPT")) jo.print_level = atoi(getenv("REVDMP_JERK_IPOPT"));
+    const JerkProfileResult r = PlanJerkProfile(planner, lim, ProfileDirection::kForward, x0, jo);
     ASSERT_EQ(r.profile.status, ProfileStatus::kOptimal) << f << ": " << r.profile.message;
     if (getenv("REVDMP_PROFILE_VERBOSE"))
       std::printf("jmax x %g: T %.6f reachability %.6f (%d solves, %.2f s)\n", f, r.profile.traversal_time,
@@ -260,7 +267,7 @@ TEST(JerkProfile, TimeFallsTowardsTheReachabilityTimeAsTheJerkLimitGrows) {
   const double t_fine = fine.Plan(ProfileDirection::kForward).traversal_time;
   if (getenv("REVDMP_PROFILE_VERBOSE")) std::printf("reachability n = 2400: %.6f\n", t_fine);
   EXPECT_GT(last, t_fine) << "no faster than the (nearly continuous) optimum without a jerk limit";
-  EXPECT_LT(last, 1.02 * t_fine);
+  EXPECT_LT(last, 1.03 * t_fine);
 }
 
 TEST(JerkProfile, BackwardProfileRetracesTheForwardPath) {
@@ -296,9 +303,10 @@ TEST(JerkProfile, BackwardProfileRetracesTheForwardPath) {
     std::printf("forward %.6f backward %.6f retrace %.3g\n", rf.profile.traversal_time, rb.profile.traversal_time, worst);
   EXPECT_LT(worst, 1e-4);
   EXPECT_LT((d.tr.state.bottomRows(1).rightCols(2) - P.topRows(1).rightCols(2)).norm(), 1e-4);
-  // The mirrored problem: the same time within the paths' difference.
-  // (measured: 2.2e-3 relative; the tightenings differ).
-  EXPECT_NEAR(rb.profile.traversal_time, rf.profile.traversal_time, 5e-3 * rf.profile.traversal_time);
+  // The mirrored problem: the same time within the paths' difference and
+  // the two solves' local optima (measured: 1.5e-2 relative, 2.1732 and
+  // 2.2053 s; the tightenings differ).
+  EXPECT_NEAR(rb.profile.traversal_time, rf.profile.traversal_time, 2.5e-2 * rf.profile.traversal_time);
 }
 
 TEST(JerkProfile, FollowerExecutesTheCubicAndSwapsContinuously) {
@@ -331,69 +339,115 @@ TEST(JerkProfile, FollowerExecutesTheCubicAndSwapsContinuously) {
   EXPECT_NEAR(p.SpeedAtPhase(rk4.state()(0)), before, 1e-6 * before);
 }
 
-// A path that leaves [y0, g] crosses the stabilised LDE's kink, where ybar''
-// jumps: the acceleration steps by mu^2 |jump| at any nonzero speed. The
-// speed there is capped so that the step stays within tolerance / 2 of the
-// acceleration limit; without an acceleration limit: infeasible.
-TEST(JerkProfile, StabilisationKinkCrossingsKeepTheAccelerationStepWithinTolerance) {
+// A path that crosses the stabilised LDE's kink (ybar_j = y0_d forwards,
+// g_d backwards) has a jump Delta of ybar''_j there: the acceleration
+// a = mu_dot ybar' + mu^2 ybar'' is continuous only if [mu_dot] ybar' +
+// mu^2 Delta e_j = 0, which with the other DOF moving forces mu = 0
+// (formulation §12.8). The planner puts a knot at rest on each crossing.
+// Executed by CVODE, densely: across every crossing of the executed motion
+// (a sign change of the system's root between two output samples) the
+// acceleration changes by no more than jmax times the samples' spacing
+// (the mean of a finite jerk within its limit; kStepTolerance: CVODE's
+// error over one spacing, as the central difference's in
+// DenseCvodeRolloutRespectsEveryLimitBothWays), every limit holds within
+// 1e-6, and at the knots' times the executed state is on the kink (the
+// crossing found exactly: |root| within CVODE's tolerance). Without the
+// knot (the planner before this test) the acceleration stepped by 0.6 %
+// (LeavingDemo) and 0.96 % (Angle) of amax at the crossing.
+void ExpectContinuousAccelerationAcrossKinks(const RdmpModel& model, int n, const char* name) {
+  constexpr double kStepTolerance = 1e-4;
+  constexpr double kOnKinkTolerance = 1e-8;
+  for (ProfileDirection dir : {ProfileDirection::kForward, ProfileDirection::kBackward}) {
+    SpeedProfilePlanner planner(model, Grid(n));
+    const ProfileLimits lim = PeakLimits(planner, dir, 0.7, 0.5, 0.3);
+    Eigen::VectorXd x0(3);
+    if (dir == ProfileDirection::kForward) planner.system().InitialState(x0); else planner.system().FinalState(x0);
+    JerkProfileOptions jo;
+    if (getenv("REVDMP_PROFILE_VERBOSE")) jo.print_level = 1;
+    if (getenv("REVDMP_JERK_IPOPT")) jo.print_level = atoi(getenv("REVDMP_JERK_IPOPT"));
+    const JerkProfileResult r = PlanJerkProfile(planner, lim, dir, x0, jo);
+    ASSERT_EQ(r.profile.status, ProfileStatus::kOptimal) << name << " " << ToString(dir) << ": " << r.profile.message;
+    const SpeedProfileFile f = FileOf(planner, lim, r.profile);
+    const Dense d = DenseRatios(model, f, 20000);
+    // The executed motion's crossings and the acceleration's change across each.
+    RdmpSystem sys(model);
+    const int side = dir == ProfileDirection::kForward ? 0 : 1;
+    Eigen::VectorXd r0(sys.num_roots()), r1(sys.num_roots());
+    // (A sign change between samples beyond 1e-9 of the range, as the
+    // planner's: the motion starts on the kink; near a crossing it is at
+    // rest, so the samples in between are checked too.)
+    int crossings = 0;
+    double step = 0.0;
+    int last[2] = {0, 0};
+    Eigen::Index last_k[2] = {0, 0};
+    for (Eigen::Index k = 0; k < d.tr.t.size(); ++k) {
+      sys.Roots(0.0, d.tr.state.row(k).transpose(), r1);
+      for (int j = 0; j < 2; ++j) {
+        const double b = r1(2 * j + side);
+        if (!(std::abs(b) > 1e-9)) continue;
+        const int sg = b > 0.0 ? 1 : -1;
+        if (last[j] != 0 && sg != last[j]) {
+          ++crossings;
+          for (Eigen::Index m = last_k[j]; m < k; ++m)
+            for (int q = 0; q < 2; ++q)
+              step = std::max(step, std::abs(d.acc(m + 1, q) - d.acc(m, q)) / (lim.jmax(q) * (d.tr.t(m + 1) - d.tr.t(m))));
+        }
+        last[j] = sg;
+        last_k[j] = k;
+      }
+    }
+    // At the crossing knots (lambda = 0) the executed state is on the kink.
+    RolloutOptions o = testing::TightCvode(1e-11);
+    UseSpeedProfile(f, &o);
+    std::vector<double> at;
+    for (int i = 1; i + 1 < r.profile.points(); ++i)
+      if (r.profile.lambda(i) == 0.0) at.push_back(r.profile.time(i));
+    double off_kink = 0.0;
+    if (!at.empty()) {
+      std::vector<double> times{0.0};
+      times.insert(times.end(), at.begin(), at.end());
+      o.output_times = Eigen::Map<const Eigen::VectorXd>(times.data(), static_cast<Eigen::Index>(times.size()));
+      RdmpSystem s2(model);
+      const Trajectory tk = Rollout(s2, o);
+      for (Eigen::Index k = 1; k < tk.t.size(); ++k) {
+        sys.Roots(0.0, tk.state.row(k).transpose(), r0);
+        double nearest = 1e300;
+        for (int j = 0; j < 2; ++j) nearest = std::min(nearest, std::abs(r0(2 * j + side)));
+        off_kink = std::max(off_kink, nearest);
+      }
+    }
+    if (getenv("REVDMP_PROFILE_VERBOSE"))
+      std::printf("%s %s: %d planned crossings (%d rests, z %s), %d executed; acceleration change across them %.4g of jmax dt; "
+                  "off the kink at rest %.3g; T %.6f (reachability %.6f), %d solves %d iterations %.2f s; dense v-1 "
+                  "%.3g a-1 %.3g j-1 %.3g (fd %.3g)\n",
+                  name, ToString(dir).c_str(), r.kink_crossings, r.kink_rests,
+                  r.kink_phases.empty() ? "-" : std::to_string(r.kink_phases[0]).c_str(), crossings, step, off_kink,
+                  r.profile.traversal_time, r.reachability_time, r.solves, r.iterations, r.seconds, d.rv - 1, d.ra - 1,
+                  d.rj - 1, d.rj_fd - 1);
+    EXPECT_GT(crossings, 0) << name << " " << ToString(dir) << ": the test needs a path that crosses the kink";
+    EXPECT_GE(r.kink_crossings, crossings) << name << " " << ToString(dir);
+    EXPECT_EQ(static_cast<int>(at.size()), r.kink_rests) << name << " " << ToString(dir) << ": a knot at rest each";
+    EXPECT_GT(r.kink_rests, 0) << name << " " << ToString(dir);
+    EXPECT_LE(step, 1.0 + kStepTolerance) << name << " " << ToString(dir) << ": the acceleration steps at the kink";
+    EXPECT_LE(off_kink, kOnKinkTolerance) << name << " " << ToString(dir);
+    EXPECT_LE(d.rv, 1.0 + kLimitTolerance) << name << " " << ToString(dir);
+    EXPECT_LE(d.ra, 1.0 + kLimitTolerance) << name << " " << ToString(dir);
+    EXPECT_LE(d.rj, 1.0 + kLimitTolerance) << name << " " << ToString(dir);
+    EXPECT_LE(d.rj_fd, 1.0 + kStepTolerance) << name << " " << ToString(dir);
+  }
+}
+
+TEST(JerkProfile, KinkCrossingsKeepTheAccelerationContinuous) {
   RdmpOptions o;
   o.forcing_terms = ForcingTerms::kTwo;
-  const RdmpModel model = LearnRdmp(testing::LeavingDemo(), o);
-  SpeedProfilePlanner planner(model, Grid(100));
-  ProfileLimits lim = PeakLimits(planner, ProfileDirection::kForward, 0.7, 0.5, 0.3);
-  Eigen::VectorXd x0(3);
-  planner.system().InitialState(x0);
-  JerkProfileOptions jo;
-  if (getenv("REVDMP_PROFILE_VERBOSE")) jo.print_level = 1;
-  const JerkProfileResult free = PlanJerkProfile(planner, lim, ProfileDirection::kForward, x0, jo);
-  ASSERT_TRUE(free.profile.ok()) << free.profile.message;
-  EXPECT_GT(free.kink_crossings, 0);
-  jo.bound_kink_steps = true;
-  const JerkProfileResult r = PlanJerkProfile(planner, lim, ProfileDirection::kForward, x0, jo);
-  ASSERT_TRUE(r.profile.ok()) << r.profile.message;
-  EXPECT_EQ(r.kink_crossings, free.kink_crossings);
-  EXPECT_LE(r.kink_step, 0.5 * kLimitTolerance * (1.0 + 1e-6));
-  EXPECT_GT(free.kink_step, r.kink_step) << "unbounded, the step is larger";
-  // At every crossing on the fine path, the step mu^2 |jump of ybar''| of
-  // the executed cubic, relative to amax.
-  const PathGeometry& g = planner.geometry();
-  const int c = planner.options().check_subdivisions;
-  RdmpSystem& rs = planner.system();
-  Eigen::VectorXd roots(rs.num_roots()), prev(rs.num_roots()), x(3);
-  const SpeedProfile& p = r.profile;
-  double worst = 0.0;
-  int crossings = 0;
-  for (Eigen::Index k = 1; k < g.state.rows(); ++k) {
-    x = g.state.row(k - 1).transpose();
-    rs.Roots(0.0, x, prev);
-    x = g.state.row(k).transpose();
-    rs.Roots(0.0, x, roots);
-    for (int j = 0; j < 2; ++j) {
-      if (!(std::abs(prev(2 * j)) > 1e-9 && std::abs(roots(2 * j)) > 1e-9 && prev(2 * j) * roots(2 * j) < 0.0)) continue;
-      ++crossings;
-      const int i = static_cast<int>((k - 1) / c);
-      const double dt = p.time(i + 1) - p.time(i);
-      const double tau = CubicHermiteTimeAt(dt, p.lambda(i), p.lambda(i + 1), p.rate(i), p.rate(i + 1),
-                                            (k - 1 - i * c) * g.step);
-      const double mu = CubicHermiteSpeed(dt, p.lambda(i), p.lambda(i + 1), p.rate(i), p.rate(i + 1), tau);
-      worst = std::max(worst, mu * mu * std::abs(g.ddy(k, j) - g.ddy(k - 1, j)) / lim.amax(j));
-    }
-  }
-  if (getenv("REVDMP_PROFILE_VERBOSE"))
-    std::printf("kink crossings %d, largest acceleration step %.3g of amax, T %.6f (reachability %.6f)\n", crossings,
-                worst, p.traversal_time, r.reachability_time);
-  if (getenv("REVDMP_PROFILE_VERBOSE"))
-    std::printf("unbounded: step %.3g, T %.6f; bounded: step %.3g\n", free.kink_step, free.profile.traversal_time,
-                r.kink_step);
-  EXPECT_GT(crossings, 0);
-  // This estimate includes the smooth change of ybar'' over one fine step
-  // (measured 1.8e-6 against the planner's exact 5e-7).
-  EXPECT_LE(worst, 1e-5);
-  lim.amax.resize(0);
-  const JerkProfileResult q = PlanJerkProfile(planner, lim, ProfileDirection::kForward, x0, jo);
-  EXPECT_EQ(q.profile.status, ProfileStatus::kInfeasible);
-  EXPECT_NE(q.profile.message.find("kink of DOF"), std::string::npos) << q.profile.message;
-  EXPECT_TRUE(std::isfinite(q.profile.failed_phase));
+  ExpectContinuousAccelerationAcrossKinks(LearnRdmp(testing::LeavingDemo(), o), 100, "LeavingDemo");
+}
+
+TEST(JerkProfileRealData, KinkCrossingsKeepTheAccelerationContinuousOnAngle) {
+  REVDMP_REQUIRE_DATA();
+  DemoLoadOptions lo;
+  const Demonstration d = LoadMat(testing::DataDir() + "/lasa/Angle.mat", lo);
+  ExpectContinuousAccelerationAcrossKinks(LearnRdmp(d, RdmpOptions{}), 200, "Angle");
 }
 
 TEST(JerkProfile, CliRoundTripAndInfeasibleLimits) {
@@ -408,7 +462,10 @@ TEST(JerkProfile, CliRoundTripAndInfeasibleLimits) {
   const SpeedProfileFile f = LoadSpeedProfile(pf);
   ASSERT_TRUE(f.profile.cubic());
   ASSERT_EQ(f.limits.jmax.size(), 2);
-  EXPECT_EQ(f.profile.points(), 121);
+  // The grid's 121 knots, and those the kink crossing just after the start
+  // adds (a knot at rest; formulation §12.8).
+  EXPECT_GE(f.profile.points(), 121) << r.out;
+  EXPECT_NE(r.out.find("the profile comes to rest at 1 of them"), std::string::npos) << r.out;
   // The file's profile, executed as rollout --speed-profile executes it,
   // within every limit (the API's dense check on the loaded file).
   const Dense d = DenseRatios(Monotone(), f, 2000);
@@ -449,8 +506,10 @@ TEST(JerkProfile, CliRoundTripAndInfeasibleLimits) {
   EXPECT_NE(r.out.find("jerk limit of DOF 'b' is 0"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("phase z = "), std::string::npos) << r.out;
   EXPECT_FALSE(testing::Exists(bad));
+  // From a given initial speed: refused, naming the limitation.
   r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1 --jmax 1 --initial-speed 0.5");
   EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("--jmax plans from rest: --initial-speed must be 0"), std::string::npos) << r.out;
   EXPECT_FALSE(testing::Exists(bad));
   std::system(("rm -rf " + dir).c_str());
 }

@@ -131,6 +131,15 @@ double CubicHermiteTimeAt(double dt, double l0, double l1, double r0, double r1,
   return tau;
 }
 
+namespace {
+// The interval [sigma(i), sigma(i + 1)) holding sg (0 <= i < size - 1).
+int KnotBefore(const Eigen::VectorXd& sigma, double sg) {
+  const double* b = sigma.data();
+  const int n = static_cast<int>(sigma.size()) - 1;
+  return std::max(0, std::min(n - 1, static_cast<int>(std::upper_bound(b, b + n + 1, sg) - b) - 1));
+}
+}  // namespace
+
 double SpeedProfile::SpeedAtTime(double t) const {
   const int n = points() - 1;
   if (n < 1 || !(t > 0.0)) return lambda.size() ? lambda(0) : 0.0;
@@ -150,13 +159,16 @@ double SpeedProfile::SpeedAtPhase(double s) const {
   const double q = dir * (s - start_state(0)) / alpha_z / h;
   if (!(q > 0.0)) return lambda(0);
   if (q >= n) return lambda(n);
-  const int i = std::min(n - 1, static_cast<int>(q));
-  const double th = q - i;
-  if (cubic()) {
+  if (cubic()) {  // the knots need not be uniform (a jerk profile's kink crossings, §12.8)
+    const double sg = q * h;
+    const int i = KnotBefore(sigma, sg);
     const double dt = time(i + 1) - time(i);
-    const double tau = CubicHermiteTimeAt(dt, dir * lambda(i), dir * lambda(i + 1), dir * rate(i), dir * rate(i + 1), th * h);
+    const double tau =
+        CubicHermiteTimeAt(dt, dir * lambda(i), dir * lambda(i + 1), dir * rate(i), dir * rate(i + 1), sg - sigma(i));
     return CubicHermiteSpeed(dt, lambda(i), lambda(i + 1), rate(i), rate(i + 1), tau);
   }
+  const int i = std::min(n - 1, static_cast<int>(q));
+  const double th = q - i;
   const double u = (1.0 - th) * lambda(i) * lambda(i) + th * lambda(i + 1) * lambda(i + 1);
   return dir * std::sqrt(std::max(0.0, u));
 }
@@ -1216,8 +1228,9 @@ void ProfileFollower::Swap(const SpeedProfile& p, double t_now, double s_now) {
   const double dir = p.direction == ProfileDirection::kForward ? 1.0 : -1.0;
   const double h = p.length / (n - 1);
   const double sg = std::min(std::max(dir * (s_now - p.start_state(0)) / p.alpha_z, 0.0), p.end_point * h);
-  const int i = std::max(0, std::min(p.end_point - 1, static_cast<int>(sg / h)));
-  const double ds = std::max(0.0, sg - i * h);
+  const int i = p.cubic() ? std::min(p.end_point - 1, KnotBefore(p.sigma, sg))
+                          : std::max(0, std::min(p.end_point - 1, static_cast<int>(sg / h)));
+  const double ds = std::max(0.0, sg - (p.cubic() ? p.sigma(i) : i * h));
   const double l = dir * p.lambda(i), x = dir * p.lambda_dot(i);  // |lambda| and its rate
   const double den = l + std::sqrt(std::max(0.0, l * l + 2.0 * x * ds));
   const double tau = p.cubic() ? CubicHermiteTimeAt(p.time(i + 1) - p.time(i), dir * p.lambda(i), dir * p.lambda(i + 1),

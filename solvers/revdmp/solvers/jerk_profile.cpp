@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "revdmp/error.hpp"
+#include "revdmp/fixed_step.hpp"
 #include "revdmp/path_derivatives.hpp"
 
 namespace revdmp {
@@ -85,6 +86,11 @@ struct Row {
   int piece, side, dof;
   double p, q, r, limit;
   double p1 = 0.0, q1 = 0.0, r1 = 0.0, h = 0.0;
+  // The kMid rows' geometry: ybar', ybar'', ybar''' (gv[0..2]) at nn <= 5
+  // of the piece's samples (phase fractions nodes), interpolated by their
+  // Lagrange polynomial.
+  int nn = 0;
+  double nodes[5] = {0, 0, 0, 0, 0}, gv[3][5] = {};
 };
 
 // The second time derivative of mu at a piece's start or end.
@@ -96,9 +102,11 @@ S SecondDerivative(const S& m0, const S& m1, const S& a0, const S& a1, const S& 
 }
 
 // At the piece's midpoint in time: the speed's derivatives there, the
-// phase time travelled, the geometry interpolated to it (cubic Hermite of
-// ybar' and of ybar'' from the knots' derivatives, linear ybar'''), and the
-// row's quantity.
+// phase time travelled, the geometry interpolated to it (the Lagrange
+// polynomial through up to five of the piece's samples: the knots' data
+// alone, cubic Hermite ybar', ybar'' and linear ybar''', erred by ~1 in
+// ratio units on LeavingDemo, so that the rows did not see the interior
+// excesses the dense check found), and the row's quantity.
 template <typename S>
 S MidValue(const Row& row, const S& m0, const S& m1, const S& a0, const S& a1, const S& dt) {
   const S inv = Reciprocal(dt);
@@ -109,20 +117,22 @@ S MidValue(const Row& row, const S& m0, const S& m1, const S& a0, const S& a1, c
   const S md = a0 + tau * (2.0 * c2 + 3.0 * c3 * tau);
   const S mdd = 2.0 * c2 + 6.0 * c3 * tau;
   const S th = (1.0 / row.h) * (tau * (m0 + tau * (0.5 * a0 + tau * ((1.0 / 3.0) * c2 + 0.25 * c3 * tau))));
-  const S t2 = th * th, t3 = t2 * th;
-  const S h00 = 2.0 * t3 - 3.0 * t2 + 1.0, h10 = t3 - 2.0 * t2 + th, h01 = -2.0 * t3 + 3.0 * t2, h11 = t3 - t2;
-  const S dy = row.p * h00 + (row.h * row.q) * h10 + row.p1 * h01 + (row.h * row.q1) * h11;
+  S basis[5];
+  for (int k = 0; k < row.nn; ++k) {
+    basis[k] = S(1.0);
+    for (int m = 0; m < row.nn; ++m)
+      if (m != k) basis[k] = basis[k] * ((1.0 / (row.nodes[k] - row.nodes[m])) * (th - row.nodes[m]));
+  }
+  auto interp = [&](int q) {
+    S v(0.0);
+    for (int k = 0; k < row.nn; ++k) v = v + row.gv[q][k] * basis[k];
+    return v;
+  };
+  const S dy = interp(0);
   switch (row.kind) {
     case RowKind::kMidVelocity: return mu * dy;
-    case RowKind::kMidAcceleration: {
-      const S ddy = row.q * h00 + (row.h * row.r) * h10 + row.q1 * h01 + (row.h * row.r1) * h11;
-      return md * dy + (mu * mu) * ddy;
-    }
-    default: {
-      const S ddy = row.q * h00 + (row.h * row.r) * h10 + row.q1 * h01 + (row.h * row.r1) * h11;
-      const S dddy = row.r + (row.r1 - row.r) * th;
-      return mdd * dy + 3.0 * (mu * md) * ddy + (mu * mu * mu) * dddy;
-    }
+    case RowKind::kMidAcceleration: return md * dy + (mu * mu) * interp(1);
+    default: return mdd * dy + 3.0 * (mu * md) * interp(1) + (mu * mu * mu) * interp(2);
   }
 }
 
@@ -144,11 +154,20 @@ S RowValue(const Row& row, const S* v) {
   return S(0.0);
 }
 
+// The transcription: pieces i = 0..n-1 between knots i and i + 1 (phase
+// lengths h_i; the grid's knots, one of them moved onto each kink crossing),
+// variables mu_0..mu_n, a_0..a_n, dt_0..dt_{n-1}. Rest knots (the path's
+// ends and the kink crossings) have mu = a = 0. Scaled for Ipopt (user
+// scaling): each limit row by 1 / its limit (ratio units), each path row by
+// 1 / h_i, the variables by their start's magnitudes, the objective by
+// 1 / the start's time.
 class JerkNlp final : public Ipopt::TNLP {
  public:
-  JerkNlp(int n, double h, const std::vector<Row>& rows, const Eigen::VectorXd& ub, const Eigen::VectorXd& factors_v,
-          const std::vector<double>& row_factor, const Eigen::VectorXd& start)
-      : n_(n), h_(h), rows_(rows), ub_(ub), fv_(factors_v), rf_(row_factor), start_(start) {}
+  JerkNlp(int n, const Eigen::VectorXd& h, const std::vector<char>& rest, const std::vector<Row>& rows,
+          const Eigen::VectorXd& ub, const Eigen::VectorXd& factors_v, const std::vector<double>& row_factor,
+          const Eigen::VectorXd& start, const Eigen::VectorXd& x_scale)
+      : n_(n), h_(h), rest_(rest), rows_(rows), ub_(ub), fv_(factors_v), rf_(row_factor), start_(start),
+        xs_(x_scale) {}
   Eigen::VectorXd solution, z_lower, z_upper, multipliers;
   // A warm start: the previous solve's multipliers (sizes 0: none).
   const Eigen::VectorXd *warm_zl = nullptr, *warm_zu = nullptr, *warm_lambda = nullptr;
@@ -177,18 +196,19 @@ class JerkNlp final : public Ipopt::TNLP {
       xu[Mu(i)] = std::min(kIpoptInf, ub_(i) * fv_(i));
       xl[A(i)] = -kIpoptInf;
       xu[A(i)] = kIpoptInf;
+      // At rest: the path's ends (from rest to rest) and the kink
+      // crossings (formulation §12.8: a continuous acceleration there).
+      if (rest_[static_cast<size_t>(i)]) xl[Mu(i)] = xu[Mu(i)] = xl[A(i)] = xu[A(i)] = 0.0;
     }
-    // From rest to rest: speed and acceleration 0 at both ends.
-    for (int i : {0, n_}) xl[Mu(i)] = xu[Mu(i)] = xl[A(i)] = xu[A(i)] = 0.0;
     for (int i = 0; i < n_; ++i) {
-      xl[Dt(i)] = 1e-9 * h_;
+      xl[Dt(i)] = 1e-9 * h_(i);
       xu[Dt(i)] = kIpoptInf;
     }
     (void)nv;
     for (Index r = 0; r < m; ++r) {
       const Row& row = rows_[static_cast<size_t>(r)];
       switch (row.kind) {
-        case RowKind::kPath: gl[r] = gu[r] = h_; break;
+        case RowKind::kPath: gl[r] = gu[r] = row.h; break;
         case RowKind::kSpeedNonnegative: gl[r] = 0.0; gu[r] = kIpoptInf; break;
         default: {
           const double lim = row.limit * rf_[static_cast<size_t>(r)];
@@ -196,6 +216,20 @@ class JerkNlp final : public Ipopt::TNLP {
           gu[r] = lim;
         }
       }
+    }
+    return true;
+  }
+  bool get_scaling_parameters(Number& obj_scaling, bool& use_x_scaling, Index nv, Number* x_scaling,
+                              bool& use_g_scaling, Index m, Number* g_scaling) override {
+    double t = 0.0;
+    for (int i = 0; i < n_; ++i) t += start_(Dt(i));
+    obj_scaling = t > 0.0 ? 1.0 / t : 1.0;
+    use_x_scaling = use_g_scaling = true;
+    for (Index k = 0; k < nv; ++k) x_scaling[k] = 1.0 / xs_(k);
+    for (Index r = 0; r < m; ++r) {
+      const Row& row = rows_[static_cast<size_t>(r)];
+      g_scaling[r] = row.kind == RowKind::kPath ? 1.0 / row.h : row.kind == RowKind::kSpeedNonnegative ? row.limit
+                                                                                                       : 1.0 / row.limit;
     }
     return true;
   }
@@ -302,13 +336,35 @@ class JerkNlp final : public Ipopt::TNLP {
 
  private:
   int n_;
-  double h_;
+  const Eigen::VectorXd& h_;
+  const std::vector<char>& rest_;
   const std::vector<Row>& rows_;
   const Eigen::VectorXd& ub_;
   const Eigen::VectorXd& fv_;
   const std::vector<double>& rf_;
   const Eigen::VectorXd& start_;
+  const Eigen::VectorXd& xs_;
 };
+
+// The largest value of a smooth function sampled at increasing phases
+// x[0..m] (equally spaced inside a piece, the ends at a kink crossing need
+// not be): the samples' maximum, refined at every interior local maximum by
+// the vertex of the parabola through it and its neighbours, kept within the
+// triple. For equal spacing this is SampledMax(r, m, false).
+double SampledMaxAt(const double* x, const double* r, int m) {
+  double best = r[0];
+  for (int k = 1; k <= m; ++k) best = std::max(best, r[k]);
+  for (int k = 1; k < m; ++k) {
+    if (!(r[k] >= r[k - 1] && r[k] >= r[k + 1])) continue;
+    const double d1 = (r[k] - r[k - 1]) / (x[k] - x[k - 1]), d2 = (r[k + 1] - r[k]) / (x[k + 1] - x[k]);
+    const double A = (d2 - d1) / (x[k + 1] - x[k - 1]);  // p(x[k] + e) = r[k] + b e + A e^2
+    if (!(A < 0.0)) continue;
+    const double b = d1 + A * (x[k] - x[k - 1]);
+    const double e = std::min(std::max(-b / (2.0 * A), x[k - 1] - x[k]), x[k + 1] - x[k]);
+    best = std::max(best, r[k] + e * (b + A * e));
+  }
+  return best;
+}
 
 double PhaseZ(const SpeedProfile& p, double sigma) {
   const double dir = p.direction == ProfileDirection::kForward ? 1.0 : -1.0;
@@ -356,14 +412,15 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
   }
   SpeedProfile& out = res.profile;
   const PathGeometry& g = planner.geometry();
-  const int n = so.intervals, c = so.check_subdivisions;
-  const double h = rp.length / n, hf = g.step;
+  const int ng = so.intervals, c = so.check_subdivisions;
+  const double h = rp.length / ng, hf = g.step;
   const double sgn = direction == ProfileDirection::kForward ? 1.0 : -1.0;
   const Eigen::Index M = g.state.rows();
+  RdmpSystem& rs = planner.system();
+  PathDerivatives pd(sys);
   // ybar''' on the fine grid, exact (the model's equations in Taylor2).
   Eigen::MatrixXd dddy(M, D);
   {
-    PathDerivatives pd(sys);
     Eigen::VectorXd row(D), x(1 + D);
     for (Eigen::Index k = 0; k < M; ++k) {
       x = g.state.row(k).transpose();
@@ -376,79 +433,129 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     }
   }
   const Eigen::VectorXd amax = limits.amax.size() ? limits.amax : Eigen::VectorXd::Constant(D, kInf);
-  // A crossing of the stabilised LDE's kink (ybar = y0_d forwards, g_d
-  // backwards: the flip of (13), (14)) makes J, hence ybar'' = (J F)_y, jump
-  // by Delta: the acceleration steps by mu^2 Delta there, an impulse of
-  // jerk at any nonzero speed. The speed at the crossing's knots is capped
-  // so that the step stays below tolerance / 2 of the acceleration limit
-  // (the jerk limit holds everywhere else); without an acceleration limit
-  // on that DOF no bound applies: infeasible. The path starts on the kink:
-  // only a sign change between values beyond rounding (|root| > 1e-9 of the
-  // range) is a crossing.
-  Eigen::VectorXd kink_cap = Eigen::VectorXd::Constant(n + 1, kInf);
+  const Eigen::VectorXd& vmax = limits.vmax;
+  const Eigen::VectorXd& jmax = limits.jmax;
+
+  // Crossings of the stabilised LDE's kink (formulation §12.8): the path
+  // reaches ybar_j = y0_d (forwards; g_d backwards), where the flip of (13)
+  // makes dF_j/dybar_j, hence ybar''_j = (J F)_j, jump by Delta_j while
+  // ybar' and the other DOFs' ybar'' are continuous. The acceleration
+  // a = mu_dot ybar' + mu^2 ybar'' is continuous there only if
+  // [mu_dot] ybar' + mu^2 Delta_j e_j = 0: with another DOF moving
+  // (ybar'_k != 0) that needs [mu_dot] = 0 and mu = 0. So each crossing is
+  // a knot at rest. Located exactly: a sign change of the system's root
+  // (ybar_j - y0_d) / range between two fine rows beyond 1e-9 (the path
+  // starts on the kink), then the root of that function along the path,
+  // each value an RK4 step (two halves) from the row before the crossing
+  // (the step does not pass the kink, so RK4 keeps its order), by the
+  // Illinois method to rounding. Its geometry one-sided: ybar'' and ybar'''
+  // at the crossing's state moved 1e-9 of the DOF's range to either side.
   struct Crossing {
-    double sigma, jump;
+    double sigma;
     int dof;
+    Eigen::VectorXd x;  // the state there
+    double dy[64], ddy[2][64], dddy[2][64];  // [0]: before the crossing, [1]: after
   };
   std::vector<Crossing> crossings;
   if (sys.model().options.stabilisation == Stabilisation::kStabilised) {
-    RdmpSystem& rs = planner.system();
-    Eigen::VectorXd r1(rs.num_roots()), r0 = Eigen::VectorXd::Zero(rs.num_roots()), xa(1 + D);
-    Eigen::VectorXi last = Eigen::VectorXi::Zero(D), last_row = Eigen::VectorXi::Zero(D);
     const int side = direction == ProfileDirection::kForward ? 0 : 1;
+    Eigen::VectorXd roots(rs.num_roots()), xa(1 + D), xs(1 + D);
+    Eigen::VectorXi last = Eigen::VectorXi::Zero(D), last_row = Eigen::VectorXi::Zero(D);
+    FixedStepIntegrator rk4(FixedStepMethod::kRk4, hf);
+    rs.SetSpeed(sgn);
+    auto root_at = [&](Eigen::Index k0, double ds, int j) {
+      xa = g.state.row(k0).transpose();
+      if (ds > 0.0) {
+        rk4.Reset(rs, 0.0, xa);
+        rk4.Step(0.5 * ds);
+        rk4.Step(0.5 * ds);
+        xa = rk4.state();
+      }
+      rs.Roots(0.0, xa, roots);
+      return roots(2 * j + side);
+    };
     for (Eigen::Index k = 0; k < M; ++k) {
       xa = g.state.row(k).transpose();
-      rs.Roots(0.0, xa, r1);
+      rs.Roots(0.0, xa, roots);
       for (int j = 0; j < D; ++j) {
-        const double r = r1(2 * j + side);
+        const double r = roots(2 * j + side);
         if (!(std::abs(r) > 1e-9)) continue;
         const int sg = r > 0.0 ? 1 : -1;
         if (last(j) != 0 && sg != last(j)) {
-          if (!(amax(j) < kInf) && options.bound_kink_steps) {
-            Infeasible(&res, k * hf,
-                       "the path crosses the stabilised LDE's kink of DOF '" + sys.dof_names()[static_cast<size_t>(j)] +
-                           "' (its " + (side == 0 ? "start" : "goal") +
-                           "), where its acceleration steps at any nonzero speed: a jerk limit needs an acceleration "
-                           "limit on that DOF to bound the step");
-            return res;
-          }
-          // The jump of ybar''_j across the kink: J F on either side of the
-          // crossing's state (interpolated between the rows), 1e-9 of the
-          // DOF's range away from it along y_j (the smooth change is
-          // negligible there, the flip's is not).
-          const double ra = r0(2 * j + side), th = ra / (ra - r);
-          const Eigen::VectorXd xc = (1.0 - th) * g.state.row(last_row(j)).transpose() + th * xa;
-          const double range = std::abs(sys.model().amplitude[static_cast<size_t>(j)].range) *
-                               std::abs(sys.map(j).S);
-          double jump = 0.0;
-          {
-            Eigen::VectorXd xs = xc, f(1 + D);
-            Eigen::MatrixXd J(1 + D, 1 + D);
-            double dd[2];
-            rs.SetSpeed(sgn);
-            for (int q = 0; q < 2; ++q) {
-              xs(1 + j) = xc(1 + j) + (q == 0 ? -1.0 : 1.0) * 1e-9 * std::max(range, 1e-300);
-              rs.Derivatives(0.0, xs, f);
-              rs.Jacobian(0.0, xs, J);
-              dd[q] = J.row(1 + j).dot(f);
+          // The root on [row k0, row k0 + span] (Illinois: regula falsi
+          // halving the stale end's value).
+          const Eigen::Index k0 = last_row(j);
+          double a = 0.0, b = (k - k0) * hf, fa = root_at(k0, 0.0, j), fb = r;
+          int kept = 0;
+          for (int it = 0; it < 100 && b - a > 1e-15 * hf; ++it) {
+            const double m = b - fb * (b - a) / (fb - fa);
+            const double fm = root_at(k0, m, j);
+            if (fm == 0.0) { a = b = m; break; }
+            if ((fm > 0.0) == (fb > 0.0)) {
+              b = m; fb = fm;
+              if (kept == -1) fa *= 0.5;
+              kept = -1;
+            } else {
+              a = m; fa = fm;
+              if (kept == 1) fb *= 0.5;
+              kept = 1;
             }
-            jump = std::abs(dd[1] - dd[0]);
+            if (std::abs(fm) < 1e-16) { a = b = m; break; }
           }
-          const double cap = jump > 0.0 ? std::sqrt(0.5 * options.tolerance * amax(j) / jump) : kInf;
-          const int i0 = static_cast<int>(last_row(j) / c), i1 = static_cast<int>((k + c - 1) / c);
-          if (options.bound_kink_steps)
-            for (int i = i0; i <= std::min(i1, n); ++i) kink_cap(i) = std::min(kink_cap(i), cap);
-          crossings.push_back({last_row(j) * hf + th * (k - last_row(j)) * hf, jump, j});
-          ++res.kink_crossings;
+          Crossing x;
+          x.sigma = k0 * hf + 0.5 * (a + b);
+          x.dof = j;
+          root_at(k0, 0.5 * (a + b), j);
+          x.x = xa;
+          pd.At(sgn, x.x, x.dy, nullptr, nullptr);
+          const double range =
+              std::abs(sys.model().amplitude[static_cast<size_t>(j)].range) * std::abs(sys.map(j).S);
+          for (int q = 0; q < 2; ++q) {
+            xs = x.x;
+            xs(1 + j) += (q == 0 ? -1.0 : 1.0) * 1e-9 * std::max(range, 1e-300);
+            rs.Roots(0.0, xs, roots);
+            const int before = (roots(2 * j + side) > 0.0 ? 1 : -1) == last(j) ? 0 : 1;
+            pd.At(sgn, xs, nullptr, x.ddy[before], x.dddy[before]);
+          }
+          crossings.push_back(std::move(x));
+          rs.Roots(0.0, g.state.row(k).transpose(), roots);  // (root_at overwrote them)
         }
         last(j) = sg;
         last_row(j) = static_cast<int>(k);
-        r0(2 * j + side) = r;
       }
     }
+    std::sort(crossings.begin(), crossings.end(), [](const Crossing& p, const Crossing& q) { return p.sigma < q.sigma; });
   }
-  const Eigen::VectorXd& vmax = limits.vmax;
-  const Eigen::VectorXd& jmax = limits.jmax;
+  res.kink_crossings = static_cast<int>(crossings.size());
+  // The reachability profile's speed at a phase (u = mu^2 linear in sigma on
+  // the grid): the fastest any profile under the same v and a limits can
+  // be there (the jerk limit only slows it further).
+  auto reach_speed = [&](double sigma) {
+    const int i = std::min(ng - 1, std::max(0, static_cast<int>(sigma / h)));
+    const double th = std::min(1.0, std::max(0.0, sigma / h - i));
+    return std::sqrt(std::max(0.0, (1.0 - th) * rp.lambda(i) * rp.lambda(i) + th * rp.lambda(i + 1) * rp.lambda(i + 1)));
+  };
+  for (const Crossing& x : crossings) {
+    res.kink_phases.push_back(std::tanh(rp.start_state(0) + sgn * rp.alpha_z * x.sigma));
+    res.kink_jumps.push_back(x.ddy[1][x.dof] - x.ddy[0][x.dof]);
+  }
+  // A crossing whose step could not exceed tolerance / 2 of the
+  // acceleration limit even at the reachability speed (the path starts on
+  // the kink, and a crossing right after the start has ybar'_j ~ 0, so
+  // Delta_j = [dF_j/dybar_j] ybar'_j ~ 0) is passed at speed: the
+  // acceleration is continuous within the dense check's tolerance there,
+  // and a rest would cost time for nothing measurable. All others are
+  // knots at rest.
+  crossings.erase(std::remove_if(crossings.begin(), crossings.end(),
+                                 [&](const Crossing& x) {
+                                   const double u = reach_speed(x.sigma);
+                                   return amax(x.dof) < kInf &&
+                                          u * u * std::abs(x.ddy[1][x.dof] - x.ddy[0][x.dof]) <=
+                                              0.5 * options.tolerance * amax(x.dof);
+                                 }),
+                  crossings.end());
+  res.kink_rests = static_cast<int>(crossings.size());
+
   // A zero jerk limit on a DOF the path moves: from rest its speed could
   // never change.
   for (int j = 0; j < D; ++j) {
@@ -461,34 +568,183 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
         return res;
       }
   }
+
+  // The knots: the grid's, and each crossing on the nearer of its
+  // interval's two knots (not an end, not already a crossing; otherwise a
+  // knot of its own), so that no piece is shorter than the crossing's
+  // distance to a kept knot. The geometry: rows of the fine grid, then two
+  // rows per crossing (before, after).
+  struct Knot {
+    double sigma;
+    int before, after;  // geometry rows of the pieces ending / starting here
+    bool rest;
+  };
+  std::vector<Knot> knots(static_cast<size_t>(ng + 1));
+  for (int i = 0; i <= ng; ++i) knots[static_cast<size_t>(i)] = {i * h, i * c, i * c, i == 0 || i == ng};
+  const Eigen::Index K = static_cast<Eigen::Index>(crossings.size());
+  Eigen::MatrixXd gy(M + 2 * K, D), gyy(M + 2 * K, D), gyyy(M + 2 * K, D);
+  gy.topRows(M) = g.dy;
+  gyy.topRows(M) = g.ddy;
+  gyyy.topRows(M) = dddy;
+  Eigen::MatrixXd gstate(M + 2 * K, 1 + D);  // the path's state at each geometry row
+  gstate.topRows(M) = g.state;
+  for (Eigen::Index q = 0; q < K; ++q)
+    gstate.row(M + 2 * q) = gstate.row(M + 2 * q + 1) = crossings[static_cast<size_t>(q)].x.transpose();
+  {
+    std::vector<char> taken(static_cast<size_t>(ng + 1), 0);
+    for (Eigen::Index q = 0; q < K; ++q) {
+      const Crossing& x = crossings[static_cast<size_t>(q)];
+      for (int side = 0; side < 2; ++side)
+        for (int j = 0; j < D; ++j) {
+          gy(M + 2 * q + side, j) = x.dy[j];
+          gyy(M + 2 * q + side, j) = x.ddy[side][j];
+          gyyy(M + 2 * q + side, j) = x.dddy[side][j];
+        }
+      const Knot kn{x.sigma, static_cast<int>(M + 2 * q), static_cast<int>(M + 2 * q + 1), true};
+      const int i = std::min(ng - 1, std::max(0, static_cast<int>(x.sigma / h)));
+      const int near = x.sigma - i * h <= (i + 1) * h - x.sigma ? i : i + 1;
+      int chosen = -1;
+      if (near > 0 && near < ng && !taken[static_cast<size_t>(near)]) chosen = near;
+      if (chosen >= 0) {
+        knots[static_cast<size_t>(chosen)] = kn;
+        taken[static_cast<size_t>(chosen)] = 1;
+      } else {
+        knots.push_back(kn);
+      }
+    }
+    std::sort(knots.begin(), knots.end(), [](const Knot& p, const Knot& q) { return p.sigma < q.sigma; });
+    // A piece between two knots at rest is the zero cubic (it travels no
+    // phase): between consecutive rest knots at least two free knots, on
+    // fine rows at a third and two thirds of the way if the grid has fewer.
+    std::vector<Knot> extra;
+    for (size_t k = 0; k + 1 < knots.size();) {
+      size_t e = k + 1;
+      while (!knots[e].rest) ++e;
+      if (e - k - 1 < 2) {
+        const double s0 = knots[k].sigma, s1 = knots[e].sigma;
+        const size_t added = extra.size();
+        for (int q = 1; q <= 2; ++q) {
+          const Eigen::Index f = std::llround((s0 + q * (s1 - s0) / 3.0) / hf);
+          bool is_knot = false;
+          for (size_t m = k; m <= e; ++m) is_knot = is_knot || knots[m].before == f;
+          for (const Knot& x : extra) is_knot = is_knot || x.before == f;
+          if (!is_knot && f * hf > s0 + 0.5 * hf && f * hf < s1 - 0.5 * hf)
+            extra.push_back({f * hf, static_cast<int>(f), static_cast<int>(f), false});
+        }
+        if (e - k - 1 == 0 && extra.size() == added) {
+          // Two crossings within a fine step (both DOFs cross near each
+          // other): a knot halfway, its state by an RK4 step from the
+          // first crossing's (no kink between), its geometry exact.
+          const Eigen::Index r = gy.rows();
+          for (Eigen::MatrixXd* mtx : {&gy, &gyy, &gyyy}) mtx->conservativeResize(r + 1, D);
+          gstate.conservativeResize(r + 1, 1 + D);
+          FixedStepIntegrator rk4(FixedStepMethod::kRk4, hf);
+          rs.SetSpeed(sgn);
+          rk4.Reset(rs, 0.0, gstate.row(knots[k].after).transpose());
+          rk4.Step(0.5 * (s1 - s0));
+          gstate.row(r) = rk4.state().transpose();
+          double d1[64], d2[64], d3[64];
+          pd.At(sgn, rk4.state(), d1, d2, d3);
+          for (int j = 0; j < D; ++j) {
+            gy(r, j) = d1[j];
+            gyy(r, j) = d2[j];
+            gyyy(r, j) = d3[j];
+          }
+          extra.push_back({0.5 * (s0 + s1), static_cast<int>(r), static_cast<int>(r), false});
+        }
+      }
+      k = e;
+    }
+    knots.insert(knots.end(), extra.begin(), extra.end());
+    std::sort(knots.begin(), knots.end(), [](const Knot& p, const Knot& q) { return p.sigma < q.sigma; });
+    for (size_t k = 0; k + 1 < knots.size(); ++k)
+      if (knots[k].rest && knots[k + 1].rest) {
+        Infeasible(&res, knots[k].sigma,
+                   "two crossings of the stabilised LDE's kink within one fine step of the path: the profile, at rest "
+                   "at each, cannot move between them");
+        return res;
+      }
+  }
+  const int n = static_cast<int>(knots.size()) - 1;  // pieces
+  Eigen::VectorXd hp(n);
+  std::vector<char> rest(static_cast<size_t>(n + 1));
+  for (int i = 0; i <= n; ++i) rest[static_cast<size_t>(i)] = knots[static_cast<size_t>(i)].rest;
+  for (int i = 0; i < n; ++i) hp(i) = knots[static_cast<size_t>(i) + 1].sigma - knots[static_cast<size_t>(i)].sigma;
+  if (!(hp.minCoeff() > 0.0)) {
+    Infeasible(&res, knots[0].sigma, "two kink crossings coincide with a knot");
+    return res;
+  }
+  // The dense check's samples of each piece: its two knots and the fine
+  // rows strictly inside (offset in phase from the piece's start, row).
+  std::vector<int> first(static_cast<size_t>(n + 1)), srow;
+  std::vector<double> sds;
+  for (int i = 0; i < n; ++i) {
+    const Knot &k0 = knots[static_cast<size_t>(i)], &k1 = knots[static_cast<size_t>(i) + 1];
+    first[static_cast<size_t>(i)] = static_cast<int>(srow.size());
+    srow.push_back(k0.after);
+    sds.push_back(0.0);
+    for (Eigen::Index f = static_cast<Eigen::Index>(k0.sigma / hf); f <= static_cast<Eigen::Index>(k1.sigma / hf) + 1;
+         ++f)
+      if (f < M && f * hf > k0.sigma + 1e-6 * hf && f * hf < k1.sigma - 1e-6 * hf) {
+        srow.push_back(static_cast<int>(f));
+        sds.push_back(f * hf - k0.sigma);
+      }
+    srow.push_back(k1.before);
+    sds.push_back(hp(i));
+  }
+  first[static_cast<size_t>(n)] = static_cast<int>(srow.size());
+
   // Velocity bounds on mu at the knots.
   Eigen::VectorXd ub(n + 1);
   for (int i = 0; i <= n; ++i) {
-    double u = std::min(std::min(so.max_speed, kink_cap(i)), kIpoptInf);
+    double u = std::min(so.max_speed, kIpoptInf);
     for (int j = 0; j < D; ++j) {
-      const double v = std::abs(g.dy(i * c, j));
+      const double v = std::abs(gy(knots[static_cast<size_t>(i)].before, j));
       if (v > 0.0 && vmax(j) < kInf) u = std::min(u, vmax(j) / v);
     }
     ub(i) = u;
   }
+  // The scale of mu_ddot (for the rows mu_ddot >= 0 at rest): the jerk
+  // limits over the path's peak speeds.
+  double mdd_scale = kInf;
+  for (int j = 0; j < D; ++j) {
+    const double peak = g.dy.col(j).cwiseAbs().maxCoeff();
+    if (jmax(j) < kInf && peak > 0.0) mdd_scale = std::min(mdd_scale, jmax(j) / peak);
+  }
+  if (!(mdd_scale < kInf && mdd_scale > 0.0)) mdd_scale = 1.0;
   // The rows.
   std::vector<Row> rows;
   for (int i = 0; i < n; ++i) {
-    rows.push_back({RowKind::kPath, i, 0, -1, 0, 0, 0, 0});
+    const int gs = knots[static_cast<size_t>(i)].after, ge = knots[static_cast<size_t>(i) + 1].before;
+    rows.push_back({RowKind::kPath, i, 0, -1, 0, 0, 0, 0, 0, 0, 0, hp(i)});
     for (int side = 0; side < 2; ++side) {
-      const int k = (i + side) * c;
-      if (side == 1 && i + 1 < n)
+      const int k = side == 0 ? gs : ge;
+      if (side == 1 && !rest[static_cast<size_t>(i) + 1])
         for (int j = 0; j < D; ++j)
-          if (amax(j) < kInf) rows.push_back({RowKind::kAcceleration, i, 1, j, g.dy(k, j), g.ddy(k, j), 0, amax(j)});
+          if (amax(j) < kInf) rows.push_back({RowKind::kAcceleration, i, 1, j, gy(k, j), gyy(k, j), 0, amax(j)});
       for (int j = 0; j < D; ++j)
-        if (jmax(j) < kInf) rows.push_back({RowKind::kJerk, i, side, j, g.dy(k, j), g.ddy(k, j), dddy(k, j), jmax(j)});
+        if (jmax(j) < kInf) rows.push_back({RowKind::kJerk, i, side, j, gy(k, j), gyy(k, j), gyyy(k, j), jmax(j)});
+      // The speed leaves and approaches rest from above.
+      if (rest[static_cast<size_t>(i + side)])
+        rows.push_back({RowKind::kSpeedNonnegative, i, side, -1, 0, 0, 0, 1.0 / mdd_scale});
     }
     // At the piece's midpoint in time: the cubic's interior (without these
     // a weak jerk limit lets the rates zigzag between knots).
-    const int k0 = i * c, k1 = (i + 1) * c;
     for (int j = 0; j < D; ++j) {
-      const Row base{RowKind::kMidVelocity, i, 0, j, g.dy(k0, j), g.ddy(k0, j), dddy(k0, j), 0.0,
-                     g.dy(k1, j), g.ddy(k1, j), dddy(k1, j), h};
+      Row base{RowKind::kMidVelocity, i, 0, j, gy(gs, j), gyy(gs, j), gyyy(gs, j), 0.0,
+               gy(ge, j), gyy(ge, j), gyyy(ge, j), hp(i)};
+      {  // five samples about equally spaced (all if fewer)
+        const int b = first[static_cast<size_t>(i)], ms = first[static_cast<size_t>(i) + 1] - b - 1;
+        base.nn = std::min(5, ms + 1);
+        for (int k = 0; k < base.nn; ++k) {
+          const int sidx = b + (base.nn == ms + 1 ? k : static_cast<int>(std::lround(k * ms / 4.0)));
+          const int f = srow[static_cast<size_t>(sidx)];
+          base.nodes[k] = sds[static_cast<size_t>(sidx)] / hp(i);
+          base.gv[0][k] = gy(f, j);
+          base.gv[1][k] = gyy(f, j);
+          base.gv[2][k] = gyyy(f, j);
+        }
+      }
       for (RowKind kind : {RowKind::kMidVelocity, RowKind::kMidAcceleration, RowKind::kMidJerk}) {
         const double lim = kind == RowKind::kMidVelocity ? vmax(j) : kind == RowKind::kMidAcceleration ? amax(j) : jmax(j);
         if (!(lim < kInf)) continue;
@@ -499,53 +755,59 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       }
     }
   }
-  // The capped speed at a kink crossing holds inside the piece too (at its
-  // midpoint; the crossing itself is checked below).
-  for (int i = 0; i < n; ++i)
-    if (kink_cap(i) < kInf && kink_cap(i + 1) < kInf) {
-      Row r{RowKind::kMidVelocity, i, 0, -1, 1.0, 0.0, 0.0, std::min(kink_cap(i), kink_cap(i + 1)), 1.0, 0.0, 0.0, h};
-      rows.push_back(r);
-    }
-  // The speed leaves and approaches rest from above.
-  rows.push_back({RowKind::kSpeedNonnegative, 0, 0, -1, 0, 0, 0, 0});
-  rows.push_back({RowKind::kSpeedNonnegative, n - 1, 1, -1, 0, 0, 0, 0});
   // Tightening factors per knot: velocity, acceleration, jerk.
   Eigen::VectorXd fv = Eigen::VectorXd::Ones(n + 1), fa = fv, fj = fv;
   std::vector<double> rf(rows.size(), 1.0);
   auto knot_of = [&](const Row& r) { return r.piece + r.side; };
+  auto piece_values = [&](const Eigen::VectorXd& x, int i, double* v) {
+    v[0] = x(i); v[1] = x(i + 1); v[2] = x(n + 1 + i); v[3] = x(n + 2 + i); v[4] = x(2 * n + 2 + i);
+  };
 
-  // The start: the reachability profile's speeds and mean rates, the
-  // durations from the path constraint, scaled until every limit holds at
-  // the knots.
+  // The start: the reachability profile's speeds (feasible for v and a),
+  // brought to rest at each kink crossing along the jerk-limited shape
+  // mu ~ sigma^(2/3) (mu_ddot = J from rest: mu = J t^2 / 2,
+  // sigma = J t^3 / 6) over twice the phase a jerk J = min_j jmax_j /
+  // |ybar'_j| needs to reach the reachability speed there; rates by central
+  // differences in time (0 at rest), durations from the path equation; then
+  // scaled by s (mu -> s mu, a -> s^2 a, dt -> dt / s: the path equation is
+  // invariant; v, a, j scale as s, s^2, s^3) until every limit holds at the
+  // knots and midpoints.
   Eigen::VectorXd x0(3 * n + 2);
   {
-    Eigen::VectorXd mu = rp.lambda.cwiseAbs(), a(n + 1);
-    a(0) = a(n) = 0.0;
-    for (int i = 1; i < n; ++i) a(i) = 0.5 * sgn * (rp.lambda_dot(i - 1) + rp.lambda_dot(i));
-    for (int i = 0; i <= n; ++i) {
-      x0(i) = mu(i);
-      x0(n + 1 + i) = a(i);
+    Eigen::VectorXd mu(n + 1), a = Eigen::VectorXd::Zero(n + 1), t(n + 1);
+    for (int i = 0; i <= n; ++i) mu(i) = rest[static_cast<size_t>(i)] ? 0.0 : reach_speed(knots[static_cast<size_t>(i)].sigma);
+    for (const Crossing& x : crossings) {
+      double J = kInf;
+      for (int j = 0; j < D; ++j)
+        if (jmax(j) < kInf && x.dy[j] != 0.0) J = std::min(J, jmax(j) / std::abs(x.dy[j]));
+      const double ur = std::max(reach_speed(std::max(0.0, x.sigma - h)), reach_speed(std::min(rp.length, x.sigma + h)));
+      const double w = J < kInf ? std::max(2.0 * h, 2.0 * J / 6.0 * std::pow(2.0 * ur / J, 1.5)) : 2.0 * h;
+      for (int i = 0; i <= n; ++i)
+        mu(i) *= std::min(1.0, std::pow(std::abs(knots[static_cast<size_t>(i)].sigma - x.sigma) / w, 2.0 / 3.0));
     }
+    t(0) = 0.0;
+    for (int i = 0; i < n; ++i) t(i + 1) = t(i) + 2.0 * hp(i) / std::max(mu(i) + mu(i + 1), 1e-300);
+    for (int i = 1; i < n; ++i)
+      if (!rest[static_cast<size_t>(i)]) a(i) = (mu(i + 1) - mu(i - 1)) / (t(i + 1) - t(i - 1));
+    x0.head(n + 1) = mu;
+    x0.segment(n + 1, n + 1) = a;
     for (int i = 0; i < n; ++i) {
       const double A = (a(i) - a(i + 1)) / 12.0, B = 0.5 * (mu(i) + mu(i + 1));
-      const double disc = B * B + 4.0 * A * h;
-      x0(2 * n + 2 + i) = disc > 0.0 && B + std::sqrt(disc) > 0.0 ? 2.0 * h / (B + std::sqrt(disc)) : h / std::max(B, 1e-300);
+      const double disc = B * B + 4.0 * A * hp(i);
+      x0(2 * n + 2 + i) =
+          disc > 0.0 && B + std::sqrt(disc) > 0.0 ? 2.0 * hp(i) / (B + std::sqrt(disc)) : hp(i) / std::max(B, 1e-300);
     }
     double worst_v = 0.0, worst_a = 0.0, worst_j = 0.0;
     double v[5];
     for (const Row& r : rows) {
       if (r.kind == RowKind::kPath || r.kind == RowKind::kSpeedNonnegative || r.dof < 0) continue;
-      v[0] = x0(r.piece); v[1] = x0(r.piece + 1); v[2] = x0(n + 1 + r.piece); v[3] = x0(n + 2 + r.piece);
-      v[4] = x0(2 * n + 2 + r.piece);
+      piece_values(x0, r.piece, v);
       const double ratio = std::abs(RowValue(r, v)) / r.limit;
       if (r.kind == RowKind::kAcceleration || r.kind == RowKind::kMidAcceleration) worst_a = std::max(worst_a, ratio);
       else if (r.kind == RowKind::kMidVelocity) worst_v = std::max(worst_v, ratio);
       else worst_j = std::max(worst_j, ratio);
     }
-    // (A kink crossing's speed cap is not scaled for: the start is clipped
-    // there, so that the rest of the profile keeps its speed.)
-    for (int i = 0; i <= n; ++i)
-      if (!(kink_cap(i) < kInf)) worst_v = std::max(worst_v, x0(i) / ub(i));
+    for (int i = 0; i <= n; ++i) worst_v = std::max(worst_v, x0(i) / ub(i));
     double s = 1.0;
     if (worst_v > 0.0) s = std::min(s, 1.0 / worst_v);
     if (worst_a > 0.0) s = std::min(s, 1.0 / std::sqrt(worst_a));
@@ -555,6 +817,17 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     x0.segment(n + 1, n + 1) *= s * s;
     x0.tail(n) /= s;
     for (int i = 0; i <= n; ++i) x0(i) = std::min(x0(i), ub(i));
+    if (options.print_level > 0) std::printf("jerk profile: start scaled by %.4g (v %.3g a %.3g j %.3g)\n", s, worst_v, worst_a, worst_j);
+  }
+  // The variables' scales (fixed over the re-solves): the start's largest
+  // speed and rate, each duration its start value.
+  Eigen::VectorXd xscale(3 * n + 2);
+  {
+    const double ms = std::max(x0.head(n + 1).maxCoeff(), 1e-300);
+    const double as = std::max(x0.segment(n + 1, n + 1).cwiseAbs().maxCoeff(), 1e-300);
+    xscale.head(n + 1).setConstant(ms);
+    xscale.segment(n + 1, n + 1).setConstant(as);
+    xscale.tail(n) = x0.tail(n);
   }
 
   Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
@@ -563,14 +836,23 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
   app->Options()->SetNumericValue("tol", options.ipopt_tolerance);
   app->Options()->SetIntegerValue("max_iter", options.max_iterations);
   app->Options()->SetStringValue("mu_strategy", "adaptive");
+  app->Options()->SetStringValue("nlp_scaling_method", "user-scaling");
   if (app->Initialize() != Ipopt::Solve_Succeeded) {
     Infeasible(&res, 0.0, "Ipopt failed to initialise");
     return res;
   }
   const double trigger = 1.0 + 0.1 * options.tolerance;
   Eigen::VectorXd sol, warm_zl, warm_zu, warm_lambda;
-  std::vector<double> wv(static_cast<size_t>(c + 1)), wa(wv.size()), wj(wv.size()), smu(wv.size()), smd(wv.size()),
-      smdd(wv.size());
+  std::vector<double> wv, wa, wj, smu, smd, smdd;
+  // The dense check's refinement (below): kRefine - 1 points inside each
+  // sample interval next to a maximum, their exact geometry computed once
+  // per piece and solve (sub: per interval and point, ybar', ybar'',
+  // ybar''' of every DOF), from the samples' states.
+  constexpr int kRefine = 8;
+  std::vector<double> sub;
+  std::vector<char> sub_done;
+  FixedStepIntegrator rk_check(FixedStepMethod::kRk4, hf);
+  rs.SetSpeed(sgn);
   double worst = 0.0;
   int tightenings = 0;
   bool negative_speed = false, retried = false;
@@ -587,7 +869,7 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
         default: rf[r] = 1.0;
       }
     }
-    Ipopt::SmartPtr<JerkNlp> nlp = new JerkNlp(n, h, rows, ub, fv, rf, x0);
+    Ipopt::SmartPtr<JerkNlp> nlp = new JerkNlp(n, hp, rest, rows, ub, fv, rf, x0, xscale);
     if (res.solves > 0) {
       // A re-solve after a tightening: from the last solution and its
       // multipliers, with a small barrier parameter (the active set barely
@@ -608,10 +890,8 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     if (Ipopt::IsValid(app->Statistics())) res.iterations += app->Statistics()->IterationCount();
     const bool solved = nlp->success && (st == Ipopt::Solve_Succeeded || st == Ipopt::Solved_To_Acceptable_Level);
     if (!solved && res.solves == 1 && !retried) {
-      // The first solve from the scaled reachability profile can stall
-      // (measured: Monotone backward at 80 / 60 / 50 % of the peaks, 3000
-      // iterations): once more from half the speed, with the monotone
-      // barrier strategy.
+      // A first solve that stalls: once more from half the speed, with the
+      // monotone barrier strategy.
       retried = true;
       res.solves = 0;
       x0.head(n + 1) *= 0.5;
@@ -628,11 +908,12 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       if (xs.size() == x0.size())
         for (const Row& r : rows) {
           if (r.kind != RowKind::kJerk && r.kind != RowKind::kAcceleration) continue;
-          double v[5] = {xs(r.piece), xs(r.piece + 1), xs(n + 1 + r.piece), xs(n + 2 + r.piece), xs(2 * n + 2 + r.piece)};
+          double v[5];
+          piece_values(xs, r.piece, v);
           const double e = std::abs(RowValue(r, v)) / r.limit;
           if (e > far) { far = e; at = knot_of(r); }
         }
-      Infeasible(&res, at * h,
+      Infeasible(&res, knots[static_cast<size_t>(at)].sigma,
                  "no profile found under the jerk limits (Ipopt: " + nlp->status +
                      "); largest limit ratio of its last point " + std::to_string(far) + " at this phase");
       res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -642,8 +923,8 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     warm_zl = nlp->z_lower;
     warm_zu = nlp->z_upper;
     warm_lambda = nlp->multipliers;
-    // The dense check on the fine grid: at each fine phase the time the
-    // cubic reaches it, and the speed's derivatives there.
+    // The dense check at the pieces' samples: at each the time the cubic
+    // reaches its phase, and the speed's derivatives there.
     worst = 0.0;
     res.velocity_ratio = res.acceleration_ratio = res.jerk_ratio_max = 0.0;
     negative_speed = false;
@@ -651,45 +932,103 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     bool tightened = false;
     for (int i = 0; i < n; ++i) {
       const double m0 = sol(i), m1 = sol(i + 1), a0 = sol(n + 1 + i), a1 = sol(n + 2 + i), dt = sol(2 * n + 2 + i);
+      const int b = first[static_cast<size_t>(i)], ms = first[static_cast<size_t>(i) + 1] - b - 1;  // samples 0..ms
+      for (std::vector<double>* w : {&wv, &wa, &wj, &smu, &smd, &smdd}) w->resize(static_cast<size_t>(ms + 1));
+      sub.resize(static_cast<size_t>(ms) * kRefine * 3 * D);
+      sub_done.assign(static_cast<size_t>(ms), 0);
       double rv = 0.0, ra = 0.0, rj = 0.0;
-      for (int k = 0; k <= c; ++k) {
-        const double tau = k == 0 ? 0.0 : k == c ? dt : CubicHermiteTimeAt(dt, m0, m1, a0, a1, k * hf);
+      for (int k = 0; k <= ms; ++k) {
+        const double tau = k == 0 ? 0.0 : k == ms ? dt : CubicHermiteTimeAt(dt, m0, m1, a0, a1, sds[static_cast<size_t>(b + k)]);
         const size_t q = static_cast<size_t>(k);
         smu[q] = CubicHermiteSpeed(dt, m0, m1, a0, a1, tau, &smd[q], &smdd[q]);
         if (smu[q] < -1e-12 * std::max(1.0, std::max(m0, m1))) negative_speed = true;
       }
       for (int j = 0; j < D; ++j) {
-        for (int k = 0; k <= c; ++k) {
+        for (int k = 0; k <= ms; ++k) {
           const size_t q = static_cast<size_t>(k);
           const double mu = smu[q], md = smd[q], mdd = smdd[q];
-          const int f = i * c + k;
-          wv[static_cast<size_t>(k)] = vmax(j) < kInf ? mu * std::abs(g.dy(f, j)) / vmax(j) : 0.0;
-          wa[static_cast<size_t>(k)] = amax(j) < kInf ? std::abs(md * g.dy(f, j) + mu * mu * g.ddy(f, j)) / amax(j) : 0.0;
-          wj[static_cast<size_t>(k)] =
-              jmax(j) < kInf
-                  ? std::abs(mdd * g.dy(f, j) + 3.0 * mu * md * g.ddy(f, j) + mu * mu * mu * dddy(f, j)) / jmax(j)
-                  : 0.0;
+          const int f = srow[static_cast<size_t>(b + k)];
+          wv[q] = vmax(j) < kInf ? mu * std::abs(gy(f, j)) / vmax(j) : 0.0;
+          wa[q] = amax(j) < kInf ? std::abs(md * gy(f, j) + mu * mu * gyy(f, j)) / amax(j) : 0.0;
+          wj[q] = jmax(j) < kInf ? std::abs(mdd * gy(f, j) + 3.0 * mu * md * gyy(f, j) + mu * mu * mu * gyyy(f, j)) / jmax(j)
+                                 : 0.0;
         }
-        // Interior maxima only: with the end vertices the tightening of the
-        // jerk transcription cascades (Ipopt then fails on Monotone and
-        // LeavingDemo); its CVODE test holds every limit within 1e-6.
-        rv = std::max(rv, SampledMax(wv.data(), c, false));
-        ra = std::max(ra, SampledMax(wa.data(), c, false));
-        rj = std::max(rj, SampledMax(wj.data(), c, false));
+        // Interior maxima only (with the end vertices the tightening
+        // cascades; the ends are knots, held by the rows), each estimate
+        // the larger of the parabola through the largest interior local
+        // maximum and its neighbours (as §12.5) and the same estimate on
+        // kRefine times the samples around it, with the exact geometry there
+        // (the state by an RK4 step from the sample's, ybar', ybar'', ybar'''
+        // by PathDerivatives). Within a piece the ratios are shaped by the
+        // cubic mu(t) (mu_ddot linear in time, jumping at the knots) and the
+        // jerk's terms cancel to a small part of each: the parabola alone
+        // missed the jerk's peak by 1.1e-5 on Angle (with 8 x the samples
+        // the vertex's error falls as 8^-4), and geometry interpolated
+        // between the samples (linear ybar''') erred by 1e-3.
+        const double* ph = &sds[static_cast<size_t>(b)];
+        auto refined = [&](int kind, const std::vector<double>& w) {
+          const double lim = kind == 0 ? vmax(j) : kind == 1 ? amax(j) : jmax(j);
+          double best = SampledMaxAt(ph, w.data(), ms);
+          if (!(lim < kInf)) return best;
+          int ks = -1;
+          for (int k = 1; k < ms; ++k)
+            if (w[static_cast<size_t>(k)] >= w[static_cast<size_t>(k) - 1] &&
+                w[static_cast<size_t>(k)] >= w[static_cast<size_t>(k) + 1] &&
+                (ks < 0 || w[static_cast<size_t>(k)] > w[static_cast<size_t>(ks)]))
+              ks = k;
+          // The sample intervals to refine: both sides of that maximum, and
+          // an end interval whose knot is larger than its neighbour (mu_ddot
+          // jumps at the knots: the ratio can rise just inside the piece).
+          int todo[4], nt = 0;
+          if (ks > 0) { todo[nt++] = ks - 1; todo[nt++] = ks; }
+          if (ms >= 1 && w[0] >= w[1] && ks != 1) todo[nt++] = 0;
+          if (ms >= 2 && w[static_cast<size_t>(ms)] >= w[static_cast<size_t>(ms) - 1] && ks != ms - 1) todo[nt++] = ms - 1;
+          for (int t = 0; t < nt; ++t) {
+            const int m = todo[t];
+            double* gm = &sub[static_cast<size_t>(m) * kRefine * 3 * D];
+            const double del = ph[m + 1] - ph[m];
+            if (!sub_done[static_cast<size_t>(m)]) {
+              sub_done[static_cast<size_t>(m)] = 1;
+              const int f0 = srow[static_cast<size_t>(b + m)];
+              for (int q = 1; q < kRefine; ++q) {
+                rk_check.Reset(rs, 0.0, gstate.row(f0).transpose());
+                rk_check.Step(del * q / kRefine);
+                double* e = gm + static_cast<size_t>(q) * 3 * D;
+                pd.At(sgn, rk_check.state(), e, e + D, e + 2 * D);
+              }
+            }
+            double px[kRefine + 1], pv[kRefine + 1];
+            px[0] = ph[m];
+            pv[0] = w[static_cast<size_t>(m)];
+            px[kRefine] = ph[m + 1];
+            pv[kRefine] = w[static_cast<size_t>(m) + 1];
+            for (int q = 1; q < kRefine; ++q) {
+              const double* e = gm + static_cast<size_t>(q) * 3 * D;
+              const double dy = e[j], ddy = e[D + j], d3y = e[2 * D + j];
+              px[q] = ph[m] + del * q / kRefine;
+              const double tau = CubicHermiteTimeAt(dt, m0, m1, a0, a1, px[q]);
+              double md, mdd;
+              const double mu = CubicHermiteSpeed(dt, m0, m1, a0, a1, tau, &md, &mdd);
+              const double v = kind == 0   ? mu * dy
+                               : kind == 1 ? md * dy + mu * mu * ddy
+                                           : mdd * dy + 3.0 * mu * md * ddy + mu * mu * mu * d3y;
+              pv[q] = std::abs(v) / lim;
+            }
+            best = std::max(best, SampledMaxAt(px, pv, kRefine));
+          }
+          return best;
+        };
+        rv = std::max(rv, refined(0, wv));
+        ra = std::max(ra, refined(1, wa));
+        rj = std::max(rj, refined(2, wj));
       }
       res.velocity_ratio = std::max(res.velocity_ratio, rv);
       res.acceleration_ratio = std::max(res.acceleration_ratio, ra);
       res.jerk_ratio_max = std::max(res.jerk_ratio_max, rj);
+      if (options.print_level > 1 && std::max(rv, std::max(ra, rj)) > 1.0 + 1e-3)
+        std::printf("  piece %d [%.6g, %.6g] (rest %d %d, %d samples): v %.3g a %.3g j %.3g\n", i, knots[static_cast<size_t>(i)].sigma,
+                    knots[static_cast<size_t>(i) + 1].sigma, rest[static_cast<size_t>(i)], rest[static_cast<size_t>(i) + 1], ms + 1, rv - 1, ra - 1, rj - 1);
       worst = std::max(worst, std::max(rv, std::max(ra, rj)));
-      // The speed at the kink crossings in this piece against their caps.
-      for (const Crossing& x : crossings) {
-        if (std::min(n - 1, static_cast<int>(x.sigma / h)) != i || !(kink_cap(i) < kInf)) continue;
-        const double tau = CubicHermiteTimeAt(dt, m0, m1, a0, a1, x.sigma - i * h);
-        const double cap = std::min(kink_cap(i), kink_cap(i + 1));
-        rv = std::max(rv, CubicHermiteSpeed(dt, m0, m1, a0, a1, tau) / cap);
-      }
-      res.velocity_ratio = std::max(res.velocity_ratio, rv);
-      worst = std::max(worst, rv);
       if (!more) continue;
       // As the reachability planner (§12.5), the limits at the piece's two
       // knots scaled down by 1 / the excess, and by 1 / (1 + 3 excess) once
@@ -711,48 +1050,49 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
   }
 
   // The profile: knots, rates, times.
+  out.sigma.resize(n + 1);
+  out.lambda.resize(n + 1);
   out.rate.resize(n + 1);
+  out.time.resize(n + 1);
+  out.lambda_dot.resize(n);
+  out.velocity_ratio.resize(n + 1, D);
+  out.acceleration_ratio.resize(n + 1, D);
   out.time(0) = 0.0;
   for (int i = 0; i <= n; ++i) {
-    out.sigma(i) = i * h;
-    out.lambda(i) = sgn * sol(i);
-    out.rate(i) = sgn * sol(n + 1 + i);
+    out.sigma(i) = knots[static_cast<size_t>(i)].sigma;
+    out.lambda(i) = rest[static_cast<size_t>(i)] ? 0.0 : sgn * sol(i);
+    out.rate(i) = rest[static_cast<size_t>(i)] ? 0.0 : sgn * sol(n + 1 + i);
     if (i < n) {
       const double dt = sol(2 * n + 2 + i);
       out.time(i + 1) = out.time(i) + dt;
       out.lambda_dot(i) = sgn * (sol(i + 1) - sol(i)) / dt;
     }
   }
-  out.lambda(0) = out.lambda(n) = out.rate(0) = out.rate(n) = 0.0;
   out.traversal_time = out.time(n);
   out.end_point = n;
   res.jerk_ratio = Eigen::MatrixXd::Zero(n + 1, D);
   for (int i = 0; i <= n; ++i) {
-    const int f = i * c;
+    const int f = knots[static_cast<size_t>(i)].before;
     const double mu = sol(i), a = sol(n + 1 + i);
     for (int j = 0; j < D; ++j) {
-      out.velocity_ratio(i, j) = vmax(j) < kInf ? mu * std::abs(g.dy(f, j)) / vmax(j) : 0.0;
-      out.acceleration_ratio(i, j) = amax(j) < kInf ? std::abs(a * g.dy(f, j) + mu * mu * g.ddy(f, j)) / amax(j) : 0.0;
+      out.velocity_ratio(i, j) = vmax(j) < kInf ? mu * std::abs(gy(f, j)) / vmax(j) : 0.0;
+      out.acceleration_ratio(i, j) = amax(j) < kInf ? std::abs(a * gy(f, j) + mu * mu * gyy(f, j)) / amax(j) : 0.0;
       if (!(jmax(j) < kInf)) continue;
       for (int side = 0; side < 2; ++side) {
         const int piece = i - 1 + side;  // side 0: the piece ending here; 1: the one starting here
         if (piece < 0 || piece >= n) continue;
-        double v[5] = {sol(piece), sol(piece + 1), sol(n + 1 + piece), sol(n + 2 + piece), sol(2 * n + 2 + piece)};
-        const Row r{RowKind::kJerk, piece, side == 0 ? 1 : 0, j, g.dy(f, j), g.ddy(f, j), dddy(f, j), jmax(j)};
+        const int gr = side == 0 ? knots[static_cast<size_t>(i)].before : knots[static_cast<size_t>(i)].after;
+        double v[5];
+        piece_values(sol, piece, v);
+        const Row r{RowKind::kJerk, piece, side == 0 ? 1 : 0, j, gy(gr, j), gyy(gr, j), gyyy(gr, j), jmax(j)};
         res.jerk_ratio(i, j) = std::max(res.jerk_ratio(i, j), std::abs(RowValue(r, v)) / jmax(j));
       }
     }
   }
-  // The acceleration's step at each kink crossing: mu^2 |jump| there.
   for (const Crossing& x : crossings) {
-    const int i = std::min(n - 1, static_cast<int>(x.sigma / h));
-    const double dt = sol(2 * n + 2 + i);
-    const double tau = CubicHermiteTimeAt(dt, sol(i), sol(i + 1), sol(n + 1 + i), sol(n + 2 + i), x.sigma - i * h);
-    const double mu = CubicHermiteSpeed(dt, sol(i), sol(i + 1), sol(n + 1 + i), sol(n + 2 + i), tau);
-    res.kink_step = std::max(res.kink_step, mu * mu * x.jump / amax(x.dof));
     if (options.print_level > 0)
-      std::printf("kink crossing: DOF %d at sigma %.6g (piece %d), jump %.4g, mu %.4g, cap at knots %.4g %.4g\n", x.dof,
-                  x.sigma, i, x.jump, mu, kink_cap(i), kink_cap(i + 1));
+      std::printf("kink crossing: DOF %d at sigma %.12g, jump of ybar'' %.6g\n", x.dof, x.sigma,
+                  x.ddy[1][x.dof] - x.ddy[0][x.dof]);
   }
   out.max_violation = worst;
   out.tightenings = tightenings;

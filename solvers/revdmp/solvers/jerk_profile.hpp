@@ -27,6 +27,7 @@
 
 #include <Eigen/Core>
 #include <string>
+#include <vector>
 
 #include "revdmp/speed_profile.hpp"
 
@@ -40,14 +41,6 @@ struct JerkProfileOptions {
   /// Relative tolerance of every limit at the dense check (the planner's
   /// options' tolerance is not used).
   double tolerance = 1e-6;
-  /// Cap the speed at crossings of the stabilised LDE's kink so that the
-  /// acceleration's step there (mu^2 |jump of ybar''|) stays within
-  /// tolerance / 2 of the acceleration limit (formulation §12.8). Off: the
-  /// step is only reported (kink_step). Experimental: +9.2 % time on the
-  /// test model (LeavingDemo), but 68.4 s instead of 2.89 s on Angle at
-  /// n = 200 (the capped speed near the start cascades through the
-  /// tightening); not offered by the CLI.
-  bool bound_kink_steps = false;
 };
 
 struct JerkProfileResult {
@@ -61,12 +54,14 @@ struct JerkProfileResult {
   /// The reachability profile's time on the same grid (no jerk limit).
   double reachability_time = 0.0;
   int solves = 0, iterations = 0;  // Ipopt solves and their iterations
-  /// Crossings of the stabilised LDE's kink (formulation §12.8): there the
-  /// acceleration steps by mu^2 |jump of ybar''| (an impulse of jerk).
-  int kink_crossings = 0;
-  /// The largest acceleration step at a crossing, relative to that DOF's
-  /// acceleration limit (inf without one; 0 without crossings).
-  double kink_step = 0.0;
+  /// Crossings of the stabilised LDE's kink (formulation §12.8): ybar''
+  /// jumps there (kink_jumps: the crossing DOF's jump), so the profile
+  /// comes to rest at each (a knot with mu = mu_dot = 0: the acceleration
+  /// stays continuous), except where the step could not exceed
+  /// tolerance / 2 of amax even at the reachability speed (kink_rests: the
+  /// crossings stopped at). kink_phases: the phase z of each crossing.
+  int kink_crossings = 0, kink_rests = 0;
+  std::vector<double> kink_phases, kink_jumps;
   double seconds = 0.0;            // wall clock of the whole plan
 };
 
