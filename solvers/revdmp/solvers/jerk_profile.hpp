@@ -10,19 +10,25 @@
 // finite (mu_ddot is linear in time on each piece). Variables mu_i, a_i and
 // the pieces' durations dt_i; the path constraint of piece i (the phase
 // time the cubic travels) is
-//   dt_i (mu_i + mu_{i+1}) / 2 + dt_i^2 (a_i - a_{i+1}) / 12 = h,
+//   dt_i (mu_i + mu_{i+1}) / 2 + dt_i^2 (a_i - a_{i+1}) / 12 = h_i,
 // the objective sum dt_i (the traversal time, exact). Velocity limits bound
 // mu_i, the acceleration limits hold at the knots, the jerk limits at both
-// ends of every piece (mu_ddot jumps at the knots). Between knots the
-// executed profile is checked on the fine grid (the exact path geometry,
-// ybar''' from PathDerivatives, at the time the cubic reaches each fine
-// phase) and the limits of a piece that exceeds one are tightened and the
-// problem re-solved, as for the reachability planner (§12.5).
+// ends of every piece (mu_ddot jumps at the knots), all three at each
+// piece's midpoint in time. Between knots the executed profile is checked
+// at the fine grid's samples, maxima refined with the exact geometry, and
+// the limits of a piece that exceeds one are tightened and the problem
+// re-solved, as for the reachability planner (§12.5).
+//
+// Kink crossings: where the path crosses the stabilised LDE's kink, ybar''
+// jumps; a continuous acceleration then needs mu = 0 there (unless the jump
+// is parallel to ybar'), so each crossing is a knot at rest, its phase found
+// exactly (the knots are then not uniform in sigma; SpeedProfile::sigma).
 //
 // The start: the reachability profile of the same grid (no jerk limit),
-// its speeds and mean rates at the knots, scaled by c (mu -> c mu,
-// a -> c^2 a, dt -> dt / c: the path constraint is invariant) until every
-// limit holds at the knots.
+// brought to rest at the crossings, rates by central differences, scaled by
+// c (mu -> c mu, a -> c^2 a, dt -> dt / c: the path constraint is invariant)
+// until every limit holds at the knots. Ipopt with user scaling (rows in
+// ratio units).
 #pragma once
 
 #include <Eigen/Core>
@@ -35,7 +41,7 @@ namespace revdmp {
 
 struct JerkProfileOptions {
   double ipopt_tolerance = 1e-9;  // Ipopt's tol
-  int max_iterations = 3000;      // per solve (measured: most converge in < 200; 500 was hit on Monotone at 1 x the jerk peak)
+  int max_iterations = 3000;      // per solve (measured: each test case's solves together need < 370)
   int print_level = 0;
   int max_tightenings = 30;  // re-solves after the dense check
   /// Relative tolerance of every limit at the dense check (the planner's
