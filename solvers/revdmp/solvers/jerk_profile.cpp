@@ -25,8 +25,9 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kIpoptInf = 1e19;
 
 // A function of one piece's five variables (mu_i, mu_{i+1}, a_i, a_{i+1},
-// dt_i) with its gradient and Hessian, for the exact derivatives of the
-// constraints (each is a rational function of these five).
+// dt_i) with its gradient and Hessian (the lower triangle H[p][q], q <= p:
+// all that eval_h reads), for the exact derivatives of the constraints (each
+// is a rational function of these five).
 struct H5 {
   double v = 0.0, g[5] = {0, 0, 0, 0, 0}, H[5][5] = {};
   H5() = default;
@@ -41,7 +42,7 @@ H5 operator+(const H5& a, const H5& b) {
   H5 r(a.v + b.v);
   for (int p = 0; p < 5; ++p) {
     r.g[p] = a.g[p] + b.g[p];
-    for (int q = 0; q < 5; ++q) r.H[p][q] = a.H[p][q] + b.H[p][q];
+    for (int q = 0; q <= p; ++q) r.H[p][q] = a.H[p][q] + b.H[p][q];
   }
   return r;
 }
@@ -49,7 +50,7 @@ H5 operator*(double c, const H5& a) {
   H5 r(c * a.v);
   for (int p = 0; p < 5; ++p) {
     r.g[p] = c * a.g[p];
-    for (int q = 0; q < 5; ++q) r.H[p][q] = c * a.H[p][q];
+    for (int q = 0; q <= p; ++q) r.H[p][q] = c * a.H[p][q];
   }
   return r;
 }
@@ -58,7 +59,7 @@ H5 operator*(const H5& a, const H5& b) {
   H5 r(a.v * b.v);
   for (int p = 0; p < 5; ++p) {
     r.g[p] = a.g[p] * b.v + a.v * b.g[p];
-    for (int q = 0; q < 5; ++q) r.H[p][q] = a.H[p][q] * b.v + a.v * b.H[p][q] + a.g[p] * b.g[q] + b.g[p] * a.g[q];
+    for (int q = 0; q <= p; ++q) r.H[p][q] = a.H[p][q] * b.v + a.v * b.H[p][q] + a.g[p] * b.g[q] + b.g[p] * a.g[q];
   }
   return r;
 }
@@ -67,11 +68,46 @@ H5 Reciprocal(const H5& a) {
   H5 r(f);
   for (int p = 0; p < 5; ++p) {
     r.g[p] = f1 * a.g[p];
-    for (int q = 0; q < 5; ++q) r.H[p][q] = f1 * a.H[p][q] + f2 * a.g[p] * a.g[q];
+    for (int q = 0; q <= p; ++q) r.H[p][q] = f1 * a.H[p][q] + f2 * a.g[p] * a.g[q];
   }
   return r;
 }
 double Reciprocal(double a) { return 1.0 / a; }
+
+// The same five variables with the gradient only (the constraints'
+// Jacobian needs no Hessian).
+struct G5 {
+  double v = 0.0, g[5] = {0, 0, 0, 0, 0};
+  G5() = default;
+  G5(double c) : v(c) {}  // NOLINT: a constant
+  static G5 Var(double value, int k) {
+    G5 r(value);
+    r.g[k] = 1.0;
+    return r;
+  }
+};
+G5 operator+(const G5& a, const G5& b) {
+  G5 r(a.v + b.v);
+  for (int p = 0; p < 5; ++p) r.g[p] = a.g[p] + b.g[p];
+  return r;
+}
+G5 operator*(double c, const G5& a) {
+  G5 r(c * a.v);
+  for (int p = 0; p < 5; ++p) r.g[p] = c * a.g[p];
+  return r;
+}
+G5 operator-(const G5& a, const G5& b) { return a + (-1.0) * b; }
+G5 operator*(const G5& a, const G5& b) {
+  G5 r(a.v * b.v);
+  for (int p = 0; p < 5; ++p) r.g[p] = a.g[p] * b.v + a.v * b.g[p];
+  return r;
+}
+G5 Reciprocal(const G5& a) {
+  const double f = 1.0 / a.v;
+  G5 r(f);
+  for (int p = 0; p < 5; ++p) r.g[p] = -f * f * a.g[p];
+  return r;
+}
 
 enum class RowKind { kPath, kAcceleration, kJerk, kSpeedNonnegative, kMidVelocity, kMidAcceleration, kMidJerk };
 
@@ -271,7 +307,7 @@ class JerkNlp final : public Ipopt::TNLP {
   }
   bool eval_jac_g(Index, const Number* x, bool, Index m, Index, Index* ir, Index* jc, Number* val) override {
     int idx[5];
-    H5 v[5];
+    G5 v[5];
     for (Index r = 0; r < m; ++r) {
       PieceVars(rows_[static_cast<size_t>(r)].piece, idx);
       if (!val) {
@@ -281,8 +317,8 @@ class JerkNlp final : public Ipopt::TNLP {
         }
         continue;
       }
-      for (int k = 0; k < 5; ++k) v[k] = H5::Var(x[idx[k]], k);
-      const H5 f = RowValue(rows_[static_cast<size_t>(r)], v);
+      for (int k = 0; k < 5; ++k) v[k] = G5::Var(x[idx[k]], k);
+      const G5 f = RowValue(rows_[static_cast<size_t>(r)], v);
       for (int k = 0; k < 5; ++k) val[5 * r + k] = f.g[k];
     }
     return true;

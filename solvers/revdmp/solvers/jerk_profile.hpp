@@ -41,7 +41,7 @@ namespace revdmp {
 
 struct JerkProfileOptions {
   double ipopt_tolerance = 1e-9;  // Ipopt's tol
-  int max_iterations = 3000;      // per solve (measured: each test case's solves together need < 370)
+  int max_iterations = 3000;      // per solve (measured: at most 333 in one solve of the test cases)
   int print_level = 0;
   int max_tightenings = 30;  // re-solves after the dense check
   /// Relative tolerance of every limit at the dense check (the planner's
