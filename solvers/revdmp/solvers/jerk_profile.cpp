@@ -25,89 +25,68 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kIpoptInf = 1e19;
 
 // A function of one piece's five variables (mu_i, mu_{i+1}, a_i, a_{i+1},
-// dt_i) with its gradient and Hessian (the lower triangle H[p][q], q <= p:
-// all that eval_h reads), for the exact derivatives of the constraints (each
-// is a rational function of these five).
-struct H5 {
-  double v = 0.0, g[5] = {0, 0, 0, 0, 0}, H[5][5] = {};
-  H5() = default;
-  H5(double c) : v(c) {}  // NOLINT: a constant
-  static H5 Var(double value, int k) {
-    H5 r(value);
+// dt_i) with its gradient and, for kHessian, its Hessian (the lower
+// triangle H[p][q], q <= p: all that eval_h reads), for the exact
+// derivatives of the constraints (each is a rational function of these
+// five). The Jacobian uses the gradient-only type.
+template <bool kHessian>
+struct Fwd5 {
+  static constexpr int kH = kHessian ? 5 : 0;
+  double v = 0.0, g[5] = {0, 0, 0, 0, 0}, H[kHessian ? 5 : 1][5] = {};
+  Fwd5() = default;
+  Fwd5(double c) : v(c) {}  // NOLINT: a constant
+  static Fwd5 Var(double value, int k) {
+    Fwd5 r(value);
     r.g[k] = 1.0;
     return r;
   }
 };
-H5 operator+(const H5& a, const H5& b) {
-  H5 r(a.v + b.v);
-  for (int p = 0; p < 5; ++p) {
-    r.g[p] = a.g[p] + b.g[p];
+using H5 = Fwd5<true>;
+using G5 = Fwd5<false>;
+template <bool K>
+Fwd5<K> operator+(const Fwd5<K>& a, const Fwd5<K>& b) {
+  Fwd5<K> r(a.v + b.v);
+  for (int p = 0; p < 5; ++p) r.g[p] = a.g[p] + b.g[p];
+  for (int p = 0; p < Fwd5<K>::kH; ++p)
     for (int q = 0; q <= p; ++q) r.H[p][q] = a.H[p][q] + b.H[p][q];
-  }
   return r;
 }
-H5 operator*(double c, const H5& a) {
-  H5 r(c * a.v);
-  for (int p = 0; p < 5; ++p) {
-    r.g[p] = c * a.g[p];
+template <bool K>
+Fwd5<K> operator*(double c, const Fwd5<K>& a) {
+  Fwd5<K> r(c * a.v);
+  for (int p = 0; p < 5; ++p) r.g[p] = c * a.g[p];
+  for (int p = 0; p < Fwd5<K>::kH; ++p)
     for (int q = 0; q <= p; ++q) r.H[p][q] = c * a.H[p][q];
-  }
   return r;
 }
-H5 operator-(const H5& a, const H5& b) { return a + (-1.0) * b; }
-H5 operator*(const H5& a, const H5& b) {
-  H5 r(a.v * b.v);
-  for (int p = 0; p < 5; ++p) {
-    r.g[p] = a.g[p] * b.v + a.v * b.g[p];
+template <bool K>
+Fwd5<K> operator-(const Fwd5<K>& a, const Fwd5<K>& b) {
+  return a + (-1.0) * b;
+}
+template <bool K>
+Fwd5<K> operator-(const Fwd5<K>& a, double c) {
+  Fwd5<K> r = a;
+  r.v -= c;
+  return r;
+}
+template <bool K>
+Fwd5<K> operator*(const Fwd5<K>& a, const Fwd5<K>& b) {
+  Fwd5<K> r(a.v * b.v);
+  for (int p = 0; p < 5; ++p) r.g[p] = a.g[p] * b.v + a.v * b.g[p];
+  for (int p = 0; p < Fwd5<K>::kH; ++p)
     for (int q = 0; q <= p; ++q) r.H[p][q] = a.H[p][q] * b.v + a.v * b.H[p][q] + a.g[p] * b.g[q] + b.g[p] * a.g[q];
-  }
   return r;
 }
-H5 Reciprocal(const H5& a) {
+template <bool K>
+Fwd5<K> Reciprocal(const Fwd5<K>& a) {
   const double f = 1.0 / a.v, f1 = -f * f, f2 = 2.0 * f * f * f;
-  H5 r(f);
-  for (int p = 0; p < 5; ++p) {
-    r.g[p] = f1 * a.g[p];
+  Fwd5<K> r(f);
+  for (int p = 0; p < 5; ++p) r.g[p] = f1 * a.g[p];
+  for (int p = 0; p < Fwd5<K>::kH; ++p)
     for (int q = 0; q <= p; ++q) r.H[p][q] = f1 * a.H[p][q] + f2 * a.g[p] * a.g[q];
-  }
   return r;
 }
 double Reciprocal(double a) { return 1.0 / a; }
-
-// The same five variables with the gradient only (the constraints'
-// Jacobian needs no Hessian).
-struct G5 {
-  double v = 0.0, g[5] = {0, 0, 0, 0, 0};
-  G5() = default;
-  G5(double c) : v(c) {}  // NOLINT: a constant
-  static G5 Var(double value, int k) {
-    G5 r(value);
-    r.g[k] = 1.0;
-    return r;
-  }
-};
-G5 operator+(const G5& a, const G5& b) {
-  G5 r(a.v + b.v);
-  for (int p = 0; p < 5; ++p) r.g[p] = a.g[p] + b.g[p];
-  return r;
-}
-G5 operator*(double c, const G5& a) {
-  G5 r(c * a.v);
-  for (int p = 0; p < 5; ++p) r.g[p] = c * a.g[p];
-  return r;
-}
-G5 operator-(const G5& a, const G5& b) { return a + (-1.0) * b; }
-G5 operator*(const G5& a, const G5& b) {
-  G5 r(a.v * b.v);
-  for (int p = 0; p < 5; ++p) r.g[p] = a.g[p] * b.v + a.v * b.g[p];
-  return r;
-}
-G5 Reciprocal(const G5& a) {
-  const double f = 1.0 / a.v;
-  G5 r(f);
-  for (int p = 0; p < 5; ++p) r.g[p] = -f * f * a.g[p];
-  return r;
-}
 
 enum class RowKind { kPath, kAcceleration, kJerk, kSpeedNonnegative, kMidVelocity, kMidAcceleration, kMidJerk };
 
