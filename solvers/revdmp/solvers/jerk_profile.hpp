@@ -10,23 +10,30 @@
 // finite (mu_ddot is linear in time on each piece). Variables mu_i, a_i and
 // the pieces' durations dt_i; the path constraint of piece i (the phase
 // time the cubic travels) is
-//   dt_i (mu_i + mu_{i+1}) / 2 + dt_i^2 (a_i - a_{i+1}) / 12 = h,
+//   dt_i (mu_i + mu_{i+1}) / 2 + dt_i^2 (a_i - a_{i+1}) / 12 = h_i,
 // the objective sum dt_i (the traversal time, exact). Velocity limits bound
 // mu_i, the acceleration limits hold at the knots, the jerk limits at both
-// ends of every piece (mu_ddot jumps at the knots). Between knots the
-// executed profile is checked on the fine grid (the exact path geometry,
-// ybar''' from PathDerivatives, at the time the cubic reaches each fine
-// phase) and the limits of a piece that exceeds one are tightened and the
-// problem re-solved, as for the reachability planner (§12.5).
+// ends of every piece (mu_ddot jumps at the knots), all three at each
+// piece's midpoint in time. Between knots the executed profile is checked
+// at the fine grid's samples, maxima refined with the exact geometry, and
+// the limits of a piece that exceeds one are tightened and the problem
+// re-solved, as for the reachability planner (§12.5).
+//
+// Kink crossings: where the path crosses the stabilised LDE's kink, ybar''
+// jumps; a continuous acceleration then needs mu = 0 there (unless the jump
+// is parallel to ybar'), so each crossing is a knot at rest, its phase found
+// exactly (the knots are then not uniform in sigma; SpeedProfile::sigma).
 //
 // The start: the reachability profile of the same grid (no jerk limit),
-// its speeds and mean rates at the knots, scaled by c (mu -> c mu,
-// a -> c^2 a, dt -> dt / c: the path constraint is invariant) until every
-// limit holds at the knots.
+// brought to rest at the crossings, rates by central differences, scaled by
+// c (mu -> c mu, a -> c^2 a, dt -> dt / c: the path constraint is invariant)
+// until every limit holds at the knots. Ipopt with user scaling (rows in
+// ratio units).
 #pragma once
 
 #include <Eigen/Core>
 #include <string>
+#include <vector>
 
 #include "revdmp/speed_profile.hpp"
 
@@ -34,20 +41,12 @@ namespace revdmp {
 
 struct JerkProfileOptions {
   double ipopt_tolerance = 1e-9;  // Ipopt's tol
-  int max_iterations = 3000;      // per solve (measured: most converge in < 200; 500 was hit on Monotone at 1 x the jerk peak)
+  int max_iterations = 3000;      // per solve (measured: at most 333 in one solve of the test cases)
   int print_level = 0;
   int max_tightenings = 30;  // re-solves after the dense check
   /// Relative tolerance of every limit at the dense check (the planner's
   /// options' tolerance is not used).
   double tolerance = 1e-6;
-  /// Cap the speed at crossings of the stabilised LDE's kink so that the
-  /// acceleration's step there (mu^2 |jump of ybar''|) stays within
-  /// tolerance / 2 of the acceleration limit (formulation §12.8). Off: the
-  /// step is only reported (kink_step). Experimental: +9.2 % time on the
-  /// test model (LeavingDemo), but 68.4 s instead of 2.89 s on Angle at
-  /// n = 200 (the capped speed near the start cascades through the
-  /// tightening); not offered by the CLI.
-  bool bound_kink_steps = false;
 };
 
 struct JerkProfileResult {
@@ -61,12 +60,14 @@ struct JerkProfileResult {
   /// The reachability profile's time on the same grid (no jerk limit).
   double reachability_time = 0.0;
   int solves = 0, iterations = 0;  // Ipopt solves and their iterations
-  /// Crossings of the stabilised LDE's kink (formulation §12.8): there the
-  /// acceleration steps by mu^2 |jump of ybar''| (an impulse of jerk).
-  int kink_crossings = 0;
-  /// The largest acceleration step at a crossing, relative to that DOF's
-  /// acceleration limit (inf without one; 0 without crossings).
-  double kink_step = 0.0;
+  /// Crossings of the stabilised LDE's kink (formulation §12.8): ybar''
+  /// jumps there (kink_jumps: the crossing DOF's jump), so the profile
+  /// comes to rest at each (a knot with mu = mu_dot = 0: the acceleration
+  /// stays continuous), except where the step could not exceed
+  /// tolerance / 2 of amax even at the reachability speed (kink_rests: the
+  /// crossings stopped at). kink_phases: the phase z of each crossing.
+  int kink_crossings = 0, kink_rests = 0;
+  std::vector<double> kink_phases, kink_jumps;
   double seconds = 0.0;            // wall clock of the whole plan
 };
 
