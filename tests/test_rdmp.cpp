@@ -2,6 +2,7 @@
 // the phase's closed form, exact time scaling, halting, retracing,
 // stabilisation, finite escape of the raw LDE, goal generalisation, and the
 // analytic Jacobian.
+#include <ceres/jet.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -12,6 +13,7 @@
 #include "model_fixtures.hpp"
 #include "revdmp/error.hpp"
 #include "revdmp/rdmp.hpp"
+#include "revdmp/rdmp_kernel.hpp"
 #include "revdmp/rdmp_path.hpp"
 
 namespace revdmp {
@@ -345,6 +347,63 @@ TEST(RdmpSystem, AnalyticJacobianMatchesFiniteDifferences) {
       }
     }
   EXPECT_EQ(checked, 2 * 3 * 3 * 5);
+}
+
+TEST(RdmpSystem, AnalyticJacobianEqualsAutomaticDifferentiationToRoundOff) {
+  // The Jacobian's phase column sums the forcing derivative over the basis
+  // window only (rdmp_eval::ForcingPhaseDerivative); the reference is
+  // rdmp_kernel::Derivatives over all N kernels in Jets: exact derivatives
+  // of the same function, so they agree to round-off. The neglected
+  // kernels are < e^-40 of the largest (basis.cpp), far below it.
+  using J4 = ceres::Jet<double, 3>;
+  constexpr double kRoundOff = 1e-12;  // round-off of sums of N terms (observed <= 1e-14); 100x margin
+  int checked = 0;
+  for (const GatingSupport support : {GatingSupport::kPhaseEnd, GatingSupport::kAsymptotic})
+    for (const double gm : {3.0, 2.5}) {
+      RdmpOptions opt;
+      opt.gating_support = support;
+      opt.gating_m = gm;
+      const RdmpModel m = LearnRdmp(LeavingDemo(), opt);
+      RdmpSystem sys(m);
+      const int N = m.basis.size(), D = m.dofs();
+      std::vector<J4> c(N), h(N), wf(D * N), wr(D * N), phi(N);
+      for (int i = 0; i < N; ++i) {
+        c[i] = J4(m.basis.centres()(i));
+        h[i] = J4(m.basis.widths()(i));
+      }
+      for (int i = 0; i < D * N; ++i) {
+        wf[i] = J4(m.w_fwd.data()[i]);
+        wr[i] = J4(m.w_rev.data()[i]);
+      }
+      rdmp_kernel::Params<J4> p;
+      p.centres = c.data();
+      p.widths = h.data();
+      p.weights_fwd = wf.data();
+      p.weights_rev = wr.data();
+      p.alpha_y = J4(m.options.alpha_y);
+      p.alpha_z = J4(m.options.alpha_z);
+      p.gating_m = J4(gm);
+      Eigen::MatrixXd J(1 + D, 1 + D);
+      for (const double lambda : {1.0, -1.0, 0.4}) {
+        sys.SetSpeed(lambda);
+        for (int k = 0; k <= 20; ++k) {
+          const double s = m.s_start * (0.98 - 1.96 * k / 20.0);  // inside both ends
+          Eigen::VectorXd x(1 + D);
+          x << s, 0.35 - 0.02 * k, 1.2 + 0.01 * k;
+          sys.Jacobian(0.0, x, J);
+          std::vector<J4> xj(1 + D), fj(1 + D);
+          for (int q = 0; q <= D; ++q) xj[q] = J4(x(q), q);
+          rdmp_kernel::Derivatives(m, &sys.map(0), lambda, p, xj.data(), fj.data(), phi.data());
+          Eigen::MatrixXd Jad(1 + D, 1 + D);
+          for (int r = 0; r <= D; ++r)
+            for (int q = 0; q <= D; ++q) Jad(r, q) = fj[r].v(q);
+          EXPECT_LE((J - Jad).cwiseAbs().maxCoeff(), kRoundOff * (1.0 + Jad.cwiseAbs().maxCoeff()))
+              << ToString(support) << " m " << gm << " lambda " << lambda << " s " << s << "\nJ\n" << J << "\nJad\n" << Jad;
+          ++checked;
+        }
+      }
+    }
+  EXPECT_EQ(checked, 2 * 2 * 3 * 21);
 }
 
 TEST(RdmpOptions, InvalidOptionsAreNamed) {

@@ -220,11 +220,9 @@ RdmpSystem::RdmpSystem(const RdmpModel& model) : model_(model), dofs_(model.dofs
   model_.Validate();
   params_ = rdmp_kernel::ModelParams(model_);
   const int N = model.basis.size();
-  phi_.resize(N);
-  dphi_.resize(N);
   psi_.resize(N);
   forcing_.resize(2 * dofs_);
-  f_.resize(dofs_);
+  scratch_.resize(2 * dofs_);
   df_.resize(dofs_);
   start_.resize(dofs_);
   goal_.resize(dofs_);
@@ -309,10 +307,8 @@ double FastGating::Value(double s, double z, double w) const {
   return q > 0.0 ? std::pow(q, inv_2m_) : 0.0;  // rdmp_kernel::GatingFromBase with 1/(2m) kept
 }
 
-void FastGating::ValueAndDerivative(double s, double z, double w, double* v, double* dv_ds) const {
-  const double q = Base(s, z, w);
-  *v = q > 0.0 ? std::pow(q, inv_2m_) : 0.0;
-  *dv_ds = rdmp_kernel::GatingDerivative(*v, q, z, w, m_, end_.inv_z_end_sq);
+double FastGating::Derivative(double s, double z, double w, double v) const {
+  return rdmp_kernel::GatingDerivative(v, Base(s, z, w), z, w, m_, integer_m_, end_.inv_z_end_sq);
 }
 
 void FastGating::Values(const double* s, int n, double* z, double* v) const {
@@ -360,7 +356,74 @@ void AccumulateForcing(int D, const double* W, const double* psi, int lo, int hi
   }
 }
 
+/// The forcing sums f = sum_i W_i psi_i and g = sum_i W_i dpsi_i/dz (dpsi_i/dz
+/// = -2 h_i (z - c_i) psi_i) on [lo, hi]; returns sum_i dpsi_i/dz. D-sized
+/// accumulators in registers for the fixed sizes.
+template <int D>
+double AccumulateForcingDerivative(const double* W, const double* c, const double* h, double z, const double* psi, int lo,
+                                   int hi, double* f, double* g) {
+  using Vec = Eigen::Matrix<double, D, 1>;
+  Vec af = Vec::Zero(), ag = Vec::Zero();
+  double gsum = 0.0;
+  for (int i = lo; i <= hi; ++i) {
+    const double dpsi = -2.0 * h[i] * (z - c[i]) * psi[i];
+    gsum += dpsi;
+    const Eigen::Map<const Vec> Wi(W + D * i);
+    af += Wi * psi[i];
+    ag += Wi * dpsi;
+  }
+  Eigen::Map<Vec> fo(f), go(g);
+  fo = af;
+  go = ag;
+  return gsum;
+}
+
+double AccumulateForcingDerivative(int D, const double* W, const double* c, const double* h, double z, const double* psi,
+                                   int lo, int hi, double* __restrict f, double* __restrict g) {
+  switch (D) {
+    case 1: return AccumulateForcingDerivative<1>(W, c, h, z, psi, lo, hi, f, g);
+    case 2: return AccumulateForcingDerivative<2>(W, c, h, z, psi, lo, hi, f, g);
+    case 3: return AccumulateForcingDerivative<3>(W, c, h, z, psi, lo, hi, f, g);
+    case 4: return AccumulateForcingDerivative<4>(W, c, h, z, psi, lo, hi, f, g);
+    case 6: return AccumulateForcingDerivative<6>(W, c, h, z, psi, lo, hi, f, g);
+    case 7: return AccumulateForcingDerivative<7>(W, c, h, z, psi, lo, hi, f, g);
+    default: break;
+  }
+  for (int j = 0; j < D; ++j) f[j] = g[j] = 0.0;
+  double gsum = 0.0;
+  for (int i = lo; i <= hi; ++i) {
+    const double dpsi = -2.0 * h[i] * (z - c[i]) * psi[i];
+    gsum += dpsi;
+    const double* Wi = W + static_cast<size_t>(D) * static_cast<size_t>(i);
+    for (int j = 0; j < D; ++j) {
+      f[j] += Wi[j] * psi[i];
+      g[j] += Wi[j] * dpsi;
+    }
+  }
+  return gsum;
+}
+
 }  // namespace
+
+RdmpSystem::PhaseCache& RdmpSystem::CachedPhase(double s) {
+  PhaseCache& pc = phase_cache_;
+  if (!(s == pc.s)) {  // NaN never hits
+    PhaseOfState(s, &pc.z, &pc.w);
+    pc.v = gating_.Value(s, pc.z, pc.w);
+    if (pc.v == 0.0 && pc.z == pc.z) {
+      // Gating off (outside the phase-end support): the forcing is 0 exactly
+      // (finite kernels and weights times 0); the kernels are not needed.
+      pc.lo = 1;
+      pc.hi = 0;
+      pc.sum = 1.0;
+    } else {
+      pc.sum = model_.basis.Window(pc.z, psi_.data(), &pc.lo, &pc.hi, &pc.hint);
+    }
+    pc.s = s;
+    pc.forcing = 0;
+  }
+  return pc;
+}
 
 // The double fast path of rdmp_kernel::Derivatives (the same equations; the
 // template serves automatic differentiation and is the reference it is tested
@@ -380,22 +443,7 @@ void RdmpSystem::Derivatives(double /*t*/, const ConstVecRef& x, VecRef xdot) {
   // their s exactly (ds/dt is constant), and so, in practice, do a step's
   // last stage and the next step's first; CVODE re-evaluates at one time
   // too. In an RK4 step half the calls hit.
-  PhaseCache& pc = phase_cache_;
-  if (!(s == pc.s)) {  // NaN never hits
-    PhaseOfState(s, &pc.z, &pc.w);
-    pc.v = gating_.Value(s, pc.z, pc.w);
-    if (pc.v == 0.0 && pc.z == pc.z) {
-      // Gating off (outside the phase-end support): the forcing is 0 exactly
-      // (finite kernels and weights times 0); the kernels are not needed.
-      pc.lo = 1;
-      pc.hi = 0;
-      pc.sum = 1.0;
-    } else {
-      pc.sum = model_.basis.Window(pc.z, psi_.data(), &pc.lo, &pc.hi, &pc.hint);
-    }
-    pc.s = s;
-    pc.forcing = 0;
-  }
+  PhaseCache& pc = CachedPhase(s);
   const double z = pc.z, w = pc.w;
   const bool fwd = lambda_ >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
   const int D = dofs_;
@@ -426,9 +474,10 @@ void RdmpSystem::Derivatives(double /*t*/, const ConstVecRef& x, VecRef xdot) {
 void RdmpSystem::Jacobian(double /*t*/, const ConstVecRef& x, MatRef J) {
   const RdmpOptions& o = model_.options;
   const double s = x(0);
-  double z, w;
-  PhaseOfState(s, &z, &w);
-  rdmp_eval::ForcingPhaseDerivative(model_, gating_, lambda_, s, z, w, phi_, dphi_, f_, df_);  // df_ = dp/ds
+  const PhaseCache& pc = CachedPhase(s);
+  const double z = pc.z, w = pc.w;
+  rdmp_eval::ForcingPhaseDerivative(model_, lambda_, z, w, pc.v, gating_.Derivative(s, z, w, pc.v), psi_.data(), pc.lo,
+                                    pc.hi, pc.sum, scratch_.data(), df_.data());  // df_ = dp/ds
   const double sigma = 0.5 * (1.0 + z);
   J.setZero();
   for (int j = 0; j < dofs_; ++j) {
@@ -438,20 +487,34 @@ void RdmpSystem::Jacobian(double /*t*/, const ConstVecRef& x, MatRef J) {
   }
 }
 
-void rdmp_eval::ForcingPhaseDerivative(const RdmpModel& model, const FastGating& gating, double lambda, double s,
-                                       double z, double w, Eigen::VectorXd& phi, Eigen::VectorXd& dphi,
-                                       Eigen::VectorXd& f, Eigen::VectorXd& df) {
+void rdmp_eval::ForcingPhaseDerivative(const RdmpModel& model, double lambda, double z, double w, double v, double dv_ds,
+                                       const double* psi, int lo, int hi, double sum, double* scratch,
+                                       double* df) {
   const RdmpOptions& o = model.options;
-  double v, dv_ds;
-  gating.ValueAndDerivative(s, z, w, &v, &dv_ds);
-  model.basis.EvaluateWithDerivative(z, phi, dphi);
+  const int D = model.dofs();
+  if (hi < lo) {
+    // No window: the gating is off (the forcing and its derivative are 0),
+    // or the phase is not finite.
+    const double d = v == 0.0 && z == z ? 0.0 : std::numeric_limits<double>::quiet_NaN();
+    for (int j = 0; j < D; ++j) df[j] = d;
+    return;
+  }
+  // With g_i = dpsi_i/dz = -2 h_i (z - c_i) psi_i and the normalised
+  // Phi_i = psi_i / sum: f = sum_i W_i psi_i / sum and f' = (sum_i W_i g_i
+  // - f sum_i g_i) / sum, over the window (the kernels outside it are
+  // < e^-40 of the largest, below the sums' round-off: basis.cpp).
+  double* fs = scratch;
+  double* gs = scratch + D;
   const bool fwd = lambda >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
-  const Eigen::MatrixXd& W = fwd ? model.w_fwd : model.w_rev;
-  f.noalias() = W * phi;
-  df.noalias() = W * dphi;
+  const double gsum = AccumulateForcingDerivative(D, (fwd ? model.w_fwd : model.w_rev).data(), model.basis.centres().data(),
+                                                  model.basis.widths().data(), z, psi, lo, hi, fs, gs);
   const double cl = o.speed_scales_forcing ? lambda : 1.0;
-  for (Eigen::Index j = 0; j < f.size(); ++j)
-    df(j) = cl * model.amplitude[static_cast<size_t>(j)].amplitude * (df(j) * v * w + f(j) * dv_ds);
+  const double inv_sum = 1.0 / sum;
+  for (int j = 0; j < D; ++j) {
+    const double f = fs[j] * inv_sum;
+    const double fp = (gs[j] - f * gsum) * inv_sum;
+    df[j] = cl * model.amplitude[static_cast<size_t>(j)].amplitude * (fp * v * w + f * dv_ds);
+  }
 }
 
 void RdmpSystem::Roots(double /*t*/, const ConstVecRef& x, VecRef g) {

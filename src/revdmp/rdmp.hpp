@@ -203,8 +203,8 @@ class FastGating {
   FastGating(const RdmpOptions& o, double s_end);
   /// v at phase state s, with z and w from PhaseOfState(s).
   double Value(double s, double z, double w) const;
-  /// v and dv/ds at phase state s (z, w as for Value).
-  void ValueAndDerivative(double s, double z, double w, double* v, double* dv_ds) const;
+  /// dv/ds at phase state s (z, w as for Value), given v = Value(s, z, w).
+  double Derivative(double s, double z, double w, double v) const;
   /// z = tanh s and v at n phase states at once (learning): the same
   /// formulas with the exponential and the power 4 at a time
   /// (simd::Expm1NonPositive, simd::PowPositive), so within a few ulps of
@@ -261,7 +261,7 @@ class RdmpSystem : public MovementSystem {
   double lambda_ = 1.0;
   VectorXd start_, goal_;
   std::vector<DofMap> maps_;
-  VectorXd phi_, dphi_, f_, df_;  // scratch
+  VectorXd scratch_, df_;  // scratch
   rdmp_kernel::Params<double> params_;  // views of the model's own values
   // Constants of the double fast path of Derivatives() (rdmp.cpp), from the
   // model (phase, gating) and from the maps (per DOF; UpdateMaps()).
@@ -281,6 +281,8 @@ class RdmpSystem : public MovementSystem {
     GaussianBasis::WindowHint hint;  // the basis' search hint (any value is correct)
   };
   PhaseCache phase_cache_;
+  // phase_cache_ for phase state s (computed unless it holds s).
+  PhaseCache& CachedPhase(double s);
   VectorXd psi_;      // the kernels of the cached window
   VectorXd forcing_;  // forcing sums at the cached s: forward (D), reverse (D)
 };

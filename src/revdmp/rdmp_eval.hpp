@@ -11,11 +11,12 @@
 namespace revdmp::rdmp_eval {
 
 /// The phase derivative of the forcing terms, dp_j/ds = c(lambda) A_j (f_j'
-/// v w + f_j dv/ds), of every DOF at phase state s (z, w from PhaseOfState)
-/// into df; phi, dphi (N values) and f (D) are scratch.
-void ForcingPhaseDerivative(const RdmpModel& model, const FastGating& gating, double lambda, double s, double z,
-                            double w, Eigen::VectorXd& phi, Eigen::VectorXd& dphi, Eigen::VectorXd& f,
-                            Eigen::VectorXd& df);
+/// v w + f_j dv/ds), of every DOF at phase state s into df (D values): z, w
+/// from PhaseOfState(s), the gating v and dv/ds (FastGating), and the basis
+/// window at z (GaussianBasis::Window: kernels psi on [lo, hi] and their sum;
+/// an empty window where the gating is 0); scratch: 2 D values.
+void ForcingPhaseDerivative(const RdmpModel& model, double lambda, double z, double w, double v, double dv_ds,
+                            const double* psi, int lo, int hi, double sum, double* scratch, double* df);
 
 /// Row 1 + j of the Jacobian (its two nonzeros): d/ds (*d_ds) and d/dy_j
 /// (*d_dy) of dy_j/dt, at position y, sigma = (1 + z) / 2 and dp_ds from

@@ -82,10 +82,17 @@ T GatingFromBase(const T& q, const M& m) {
 ///   dv/ds = -v z w |zeta|^(2m-2) / (q z_end^2),
 /// 0 where the gating is 0 and at z = 0 (for m < 1/2 the one-sided
 /// derivatives there are infinite; the kink is a root of no system).
-inline double GatingDerivative(double v, double q, double z, double w, double m, double inv_z_end_sq) {
+/// integer_m: IntegerExponent(m) (the power by products), or 0.
+inline double GatingDerivative(double v, double q, double z, double w, double m, int integer_m, double inv_z_end_sq) {
   if (!(q > 0.0) || z == 0.0) return 0.0;
   const double zeta_sq = z * z * inv_z_end_sq;
-  return -v * z * w * std::pow(zeta_sq, m - 1.0) * inv_z_end_sq / q;
+  double p = 1.0;
+  if (integer_m > 0) {
+    for (int k = 1; k < integer_m; ++k) p *= zeta_sq;
+  } else {
+    p = std::pow(zeta_sq, m - 1.0);
+  }
+  return -v * z * w * p * inv_z_end_sq / q;
 }
 
 /// The gating at phase state s (z, w from PhaseOfState(s)) for the options'

@@ -17,8 +17,8 @@ namespace revdmp {
 
 namespace {
 // Entry layout (rdmp_path.hpp): the key (s, lambda), z, w, sigma, offset
-// rate, derivative flag, p (D), dp/ds (D): one record per lookup.
-constexpr int kS = 0, kLambda = 1, kZ = 2, kW = 3, kSigma = 4, kOffsetRate = 5, kHasDerivative = 6, kP = 7;
+// rate, derivative flag, gating v, p (D), dp/ds (D): one record per lookup.
+constexpr int kS = 0, kLambda = 1, kZ = 2, kW = 3, kSigma = 4, kOffsetRate = 5, kHasDerivative = 6, kV = 7, kP = 8;
 
 std::uint64_t Bits(double x) {
   std::uint64_t b;
@@ -34,16 +34,12 @@ RdmpPathEvaluator::RdmpPathEvaluator(RdmpSystem& system, int capacity)
   capacity_ = 16;
   while (capacity_ < capacity) capacity_ *= 2;
   stride_ = kP + 2 * D_;
-  slot_gen_.reset(new std::uint32_t[2 * static_cast<size_t>(capacity_)]());  // 0: empty
-  slot_idx_.reset(new std::uint32_t[2 * static_cast<size_t>(capacity_)]);
+  slots_.reset(new Slot[2 * static_cast<size_t>(capacity_)]());  // generation 0: empty
   entries_.reset(new double[static_cast<size_t>(capacity_) * static_cast<size_t>(stride_)]);
   gating_ = FastGating(model_.options, -model_.s_start);
   const int N = model_.basis.size();
   psi_.resize(N);
-  phi_.resize(N);
-  dphi_.resize(N);
-  f_.resize(D_);
-  df_.resize(D_);
+  scratch_.resize(2 * D_);
   xdot_.resize(1 + D_);
   jac_.resize(1 + D_, 1 + D_);
   last_S_ = Eigen::VectorXd::Constant(D_, std::numeric_limits<double>::quiet_NaN());
@@ -80,9 +76,9 @@ const double* RdmpPathEvaluator::Phase(double s, bool derivative) {
   const std::uint64_t mask = static_cast<std::uint64_t>(2 * capacity_) - 1;
   const std::uint64_t start = ((bs ^ (bl * 0x9E3779B97F4A7C15ull)) * 0xBF58476D1CE4E5B9ull) >> 32 & mask;
   std::uint64_t k = start;
-  for (; !e && slot_gen_[k] == generation_; k = (k + 1) & mask)
-    if ((e = match(slot_idx_[k]))) {
-      last_ = slot_idx_[k];
+  for (; !e && slots_[k].generation == generation_; k = (k + 1) & mask)
+    if (slots_[k].s_bits == bs && (e = match(slots_[k].index))) {
+      last_ = slots_[k].index;
       cursor_ = last_ + 1;
     }
   if (e) {
@@ -94,14 +90,13 @@ const double* RdmpPathEvaluator::Phase(double s, bool derivative) {
   if (used_ == static_cast<std::uint64_t>(capacity_)) {
     // The log is full: emptied.
     if (++generation_ == 0) {
-      std::fill(slot_gen_.get(), slot_gen_.get() + 2 * capacity_, 0u);
+      for (std::uint64_t q = 0; q <= mask; ++q) slots_[q].generation = 0;
       generation_ = 1;
     }
     used_ = 0;
     k = start;
   }
-  slot_gen_[k] = generation_;
-  slot_idx_[k] = static_cast<std::uint32_t>(used_);
+  slots_[k] = Slot{bs, generation_, static_cast<std::uint32_t>(used_)};
   last_ = used_++;
   cursor_ = used_;
   e = entries_.get() + last_ * static_cast<std::uint64_t>(stride_);
@@ -112,19 +107,29 @@ const double* RdmpPathEvaluator::Phase(double s, bool derivative) {
   return e;
 }
 
+// RdmpSystem::CachedPhase's window: the kernels at z into psi_ (none where
+// the gating v is 0), kept for phase state s.
+void RdmpPathEvaluator::ComputeWindow(double s, double z, double v) {
+  window_lo_ = 1;
+  window_hi_ = 0;
+  window_sum_ = 1.0;
+  if (!(v == 0.0 && z == z)) window_sum_ = model_.basis.Window(z, psi_.data(), &window_lo_, &window_hi_, &hint_);
+  window_s_ = Bits(s);
+  window_valid_ = true;
+}
+
 // RdmpSystem::Derivatives' phase part.
 void RdmpPathEvaluator::ComputePhase(double s, double* e) {
   const RdmpOptions& o = model_.options;
   double z, w;
   PhaseOfState(s, &z, &w);
   const double v = gating_.Value(s, z, w);
-  int lo = 1, hi = 0;
-  double sum = 1.0;
-  if (!(v == 0.0 && z == z)) sum = model_.basis.Window(z, psi_.data(), &lo, &hi, &hint_);
+  ComputeWindow(s, z, v);
+  const int lo = window_lo_, hi = window_hi_;
   const bool fwd = lambda_ >= 0.0 || o.forcing_terms == ForcingTerms::kSingle;
   const double* W = (fwd ? model_.w_fwd : model_.w_rev).data();
   const double cl = o.speed_scales_forcing ? lambda_ : 1.0;
-  const double gate = cl * v / sum;
+  const double gate = cl * v / window_sum_;
   for (int j = 0; j < D_; ++j) {
     double f = 0.0;  // the forcing sum of the window, in RdmpSystem's order
     for (int i = lo; i <= hi; ++i) f += W[D_ * i + j] * psi_(i);
@@ -135,12 +140,17 @@ void RdmpPathEvaluator::ComputePhase(double s, double* e) {
   e[kSigma] = 0.5 * (1.0 + z);
   e[kOffsetRate] = lambda_ * o.alpha_z * 0.5 * w;
   e[kHasDerivative] = 0.0;
+  e[kV] = v;
 }
 
-// RdmpSystem::Jacobian's phase part: dp_j/ds.
+// RdmpSystem::Jacobian's phase part: dp_j/ds, from the window of the same
+// phase state when it is the last one computed (a grid point's end state,
+// a midpoint: its right-hand side just evaluated).
 void RdmpPathEvaluator::ComputePhaseDerivative(double s, double* e) {
-  rdmp_eval::ForcingPhaseDerivative(model_, gating_, lambda_, s, e[kZ], e[kW], phi_, dphi_, f_, df_);
-  for (int j = 0; j < D_; ++j) e[kP + D_ + j] = df_(j);
+  const double z = e[kZ], w = e[kW], v = e[kV];
+  if (!(window_valid_ && window_s_ == Bits(s))) ComputeWindow(s, z, v);
+  rdmp_eval::ForcingPhaseDerivative(model_, lambda_, z, w, v, gating_.Derivative(s, z, w, v), psi_.data(), window_lo_,
+                                    window_hi_, window_sum_, scratch_.data(), e + kP + D_);
   e[kHasDerivative] = 1.0;
 }
 

@@ -9,13 +9,13 @@
 // the same steps visits the same phase states, whatever its start, goal or
 // start position. The phase part - z and w (one expm1), the gating (one
 // pow), the kernels of the basis' window and the forcing terms p_j =
-// c(lambda) f_j(z) v(z) A_j, and for the path's second derivative the whole
-// basis with its derivative and dp_j/ds - is most of an evaluation's cost;
+// c(lambda) f_j(z) v(z) A_j, and for the path's second derivative dp_j/ds
+// from the same window's kernels - is most of an evaluation's cost;
 // the DOFs' transformation systems (rdmp_kernel::DofRate, a few flops per
 // DOF) are the rest. A re-plan after a new goal or start, or from a start
 // off the previous path, then evaluates only the latter.
 //
-// Memory: `capacity` entries (7 + 2 D values each, and an index on the bits
+// Memory: `capacity` entries (8 + 2 D values each, and an index on the bits
 // of s and lambda) allocated at construction. When they are all used the
 // memo is emptied (a generation counter: O(1)), so the evaluator never
 // allocates afterwards, and its results never depend on what it holds.
@@ -76,7 +76,13 @@ class RdmpPathEvaluator final : public OdeSystem {
   double lambda_ = 1.0;
   FastGating gating_;
   GaussianBasis::WindowHint hint_;
-  Eigen::VectorXd psi_, phi_, dphi_, f_, df_, xdot_;
+  // The kernels' window of phase state window_s_ (bits) in psi_.
+  void ComputeWindow(double s, double z, double v);
+  Eigen::VectorXd psi_, scratch_, xdot_;
+  int window_lo_ = 1, window_hi_ = 0;
+  double window_sum_ = 1.0;
+  std::uint64_t window_s_ = 0;
+  bool window_valid_ = false;
   Eigen::MatrixXd jac_;  // non-finite states: the system's own Jacobian
   // The memo: a log of capacity_ entries of stride_ values (key and data)
   // in the order they were computed, used_ of them valid, and an index of
@@ -88,7 +94,13 @@ class RdmpPathEvaluator final : public OdeSystem {
   std::uint64_t used_ = 0, last_ = 0, cursor_ = 0;
   std::uint32_t generation_ = 1;
   std::unique_ptr<double[]> entries_;
-  std::unique_ptr<std::uint32_t[]> slot_gen_, slot_idx_;
+  // A slot: the bits of its entry's s (compared before the entry is read:
+  // one memory access per probe), its generation and the entry's position.
+  struct Slot {
+    std::uint64_t s_bits;
+    std::uint32_t generation, index;
+  };
+  std::unique_ptr<Slot[]> slots_;
   // The S per DOF the constants are for, and the constants.
   Eigen::VectorXd last_S_, inv_S_, kappa_alpha_;
   long hits_ = 0, misses_ = 0;

@@ -295,6 +295,10 @@ SpeedProfilePlanner::SpeedProfilePlanner(const RdmpModel& model, const SpeedProf
   xs_.resize(ns);
   rv_.resize(m_ + 1);
   ra_.resize(m_ + 1);
+  theta_.resize(m_ + 1);
+  for (int k = 0; k <= m_; ++k) theta_(k) = static_cast<double>(k) / std::max(m_, 1);
+  uk_.resize(m_ + 1);
+  sqrt_uk_.resize(m_ + 1);
   end_dy_.assign(static_cast<size_t>(onset), Eigen::MatrixXd(m_ * kEndCheckDensity + 1, D_));
   end_ddy_.assign(static_cast<size_t>(onset), Eigen::MatrixXd(m_ * kEndCheckDensity + 1, D_));
   end_ready_.assign(static_cast<size_t>(onset), 0);
@@ -889,7 +893,10 @@ double SpeedProfilePlanner::InterpolateInterval(int i) {
   // The state at the midpoint: the cubic Hermite interpolant of the path
   // through the grid states and their derivatives (ybar'; the phase is
   // linear in sigma), error h^4 / 384 |y''''|: far below the tolerance.
-  xs_(0) = 0.5 * (g.state(i, 0) + g.state(i + 1, 0));
+  // The phase with the grid step's arithmetic for its RK4 midpoint stage
+  // (StepResolvingKinks), so that the path evaluator's memo holds it.
+  const double hh = 0.5 * h_;
+  xs_(0) = g.state(i, 0) + hh * (path_.speed() * model_.options.alpha_z);
   for (int j = 0; j < D_; ++j)
     xs_(1 + j) = 0.5 * (g.state(i, 1 + j) + g.state(i + 1, 1 + j)) + 0.125 * h_ * (g.dy(i, j) - g.dy(i + 1, j));
   path_.PathDerivatives(xs_, xdot_, ddy_.data());
@@ -1016,6 +1023,24 @@ double SpeedProfilePlanner::DenseCheck(bool tighten) {
   double* wa = ra_.data();
   for (int i = 0; i < n_; ++i) {
     double rv = 0.0, ra = 0.0;
+    // u at the interval's check points (linear in sigma), and its root:
+    // computed once per interval, when first needed.
+    bool have_u = false, have_sqrt_u = false;
+    const auto u_at = [&]() -> const double* {
+      if (!have_u) {
+        for (int k = 0; k <= m_; ++k) uk_(k) = std::max(0.0, (1.0 - theta_(k)) * u_(i) + theta_(k) * u_(i + 1));
+        have_u = true;
+      }
+      return uk_.data();
+    };
+    const auto sqrt_u_at = [&]() -> const double* {
+      if (!have_sqrt_u) {
+        const double* u = u_at();
+        for (int k = 0; k <= m_; ++k) sqrt_uk_(k) = std::sqrt(u[k]);
+        have_sqrt_u = true;
+      }
+      return sqrt_uk_.data();
+    };
     bool fine = !interp;  // sample the fine geometry (fdy, fddy)
     if (interp) {
       // Bounds of each ratio over the interval from the grid values, the
@@ -1056,9 +1081,9 @@ double SpeedProfilePlanner::DenseCheck(bool tighten) {
               const Eigen::MatrixXd& L = lagrange_[i - a];
               const double p0 = g.dy(i, j), p1 = g.dy(i + 1, j), m0 = h_ * g.ddy(i, j), m1 = h_ * g.ddy(i + 1, j);
               const double* d = g.ddy.col(j).data() + a;
+              const double* uk = u_at();
               for (int k = 0; k <= m_; ++k) {
-                const double th = static_cast<double>(k) / m_;
-                const double u = std::max(0.0, (1.0 - th) * u_(i) + th * u_(i + 1));
+                const double u = uk[k];
                 const double v = hermite_(k, 0) * p0 + hermite_(k, 1) * m0 + hermite_(k, 2) * p1 + hermite_(k, 3) * m1;
                 const double dd = L(k, 0) * d[0] + L(k, 1) * d[1] + L(k, 2) * d[2] + L(k, 3) * d[3];
                 wa[k] = std::abs(x_(i) * v + u * dd);
@@ -1084,9 +1109,9 @@ double SpeedProfilePlanner::DenseCheck(bool tighten) {
           if (!(vmax_(j) < kInf)) continue;
           const double p0 = g.dy(i, j), p1 = g.dy(i + 1, j), m0 = h_ * g.ddy(i, j), m1 = h_ * g.ddy(i + 1, j);
           const double s2 = 1.0 / (vmax_(j) * vmax_(j));
+          const double* uk = u_at();
           for (int k = 0; k <= m_; ++k) {
-            const double th = static_cast<double>(k) / m_;
-            const double u = std::max(0.0, (1.0 - th) * u_(i) + th * u_(i + 1));
+            const double u = uk[k];
             const double v = hermite_(k, 0) * p0 + hermite_(k, 1) * m0 + hermite_(k, 2) * p1 + hermite_(k, 3) * m1;
             wv[k] = u * v * v * s2;  // the squared ratio (its maximum is the ratio's, squared)
           }
@@ -1099,14 +1124,18 @@ double SpeedProfilePlanner::DenseCheck(bool tighten) {
       if (!hv && !ha) continue;
       const double* dy = fdy.col(j).data() + i * m_;
       const double* ddy = fddy.col(j).data() + i * m_;
-      for (int k = 0; k <= m_; ++k) {
-        const double th = static_cast<double>(k) / m_;
-        const double u = std::max(0.0, (1.0 - th) * u_(i) + th * u_(i + 1));
-        wv[k] = hv ? std::sqrt(u) * std::abs(dy[k]) / vmax_(j) : 0.0;
-        wa[k] = ha ? std::abs(x_(i) * dy[k] + u * ddy[k]) / amax_(j) : 0.0;
+      if (hv) {
+        const double* su = sqrt_u_at();
+        const double vm = vmax_(j);
+        for (int k = 0; k <= m_; ++k) wv[k] = su[k] * std::abs(dy[k]) / vm;
+        rv = std::max(rv, SampledMax(wv, m_));
       }
-      if (hv) rv = std::max(rv, SampledMax(wv, m_));
-      if (ha) ra = std::max(ra, SampledMax(wa, m_));
+      if (ha) {
+        const double* uk = u_at();
+        const double am = amax_(j), xi = x_(i);
+        for (int k = 0; k <= m_; ++k) wa[k] = std::abs(xi * dy[k] + uk[k] * ddy[k]) / am;
+        ra = std::max(ra, SampledMax(wa, m_));
+      }
     }
     if ((i < kEndCheckIntervals || i >= n_ - kEndCheckIntervals) && m_ > 1 && std::max(rv, ra) > 1.0 - kEndCheckBand)
       EndIntervalRatios(i, &rv, &ra);

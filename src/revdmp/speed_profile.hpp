@@ -335,6 +335,7 @@ class SpeedProfilePlanner {
   Eigen::VectorXd ubar_, kmin_, kmax_, u_, x_, cv_, ca_;
   Eigen::VectorXd xdot_, xs_;  // state derivative and state scratch
   Eigen::VectorXd rv_, ra_;    // one interval's ratios at the check points
+  Eigen::VectorXd theta_, uk_, sqrt_uk_;  // the check points' k / m, u there and its root (DenseCheck)
   Eigen::VectorXd ddy_;  // PathDerivatives' ybar'' (D)
   double h_ = 0.0;
   // reuse_geometry. A reference path per direction (the last fresh rollout

@@ -79,9 +79,6 @@ ParamSpec S(const char* key, const char* def, std::vector<std::string> choices, 
 ParamSpec SL(const char* key, std::vector<std::string> def, std::vector<std::string> choices, const char* help) {
   return {key, ParamType::kStringList, std::move(def), std::move(choices), help};
 }
-ParamSpec FL(const char* key, std::vector<double> def, const char* help) {
-  return {key, ParamType::kFloatList, std::move(def), {}, help};
-}
 
 // A model's section: its closed-form fit method and every option of its
 // descriptor, with the descriptor's defaults and choices.

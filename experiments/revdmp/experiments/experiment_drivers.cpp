@@ -552,7 +552,7 @@ ExperimentOutput RunPerturbation(const ParamSet& p, const std::vector<DemoItem>&
     kick.push = push * r;
     const bool save = i < n_traj;
     if (save) traj[static_cast<size_t>(i)] = PathTable("perturbation_" + std::to_string(i), {"demo", "model", "phase", "run"}, demo);
-    for (const ModelId m : models) {
+    for (const ModelId& m : models) {
       for (int phase = 0; phase < 2; ++phase) {
         const bool forward = phase == 0;
         if (forward ? !RunsForward(m) : !RunsBackward(m)) continue;
@@ -612,7 +612,7 @@ ExperimentOutput RunPerturbation(const ParamSet& p, const std::vector<DemoItem>&
   out.summary.name = "summary";
   out.summary.header = {"model", "phase", "runs", "failed", "not_recovered"};
   for (const char* s : {"recovery_T", "peak_deviation_pct", "rms_deviation_pct", "end_deviation_pct"}) AddStatsHeader(&out.summary.header, s);
-  for (const ModelId m : models)
+  for (const ModelId& m : models)
     for (int phase = 0; phase < 2; ++phase) {
       std::vector<double> a, b, c, d;
       int failed = 0, not_rec = 0;
