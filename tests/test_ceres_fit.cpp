@@ -646,14 +646,11 @@ using testing::RunRevdmp;
 class CeresFitCli : public ::testing::Test {
  protected:
   void SetUp() override {
-    char tmpl[] = "/tmp/revdmp_ceres_cli_XXXXXX";
-    dir_ = mkdtemp(tmpl);
     const Demonstration d = OneDofDemo(120, 1.2);
     std::ofstream out(Path("demo.csv"));
     out << "t,q\n";
     for (int k = 0; k < d.samples(); ++k) out << d.t(k) << "," << d.y(k, 0) << "\n";
   }
-  void TearDown() override { std::system(("rm -rf " + dir_).c_str()); }
   std::string Path(const std::string& name) const { return dir_ + "/" + name; }
   bool Exists(const std::string& path) const {
     struct stat st {};
@@ -670,7 +667,8 @@ class CeresFitCli : public ::testing::Test {
     std::ifstream in(Path(name));
     return nlohmann::json::parse(in);
   }
-  std::string dir_;
+  testing::ScratchDir scratch_{"revdmp_ceres_cli"};
+  std::string dir_ = scratch_.path();
 };
 
 TEST_F(CeresFitCli, BadOptionValuesAreRefused) {

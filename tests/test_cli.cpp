@@ -24,11 +24,8 @@ using testing::RunCli;
 class Cli : public ::testing::Test {
  protected:
   void SetUp() override {
-    char tmpl[] = "/tmp/revdmp_cli_XXXXXX";
-    dir_ = mkdtemp(tmpl);
     Write("demo.csv", Demo());
   }
-  void TearDown() override { std::system(("rm -rf " + dir_).c_str()); }
   std::string Path(const std::string& name) const { return dir_ + "/" + name; }
   void Write(const std::string& name, const std::string& text) const {
     std::ofstream(Path(name)) << text;
@@ -51,7 +48,8 @@ class Cli : public ::testing::Test {
     EXPECT_NE(r.out.find(needle), std::string::npos) << "message lacks '" << needle << "':\n" << r.out;
     EXPECT_FALSE(Exists(output)) << output << " was written";
   }
-  std::string dir_;
+  testing::ScratchDir scratch_{"revdmp_cli"};
+  std::string dir_ = scratch_.path();
 };
 
 TEST_F(Cli, LearnRolloutRoundTripWithNamesAndNegativeValues) {

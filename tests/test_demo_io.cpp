@@ -50,15 +50,6 @@ std::string ExpectInputError(Fn&& fn, const std::vector<std::string>& parts) {
 /// A fresh temporary directory per test, removed afterwards.
 class DemoIoTempDir : public ::testing::Test {
  protected:
-  void SetUp() override {
-    std::string tmpl = (fs::temp_directory_path() / "revdmp_io_XXXXXX").string();
-    ASSERT_NE(::mkdtemp(tmpl.data()), nullptr);
-    dir_ = tmpl;
-  }
-  void TearDown() override {
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
   std::string Path(const std::string& name) const { return dir_ + "/" + name; }
   std::string Write(const std::string& name, const std::string& contents) const {
     const std::string p = Path(name);
@@ -78,7 +69,8 @@ class DemoIoTempDir : public ::testing::Test {
     ss << f.rdbuf();
     return ss.str();
   }
-  std::string dir_;
+  testing::ScratchDir scratch_{"revdmp_io"};
+  std::string dir_ = scratch_.path();
 };
 
 // ================================================================== CSV ===

@@ -90,11 +90,6 @@ const std::map<std::string, std::string>* Find(const std::vector<std::map<std::s
 
 class Experiment : public ::testing::Test {
  protected:
-  void SetUp() override {
-    char tmpl[] = "/tmp/revdmp_exp_XXXXXX";
-    dir_ = mkdtemp(tmpl);
-  }
-  void TearDown() override { std::system(("rm -rf '" + dir_ + "'").c_str()); }
   std::string Path(const std::string& n) const { return dir_ + "/" + n; }
   // The profile kind plans for one model: experiment.models set.
   std::string ProfileConfig(const std::string& extra, const std::string& models = "[\"rdmp_two\"]") {
@@ -123,7 +118,8 @@ class Experiment : public ::testing::Test {
     ::testing::internal::GetCapturedStdout();
     return out;
   }
-  std::string dir_;
+  testing::ScratchDir scratch_{"revdmp_exp"};
+  std::string dir_ = scratch_.path();
 };
 
 // ---- configs ----

@@ -189,11 +189,6 @@ const bool kRegistered = [] {
   return true;
 }();
 
-std::string TempDir() {
-  char tmpl[] = "/tmp/revdmp_extending_XXXXXX";
-  return mkdtemp(tmpl);
-}
-
 std::string ReadAll(const std::string& path) {
   std::ifstream in(path);
   std::stringstream ss;
@@ -208,7 +203,8 @@ constexpr double kEndTolerance = 1e-6;
 TEST(Extending, AToyModelRunsThroughLearnSaveLoadRolloutAndAnExperiment) {
   ASSERT_TRUE(kRegistered);
   const Demonstration demo = testing::MonotoneDemo();
-  const std::string dir = TempDir();
+  const testing::ScratchDir scratch("revdmp_extending");
+  const std::string dir = scratch.path();
   // learn -> save -> load
   const Primitive p = Learn("line", {demo}, {{"duration_scale", 2.0}});
   EXPECT_EQ(p.kind(), "line");
@@ -251,7 +247,8 @@ TEST(Extending, AToyModelRunsThroughLearnSaveLoadRolloutAndAnExperiment) {
 
 TEST(Extending, AToyExperimentKindRunsFromAConfigWithAnOverride) {
   ASSERT_TRUE(kRegistered);
-  const std::string dir = TempDir();
+  const testing::ScratchDir scratch("revdmp_extending");
+  const std::string dir = scratch.path();
   const std::string cfg = dir + "/endpoint.toml";
   std::ofstream(cfg) << "[experiment]\nkind = \"endpoint\"\nmodels = [\"rdmp_two\", \"line\"]\n"
                         "[data]\npaths = [\"" + testing::SourcePath("data/pick_place.csv") + "\"]\n"

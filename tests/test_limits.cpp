@@ -115,11 +115,6 @@ void WriteCsv(const std::string& path, long samples, int dofs, int digits, bool 
 
 class Limits : public ::testing::Test {
  protected:
-  void SetUp() override {
-    char tmpl[] = "/tmp/revdmp_limits_XXXXXX";
-    dir_ = mkdtemp(tmpl);
-  }
-  void TearDown() override { std::system(("rm -rf '" + dir_ + "'").c_str()); }
   std::string Path(const std::string& n) const { return dir_ + "/" + n; }
   void ExpectWithinBound(const CliRun& r, const std::string& what) const {
     std::cout << "[          ] " << what << ": exit " << r.code << ", peak RSS " << r.peak_rss_mb << " MB"
@@ -128,7 +123,8 @@ class Limits : public ::testing::Test {
       EXPECT_LE(r.peak_rss_mb, kPeakRssBoundMb) << what;
     }
   }
-  std::string dir_;
+  testing::ScratchDir scratch_{"revdmp_limits"};
+  std::string dir_ = scratch_.path();
 };
 
 // 10^6 samples x 100 DOFs (1.01e8 values, a 0.5 GB file): refused while

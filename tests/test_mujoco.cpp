@@ -264,8 +264,8 @@ TEST(MujocoDriver, SameConfigAndSeedGiveIdenticalMetrics) {
 // provenance.json of a recovery_mujoco run names the loaded MuJoCo library;
 // another kind's does not (the entry comes from the kind, not the build).
 TEST(MujocoDriver, ProvenanceNamesTheMujocoVersion) {
-  char tmpl[] = "/tmp/revdmp_mujoco_XXXXXX";
-  const std::string dir = mkdtemp(tmpl);
+  const testing::ScratchDir scratch("revdmp_mujoco");
+  const std::string dir = scratch.path();
   const std::string config = dir + "/insertion.toml";
   std::ofstream(config) << "[experiment]\nkind = \"recovery_mujoco\"\nmodels = [\"rdmp_two\"]\ntrajectories = 0\n"
                         << "[data]\npaths = [\"" << SourcePath("data/insertion_125hz.csv") << "\"]\ncsv_rate = 125.0\n"
@@ -284,7 +284,6 @@ TEST(MujocoDriver, ProvenanceNamesTheMujocoVersion) {
   accuracy.Set("experiment.kind", std::string("accuracy"));
   const nlohmann::json other = nlohmann::json::parse(ProvenanceJson(accuracy, "accuracy.toml", 1, 0.0, "test"));
   EXPECT_FALSE(other["libraries"].contains("mujoco"));
-  std::system(("rm -rf '" + dir + "'").c_str());
 }
 
 // Halving MuJoCo's timestep (0.5 -> 0.25 ms, control 125 Hz: 16 -> 32

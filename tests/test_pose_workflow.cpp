@@ -42,12 +42,6 @@ std::string ReadFile(const std::string& path) {
   return s.str();
 }
 
-std::string TempDir(const std::string& name) {
-  const std::string d = ::testing::TempDir() + "/pose_workflow_" + name + "_" + std::to_string(getpid());
-  std::system(("rm -rf '" + d + "' && mkdir -p '" + d + "'").c_str());
-  return d;
-}
-
 // Every sample of the rollout turned by a known angle about a varying axis:
 // the reported error is that angle, whichever representation and whichever
 // representative (flipped rotation vector, negated quaternion) is written.
@@ -129,7 +123,8 @@ TEST(PoseWorkflow, ReproduceReportsOrientationOnlyForPoseModels) {
 TEST(PoseWorkflowRealData, EvaluatePrintsOrientationDegreesOnUrPose) {
   REVDMP_REQUIRE_DATA();
   const std::string csv = testing::DataDir() + "/ur_pose/task_up_3.csv";
-  const std::string dir = TempDir("evaluate");
+  const testing::ScratchDir scratch("revdmp_pose_workflow_evaluate");
+  const std::string dir = scratch.path();
   for (const char* kind : {"pose", "quaternion-dmp"}) {
     const std::string model = dir + "/" + kind + ".json";
     testing::CliResult r = testing::RunCli("learn " + csv + " --model " + kind + " -o " + model);
@@ -159,7 +154,6 @@ TEST(PoseWorkflowRealData, EvaluatePrintsOrientationDegreesOnUrPose) {
   const testing::CliResult r = testing::RunCli("evaluate " + model + " " + testing::SourcePath("data/pick_place.csv"));
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_EQ(r.out.find("orientation"), std::string::npos) << r.out;
-  std::system(("rm -rf '" + dir + "'").c_str());
 }
 
 // A rollout sent to a goal orientation about pi away from the start: each
@@ -214,7 +208,8 @@ TEST(PoseWorkflow, RolloutKeepsRotationVectorContinuousFarFromStart) {
 // the quaternion's sign changes), and the committed data/ is what the
 // generator writes with seed 1.
 TEST(PoseWorkflow, SynthWritesPoseDemonstrations) {
-  const std::string dir = TempDir("synth");
+  const testing::ScratchDir scratch("revdmp_pose_workflow_synth");
+  const std::string dir = scratch.path();
   const testing::CliResult r = testing::RunCli("synth " + dir);
   ASSERT_EQ(r.code, 0) << r.out;
   for (const char* f : {"insertion_125hz.csv", "pick_place.csv", "pose_crossing_pi.csv", "pose_return.csv"}) {
@@ -238,7 +233,6 @@ TEST(PoseWorkflow, SynthWritesPoseDemonstrations) {
   const Demonstration gen = SynthPoseCrossingPi(1);
   EXPECT_LE((cross.y - gen.y).cwiseAbs().maxCoeff(), 5e-7 + 1e-15);
   EXPECT_LE((cross.t - gen.t).cwiseAbs().maxCoeff(), 5e-7 + 1e-15);
-  std::system(("rm -rf '" + dir + "'").c_str());
 }
 
 std::vector<std::vector<std::string>> ReadCsvRows(const std::string& path) {
@@ -266,7 +260,8 @@ std::string WriteConfig(const std::string& dir, const std::string& kind, const s
 // orientation kind takes only them and measures the reversible pose model
 // against the quaternion DMP's naive reversal.
 TEST(PoseWorkflow, ExperimentsSelectPoseOrPositionData) {
-  const std::string dir = TempDir("experiments");
+  const testing::ScratchDir scratch("revdmp_pose_workflow_experiments");
+  const std::string dir = scratch.path();
   ::testing::internal::CaptureStdout();
   RunExperimentCommand(WriteConfig(dir, "accuracy", "models = [\"rdmp_two\"]\n"), dir + "/acc", 2, {}, "test");
   RunExperimentCommand(WriteConfig(dir, "orientation", "models = [\"pose\", \"quaternion-dmp\"]\n"), dir + "/ori", 2, {},
@@ -313,8 +308,9 @@ TEST(PoseWorkflow, ExperimentsSelectPoseOrPositionData) {
   const auto goals = ReadCsvRows(dir + "/ori/metrics/orientation_goals.csv");
   ASSERT_EQ(goals.size(), 1u + 2 * 2 * 3 * 3);  // demos x models x angles x axes
   for (size_t i = 1; i < goals.size(); ++i)
-    if (goals[i][1] == "pose") EXPECT_LE(std::stod(goals[i][4]), kOrientMaxDeg) << goals[i][0] << " " << goals[i][2];
-  std::system(("rm -rf '" + dir + "'").c_str());
+    if (goals[i][1] == "pose") {
+      EXPECT_LE(std::stod(goals[i][4]), kOrientMaxDeg) << goals[i][0] << " " << goals[i][2];
+    }
 }
 
 }  // namespace

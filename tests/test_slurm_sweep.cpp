@@ -69,8 +69,6 @@ int Shell(const std::string& cmd) {
 class SlurmSweep : public ::testing::Test {
  protected:
   void SetUp() override {
-    char tmpl[] = "/tmp/revdmp_slurm_XXXXXX";
-    dir_ = mkdtemp(tmpl);
     config_ = dir_ + "/grid.toml";
     // 12 points of a small accuracy experiment.
     std::ofstream(config_) << "[experiment]\nkind = \"accuracy\"\nmodels = [\"rdmp_two\"]\ntrajectories = 0\n"
@@ -78,8 +76,8 @@ class SlurmSweep : public ::testing::Test {
                            << "[sweep]\n\"rdmp.basis_count\" = [10, 20, 30, 40]\n"
                            << "\"rdmp.gating_m\" = [2.0, 3.0, 4.0]\n";
   }
-  void TearDown() override { Shell("rm -rf '" + dir_ + "'"); }
-  std::string dir_, config_;
+  testing::ScratchDir scratch_{"revdmp_slurm"};
+  std::string dir_ = scratch_.path(), config_;
 };
 
 TEST_F(SlurmSweep, DryRunScriptsRunAsSlurmWouldEqualTheLocalRun) {

@@ -920,8 +920,8 @@ TEST(SpeedProfile, VerifiedPlansPassTheDenseCheckOrStopAtTheCap) {
 }
 
 TEST(SpeedProfile, CliWritesAProfileThatRolloutExecutesAndRefusesInfeasibleLimits) {
-  char tmpl[] = "/tmp/revdmp_profile_XXXXXX";
-  const std::string dir = mkdtemp(tmpl);
+  const testing::ScratchDir scratch("revdmp_profile");
+  const std::string dir = scratch.path();
   SaveModel(dir + "/m.json", MakePrimitive(TwoDofModel()));
   const std::string m = dir + "/m.json", pf = dir + "/p.json", tr = dir + "/t.csv";
   auto r = testing::RunCli("profile " + m + " -o " + pf + " --vmax 0.8,0.8 --amax 4 --intervals 200");
@@ -981,7 +981,6 @@ TEST(SpeedProfile, CliWritesAProfileThatRolloutExecutesAndRefusesInfeasibleLimit
   r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1 --from-phase 1.5");
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_FALSE(testing::Exists(bad));
-  std::system(("rm -rf " + dir).c_str());
 }
 
 }  // namespace

@@ -96,8 +96,6 @@ std::map<std::string, std::string> Results(const std::string& dir) {
 class Sweep : public ::testing::Test {
  protected:
   void SetUp() override {
-    char tmpl[] = "/tmp/revdmp_sweep_XXXXXX";
-    dir_ = mkdtemp(tmpl);
     // 24 points of a small accuracy experiment (about 30-80 ms each).
     config_ = Path("grid.toml");
     std::ofstream(config_) << "[experiment]\nkind = \"accuracy\"\nmodels = [\"rdmp_two\", \"sd\"]\ntrajectories = 0\n"
@@ -106,13 +104,13 @@ class Sweep : public ::testing::Test {
                            << "\"sd.stiffness\" = [50, 100, 200]\n"
                            << "\"rdmp.gating_m\" = [2.0, 3.0]\n";
   }
-  void TearDown() override { std::system(("chmod -R u+w '" + dir_ + "'; rm -rf '" + dir_ + "'").c_str()); }
   std::string Path(const std::string& n) const { return dir_ + "/" + n; }
   void MakeRo(const std::string& d) const {
     mkdir(d.c_str(), 0755);
     chmod(d.c_str(), 0555);
   }
-  std::string dir_, config_;
+  testing::ScratchDir scratch_{"revdmp_sweep"};
+  std::string dir_ = scratch_.path(), config_;
   static constexpr int kPoints = 4 * 3 * 2;
 };
 

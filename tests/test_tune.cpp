@@ -82,13 +82,10 @@ TuneOptions Options(const Eigen::VectorXd& v_max, const std::string& free, TuneS
 
 // The model as a user gets it: written to a file and read back.
 RdmpModel RoundTrip(const RdmpModel& m) {
-  char tmpl[] = "/tmp/revdmp_tune_XXXXXX";
-  const std::string dir = mkdtemp(tmpl);
-  const std::string path = dir + "/m.json";
+  const testing::ScratchDir dir("revdmp_tune");
+  const std::string path = dir.Path("m.json");
   SaveModel(path, MakePrimitive(m));
   const Primitive back = LoadModel(path);
-  std::remove(path.c_str());
-  rmdir(dir.c_str());
   return *back.As<RdmpModel>();
 }
 
@@ -372,11 +369,12 @@ TEST(TuneExact, PeakWindowReachesTheOptimumOfEverySamplePoint) {
       EXPECT_LT(s.constraints, s_all.all_constraints) << "window " << window;
       // SLSQP after a re-solve (window 1) can stop at once at its start, a
       // feasible point near the optimum: only the limit is checked there.
-      if (solver == TuneSolver::kIpopt || window == TuneOptions().peak_window)
+      if (solver == TuneSolver::kIpopt || window == TuneOptions().peak_window) {
         EXPECT_NEAR(s.final_objective, s_all.final_objective, kSameOptimum * s_all.final_objective)
             << ToString(solver) << ", window " << window << "\n"
             << s.FullReport() << "\n"
             << s_all.FullReport();
+      }
       const LimitCheck c = CheckLimits(m, o.problem, kDenseDt);
       EXPECT_LE(c.velocity_ratio, 1.0 + kLimitTolerance) << ToString(solver) << ", window " << window << ": " << c.where;
     }
@@ -530,8 +528,6 @@ nlohmann::json ReadJson(const std::string& path) {
 class TuneCli : public ::testing::Test {
  protected:
   void SetUp() override {
-    char tmpl[] = "/tmp/revdmp_tunecli_XXXXXX";
-    dir_ = mkdtemp(tmpl);
     // A minimum-jerk reach in two joints over 1.99 s (peak speeds 0.47 and
     // about 0.5 rad/s), 200 samples.
     std::ofstream f(Path("demo.csv"));
@@ -542,9 +538,9 @@ class TuneCli : public ::testing::Test {
       f << t << "," << 0.2 + 0.5 * s << "," << -0.3 - 0.4 * s + 0.1 * std::sin(M_PI * s) << "\n";
     }
   }
-  void TearDown() override { std::system(("rm -rf " + dir_).c_str()); }
   std::string Path(const std::string& name) const { return dir_ + "/" + name; }
-  std::string dir_;
+  testing::ScratchDir scratch_{"revdmp_tunecli"};
+  std::string dir_ = scratch_.path();
 };
 
 TEST_F(TuneCli, WrongNumberOfLimitsIsRejectedWithoutOutput) {
