@@ -26,7 +26,7 @@ struct ProfileArgs {
   std::string model, output, vmax, amax, jmax, direction = "forward", goal, start, check_geometry = "rollout";
   double from_phase = std::numeric_limits<double>::quiet_NaN();
   double max_speed = std::numeric_limits<double>::infinity();
-  double initial_speed = 0.0;
+  double initial_speed = 0.0, initial_rate = 0.0;
   int intervals = 1000, check = 16;
   std::string verify = "cvode";
   int max_refinements = 3;
@@ -112,8 +112,8 @@ int RunProfile(const ProfileArgs& a) {
   ProfileDirection dir;
   if (!FromString(a.direction, &dir)) throw InputError("--direction: '" + a.direction + "' (valid: forward, backward)");
   const bool jerk = !a.jmax.empty();
-  if (jerk && a.initial_speed != 0.0)
-    throw InputError("--jmax plans from rest: --initial-speed must be 0 (a start in motion needs its acceleration too)");
+  if (!jerk && a.initial_rate != 0.0)
+    throw InputError("--initial-rate needs --jmax (a reachability profile's acceleration is free at its start)");
   if (jerk && a.check_geometry != "rollout")
     throw InputError("--jmax checks on the path rolled out on the fine grid: --check-geometry must be rollout");
   if (jerk && a.check < 2) throw InputError("--jmax needs --check >= 2 (the dense check between knots)");
@@ -177,7 +177,7 @@ int RunProfile(const ProfileArgs& a) {
   JerkProfileResult jr;
   VerifiedProfile vp;
   const bool verify = cvode && !jerk;  // a jerk-limited profile has its own dense check (PlanJerkProfile)
-  if (jerk) jr = PlanJerkProfile(planner, lim, dir, x0);
+  if (jerk) jr = PlanJerkProfile(planner, lim, dir, x0, a.initial_speed, a.initial_rate);
   else if (verify) vp = PlanVerified(planner, lim, dir, x0, a.initial_speed, vo);
   const SpeedProfile& p = jerk ? jr.profile : verify ? vp.profile : planner.Plan(dir, x0, a.initial_speed);
   const double plan_ms = verify ? vp.plan_ms
@@ -208,6 +208,9 @@ int RunProfile(const ProfileArgs& a) {
 
   std::printf("%s profile of %s from phase z = %.6f: %d grid points, %s\n", ToString(dir).c_str(), a.model.c_str(),
               std::tanh(x0(0)), p.points(), ToString(p.status).c_str());
+  if (a.initial_speed != 0.0 || a.initial_rate != 0.0)
+    std::printf("  from a motion at |lambda| = %.6g, d|lambda|/dt = %.6g (the profile starts there)\n", a.initial_speed,
+                a.initial_rate);
   if (p.status == ProfileStatus::kInexact) std::printf("  warning: %s\n", p.message.c_str());
   std::printf("  traversal time %.6g s (demonstrated timing lambda = 1: %.6g s)\n", p.traversal_time, p.length);
   if (lc > 0.0) {
@@ -279,13 +282,18 @@ void AddProfileCommand(CLI::App& app, SubcommandHooks* hooks) {
   c->add_option("--amax", args->amax, "Acceleration limit: one value or a1,a2,...; P% = of the nominal path's peak over its middle 90 % (default: none)");
   c->add_option("--jmax", args->jmax,
                 "Jerk limit: one value or j1,j2,...; P% = of the nominal path's peak |d^3y/dsigma^3| over its middle "
-                "90 %. Plans from rest to rest with continuous acceleration (Ipopt; default: none)");
+                "90 %. Plans to rest with continuous acceleration, from rest or from --initial-speed / --initial-rate (Ipopt; "
+                "default: none)");
   c->add_option("--direction", args->direction, "forward (lambda >= 0, to the phase's end) or backward (lambda <= 0, to the start)")
       ->capture_default_str();
   c->add_option("--from-phase", args->from_phase,
                 "Start at this phase z (the state the nominal forward run reaches there; default: the start forward, "
                 "the goal backward)");
   c->add_option("--initial-speed", args->initial_speed, "|lambda| at the path's start (default 0: from rest)")->capture_default_str();
+  c->add_option("--initial-rate", args->initial_rate,
+                "With --jmax: d|lambda|/dt at the path's start (default 0: a motion at constant speed; the start's "
+                "acceleration is then initial-speed^2 d2y/dsigma2)")
+      ->capture_default_str();
   c->add_option("--goal", args->goal, "New goal, one value per DOF: v1,v2,...");
   c->add_option("--start", args->start, "New start, one value per DOF: v1,v2,...");
   c->add_option("--max-speed", args->max_speed, "Largest |lambda| (1 = never faster than demonstrated; default: none)");

@@ -450,6 +450,112 @@ TEST(JerkProfileRealData, KinkCrossingsKeepTheAccelerationContinuousOnAngle) {
   ExpectContinuousAccelerationAcrossKinks(LearnRdmp(d, RdmpOptions{}), 200, "Angle");
 }
 
+// The nominal forward run's state at phase z (as `revdmp profile
+// --from-phase z`): the path does not depend on the speed, so it is where a
+// motion at any speed is when it reaches z.
+Eigen::VectorXd StateAtPhase(const RdmpModel& model, double z) {
+  RdmpSystem sys(model);
+  Eigen::VectorXd x(1 + model.dofs());
+  sys.InitialState(x);
+  const double t_z = (std::atanh(z) - model.s_start) / model.options.alpha_z;
+  RolloutOptions ro;
+  ro.output_times = Eigen::Vector2d(0.0, t_z);
+  return Rollout(sys, ro).state.bottomRows(1).transpose();
+}
+
+// The largest |lambda| the velocity limits allow at state x, and the path's
+// ybar', ybar'' there.
+double SpeedLimitAt(SpeedProfilePlanner& planner, const ProfileLimits& lim, ProfileDirection dir,
+                    const Eigen::VectorXd& x, double* dy, double* ddy) {
+  PathDerivatives pd(planner.system());
+  pd.At(dir == ProfileDirection::kForward ? 1.0 : -1.0, x, dy, ddy, nullptr);
+  double ub = 1e300;
+  for (int j = 0; j < planner.system().dofs(); ++j) ub = std::min(ub, lim.vmax(j) / std::abs(dy[j]));
+  return ub;
+}
+
+// From a motion in progress at phase z (formulation §12.8, "A start in
+// motion"): at |lambda| = frac x the velocity limits' speed there and
+// d|lambda|/dt = rate x (the rate at which |a| of the DOF with the smallest
+// amax / |ybar'| would reach its limit from lambda_dot alone). Per case: the
+// profile starts at the motion's speed and rate exactly (its first knot:
+// the executed speed and acceleration continue the motion's), the CVODE
+// rollout of the profile holds v, a and j within kLimitTolerance densely
+// (and the sampled acceleration's central difference stays below jmax, as
+// DenseCvodeRolloutRespectsEveryLimitBothWays), ends at the path's end, and
+// the traversal time is no larger than the plan from rest at the same phase
+// (a start in motion is a head start there: all these starts are well
+// inside the limits; kHeadStartSlack: the two solves' local optima, not
+// seen above 0 in these cases).
+struct MotionCase {
+  double frac, rate;
+};
+void ExpectPlansFromAMotion(const RdmpModel& model, int n, double z, std::initializer_list<MotionCase> cases,
+                            const char* name) {
+  constexpr double kHeadStartSlack = 1e-3;
+  const Eigen::VectorXd x0 = StateAtPhase(model, z);
+  const int D = model.dofs();
+  for (ProfileDirection dir : {ProfileDirection::kForward, ProfileDirection::kBackward}) {
+    const double sgn = dir == ProfileDirection::kForward ? 1.0 : -1.0;
+    SpeedProfilePlanner planner(model, Grid(n));
+    const ProfileLimits lim = PeakLimits(planner, dir, 0.7, 0.5, 0.3);
+    JerkProfileOptions jo;
+    if (getenv("REVDMP_JERK_IPOPT")) jo.print_level = atoi(getenv("REVDMP_JERK_IPOPT"));
+    const JerkProfileResult rest = PlanJerkProfile(planner, lim, dir, x0, jo);
+    ASSERT_EQ(rest.profile.status, ProfileStatus::kOptimal) << name << " " << ToString(dir) << ": " << rest.profile.message;
+    // The path's end as the from-rest profile's execution reaches it (both
+    // executions follow the same path: the same end within CVODE's
+    // tolerance; kSameEnd relative to the end's size).
+    constexpr double kSameEnd = 1e-7;
+    const Eigen::VectorXd end = DenseRatios(model, FileOf(planner, lim, rest.profile), 1000).tr.state.bottomRows(1).transpose();
+    double dy[8], ddy[8];
+    const double ub = SpeedLimitAt(planner, lim, dir, x0, dy, ddy);
+    double rate_unit = 1e300;
+    for (int j = 0; j < D; ++j) rate_unit = std::min(rate_unit, lim.amax(j) / std::abs(dy[j]));
+    for (const MotionCase& mc : cases) {
+      const double l0 = mc.frac * ub, a0 = mc.rate * rate_unit;
+      const std::string what = std::string(name) + " " + ToString(dir) + " from |lambda| = " + std::to_string(l0) +
+                               ", rate " + std::to_string(a0);
+      const JerkProfileResult r = PlanJerkProfile(planner, lim, dir, x0, l0, a0, jo);
+      ASSERT_EQ(r.profile.status, ProfileStatus::kOptimal) << what << ": " << r.profile.message;
+      const SpeedProfile& p = r.profile;
+      ASSERT_TRUE(p.cubic());
+      EXPECT_EQ(p.lambda(0), sgn * l0) << what;
+      EXPECT_EQ(p.rate(0), sgn * a0) << what;
+      EXPECT_EQ(p.time(0), 0.0) << what;
+      EXPECT_EQ((p.start_state - x0).norm(), 0.0) << what;
+      EXPECT_EQ(p.lambda(p.points() - 1), 0.0) << what << ": to rest";
+      const Dense d = DenseRatios(model, FileOf(planner, lim, p), 3000);
+      // The executed motion's first sample: the motion's velocity and
+      // acceleration (lambda_0 ybar', rate ybar' + lambda_0^2 ybar'').
+      for (int j = 0; j < D; ++j)
+        EXPECT_NEAR(d.acc(0, j), a0 * dy[j] + l0 * l0 * ddy[j], 1e-9 * lim.amax(j)) << what << " DOF " << j;
+      if (getenv("REVDMP_PROFILE_VERBOSE"))
+        std::printf("%s: T %.6f (from rest %.6f, reachability %.6f), %d solves %d iterations %.2f s, %d tightenings; "
+                    "dense v-1 %.3g a-1 %.3g j-1 %.3g (fd %.3g)\n", what.c_str(), p.traversal_time,
+                    rest.profile.traversal_time, r.reachability_time, r.solves, r.iterations, r.seconds, p.tightenings,
+                    d.rv - 1, d.ra - 1, d.rj - 1, d.rj_fd - 1);
+      EXPECT_LE(d.rv, 1.0 + kLimitTolerance) << what;
+      EXPECT_LE(d.ra, 1.0 + kLimitTolerance) << what;
+      EXPECT_LE(d.rj, 1.0 + kLimitTolerance) << what;
+      EXPECT_LE(d.rj_fd, 1.0 + 1e-4) << what;
+      EXPECT_LT((d.tr.state.bottomRows(1).transpose() - end).norm(), kSameEnd * end.norm()) << what;
+      EXPECT_LE(p.traversal_time, rest.profile.traversal_time * (1.0 + kHeadStartSlack)) << what;
+    }
+  }
+}
+
+TEST(JerkProfile, FromAGivenSpeedAndRateRespectsEveryLimitBothWays) {
+  ExpectPlansFromAMotion(Monotone(), 150, 0.0, {{0.5, 0.0}, {0.9, 0.0}, {0.7, 0.3}, {0.7, -0.3}}, "Monotone");
+}
+
+TEST(JerkProfileRealData, FromAGivenSpeedRespectsEveryLimitOnAngle) {
+  REVDMP_REQUIRE_DATA();
+  DemoLoadOptions lo;
+  const Demonstration d = LoadMat(testing::DataDir() + "/lasa/Angle.mat", lo);
+  ExpectPlansFromAMotion(LearnRdmp(d, RdmpOptions{}), 200, 0.0, {{0.5, 0.0}, {0.9, 0.2}}, "Angle");
+}
+
 TEST(JerkProfile, CliRoundTripAndInfeasibleLimits) {
   char tmpl[] = "/tmp/revdmp_jerk_XXXXXX";
   const std::string dir = mkdtemp(tmpl);
@@ -506,10 +612,72 @@ TEST(JerkProfile, CliRoundTripAndInfeasibleLimits) {
   EXPECT_NE(r.out.find("jerk limit of DOF 'b' is 0"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("phase z = "), std::string::npos) << r.out;
   EXPECT_FALSE(testing::Exists(bad));
-  // From a given initial speed: refused, naming the limitation.
-  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 1 --jmax 1 --initial-speed 0.5");
+  // From a motion at phase 0 (--initial-speed, --initial-rate; formulation
+  // §12.8): the file's profile starts at the motion's speed and rate, holds
+  // every limit densely, and is faster than the plan from rest there.
+  const RdmpModel mono = Monotone();
+  SpeedProfilePlanner planner(mono, Grid(120));
+  const ProfileLimits lim = PeakLimits(planner, ProfileDirection::kForward, 0.7, 0.5, 0.3);
+  const Eigen::VectorXd x0 = StateAtPhase(mono, 0.0);
+  double dy[8], ddy[8];
+  const double ub = SpeedLimitAt(planner, lim, ProfileDirection::kForward, x0, dy, ddy);
+  auto num = [](double v) {
+    char b[40];
+    std::snprintf(b, sizeof b, "%.17g", v);
+    return std::string(b);
+  };
+  const std::string flags = " --vmax 70% --amax 50% --jmax 30% --intervals 120 --from-phase 0";
+  const std::string mv = dir + "/mv.json";
+  r = testing::RunCli("profile " + m + " -o " + mv + flags + " --initial-speed " + num(0.5 * ub));
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("from a motion at |lambda| = "), std::string::npos) << r.out;
+  {
+    const SpeedProfileFile fm = LoadSpeedProfile(mv);
+    EXPECT_EQ(fm.profile.lambda(0), 0.5 * ub);
+    EXPECT_EQ(fm.profile.rate(0), 0.0);
+    EXPECT_LT(fm.profile.traversal_time, LoadSpeedProfile(ph).profile.traversal_time);
+    const Dense dm = DenseRatios(mono, fm, 1000);
+    EXPECT_LE(dm.rv, 1.0 + kLimitTolerance);
+    EXPECT_LE(dm.ra, 1.0 + kLimitTolerance);
+    EXPECT_LE(dm.rj, 1.0 + kLimitTolerance);
+  }
+  // Starts the limits exclude: exit 5 at the start's phase, naming the
+  // reason, nothing written. Above the velocity limits' speed there:
+  r = testing::RunCli("profile " + m + " -o " + bad + flags + " --initial-speed " + num(1.5 * ub));
+  EXPECT_EQ(r.code, 5) << r.out;
+  EXPECT_NE(r.out.find("infeasible at phase z = "), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("the initial state is outside the limits: DOF"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("above vmax"), std::string::npos) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
+  // An acceleration above amax (the rate that takes the binding DOF's
+  // acceleration to twice its limit):
+  int jb = 0;  // the DOF whose velocity limit sets ub
+  for (int j = 1; j < 2; ++j)
+    if (lim.vmax(j) / std::abs(dy[j]) < lim.vmax(jb) / std::abs(dy[jb])) jb = j;
+  const double l0 = 0.5 * ub;
+  const double r_acc = (2.0 * lim.amax(jb) * (dy[jb] > 0 ? 1.0 : -1.0) - l0 * l0 * ddy[jb]) / dy[jb];
+  r = testing::RunCli("profile " + m + " -o " + bad + flags + " --initial-speed " + num(l0) + " --initial-rate " + num(r_acc));
+  EXPECT_EQ(r.code, 5) << r.out;
+  EXPECT_NE(r.out.find("above amax"), std::string::npos) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
+  // Within the velocity and acceleration limits, but the binding DOF at
+  // 0.999 of its velocity limit accelerating outwards at 0.9 of amax: under
+  // its jerk limit its speed must overshoot (|v| + a^2 / (2 jmax) > vmax).
+  const double l1 = 0.999 * ub;
+  const double a_out = 0.9 * lim.amax(jb) * (dy[jb] > 0 ? 1.0 : -1.0);
+  const double r_out = (a_out - l1 * l1 * ddy[jb]) / dy[jb];
+  const int other = 1 - jb;
+  ASSERT_LE(std::abs(r_out * dy[other] + l1 * l1 * ddy[other]), lim.amax(other)) << "the test's start: the other DOF within amax";
+  ASSERT_GT(l1 * std::abs(dy[jb]) + a_out * a_out / (2.0 * lim.jmax(jb)), lim.vmax(jb)) << "the test's start: an overshoot";
+  r = testing::RunCli("profile " + m + " -o " + bad + flags + " --initial-speed " + num(l1) + " --initial-rate " + num(r_out));
+  EXPECT_EQ(r.code, 5) << r.out;
+  EXPECT_NE(r.out.find("accelerates outwards"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("a^2 / (2 jmax)"), std::string::npos) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
+  // --initial-rate belongs to the jerk-limited plan.
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 70% --initial-speed 0.1 --initial-rate 0.5");
   EXPECT_EQ(r.code, 2) << r.out;
-  EXPECT_NE(r.out.find("--jmax plans from rest: --initial-speed must be 0"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("--initial-rate needs --jmax"), std::string::npos) << r.out;
   EXPECT_FALSE(testing::Exists(bad));
   std::system(("rm -rf " + dir).c_str());
 }

@@ -172,17 +172,19 @@ S RowValue(const Row& row, const S* v) {
 // The transcription: pieces i = 0..n-1 between knots i and i + 1 (phase
 // lengths h_i; the grid's knots, one of them moved onto each kink crossing),
 // variables mu_0..mu_n, a_0..a_n, dt_0..dt_{n-1}. Rest knots (the path's
-// ends and the kink crossings) have mu = a = 0. Scaled for Ipopt (user
+// ends and the kink crossings) have mu = a = 0; a start in motion has
+// mu_0, a_0 fixed at the motion's speed and rate. Scaled for Ipopt (user
 // scaling): each limit row by 1 / its limit (ratio units), each path row by
 // 1 / h_i, the variables by their start's magnitudes, the objective by
 // 1 / the start's time.
 class JerkNlp final : public Ipopt::TNLP {
  public:
+  // ub: the (tightened) velocity bounds on mu at the knots.
   JerkNlp(int n, const Eigen::VectorXd& h, const std::vector<char>& rest, const std::vector<Row>& rows,
-          const Eigen::VectorXd& ub, const Eigen::VectorXd& factors_v, const std::vector<double>& row_factor,
-          const Eigen::VectorXd& start, const Eigen::VectorXd& x_scale)
-      : n_(n), h_(h), rest_(rest), rows_(rows), ub_(ub), fv_(factors_v), rf_(row_factor), start_(start),
-        xs_(x_scale) {}
+          const Eigen::VectorXd& ub, const std::vector<double>& row_factor, const Eigen::VectorXd& start,
+          const Eigen::VectorXd& x_scale, double mu0, double a0)
+      : n_(n), h_(h), rest_(rest), rows_(rows), ub_(ub), rf_(row_factor), start_(start), xs_(x_scale), mu0_(mu0),
+        a0_(a0) {}
   Eigen::VectorXd solution, z_lower, z_upper, multipliers;
   // A warm start: the previous solve's multipliers (sizes 0: none).
   const Eigen::VectorXd *warm_zl = nullptr, *warm_zu = nullptr, *warm_lambda = nullptr;
@@ -208,12 +210,18 @@ class JerkNlp final : public Ipopt::TNLP {
   bool get_bounds_info(Index nv, Number* xl, Number* xu, Index m, Number* gl, Number* gu) override {
     for (int i = 0; i <= n_; ++i) {
       xl[Mu(i)] = 0.0;
-      xu[Mu(i)] = std::min(kIpoptInf, ub_(i) * fv_(i));
+      xu[Mu(i)] = std::min(kIpoptInf, ub_(i));
       xl[A(i)] = -kIpoptInf;
       xu[A(i)] = kIpoptInf;
       // At rest: the path's ends (from rest to rest) and the kink
       // crossings (formulation §12.8: a continuous acceleration there).
       if (rest_[static_cast<size_t>(i)]) xl[Mu(i)] = xu[Mu(i)] = xl[A(i)] = xu[A(i)] = 0.0;
+    }
+    // A start in motion: the motion's speed and rate (checked against the
+    // limits before; no tightening applies to them).
+    if (!rest_[0]) {
+      xl[Mu(0)] = xu[Mu(0)] = mu0_;
+      xl[A(0)] = xu[A(0)] = a0_;
     }
     for (int i = 0; i < n_; ++i) {
       xl[Dt(i)] = 1e-9 * h_(i);
@@ -355,10 +363,10 @@ class JerkNlp final : public Ipopt::TNLP {
   const std::vector<char>& rest_;
   const std::vector<Row>& rows_;
   const Eigen::VectorXd& ub_;
-  const Eigen::VectorXd& fv_;
   const std::vector<double>& rf_;
   const Eigen::VectorXd& start_;
   const Eigen::VectorXd& xs_;
+  double mu0_, a0_;
 };
 
 // The largest value of a smooth function sampled at increasing phases
@@ -397,6 +405,12 @@ void Infeasible(JerkProfileResult* r, double sigma, const std::string& message) 
 
 JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLimits& limits, ProfileDirection direction,
                                   const ConstVecRef& x_from, const JerkProfileOptions& options) {
+  return PlanJerkProfile(planner, limits, direction, x_from, 0.0, 0.0, options);
+}
+
+JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLimits& limits, ProfileDirection direction,
+                                  const ConstVecRef& x_from, double initial_speed, double initial_rate,
+                                  const JerkProfileOptions& options) {
   const auto t0 = std::chrono::steady_clock::now();
   const SpeedProfileOptions& so = planner.options();
   if (so.check_geometry != CheckGeometry::kRollout || so.check_subdivisions < 2)
@@ -413,15 +427,81 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
                        std::to_string(limits.jmax(j)) + ". Violated constraint: >= 0");
   if (!(options.tolerance > 0.0) || options.max_tightenings < 0)
     throw InputError("jerk profile options: tolerance > 0 and max_tightenings >= 0");
+  if (!(initial_speed >= 0.0) || !std::isfinite(initial_speed))
+    throw InputError("jerk profile: initial speed = " + std::to_string(initial_speed) + ". Violated constraint: >= 0");
+  if (!std::isfinite(initial_rate) || (initial_speed == 0.0 && initial_rate < 0.0))
+    throw InputError("jerk profile: initial rate = " + std::to_string(initial_rate) +
+                     ". Violated constraint: finite, and >= 0 at initial speed 0 (the speed would turn negative)");
+  if (x_from.size() != 1 + D || !x_from.allFinite())
+    throw InputError("jerk profile: start state expected " + std::to_string(1 + D) + " finite values, got " +
+                     std::to_string(x_from.size()));
   JerkProfileResult res;
   ProfileLimits va = limits;
   va.jmax.resize(0);
   planner.SetLimits(va);
-  const SpeedProfile& rp = planner.Plan(direction, x_from, 0.0);
+  const double sgn = direction == ProfileDirection::kForward ? 1.0 : -1.0;
+  const bool at_rest = initial_speed == 0.0 && initial_rate == 0.0;
+  const Eigen::VectorXd amax = limits.amax.size() ? limits.amax : Eigen::VectorXd::Constant(D, kInf);
+  const Eigen::VectorXd& vmax = limits.vmax;
+  const Eigen::VectorXd& jmax = limits.jmax;
+  RdmpSystem& rs = planner.system();
+  PathDerivatives pd(sys);
+  if (!at_rest) {
+    // A start in motion (formulation §12.8): the state must satisfy the
+    // limits (within the tolerance) and, per DOF, a velocity growing outwards
+    // must be stoppable under the DOF's own jerk limit: with |da/dt| <= jmax
+    // the acceleration needs |a| / jmax to reach 0, and the speed grows by at
+    // least a^2 / (2 jmax) meanwhile (exact for that DOF alone; necessary
+    // whatever the path).
+    double dy[64], ddy[64];
+    pd.At(sgn, x_from, dy, ddy, nullptr);
+    auto refuse = [&](const std::string& why) {
+      res.profile.status = ProfileStatus::kInfeasible;
+      res.profile.message = "the initial state is outside the limits: " + why;
+      res.profile.direction = direction;
+      res.profile.start_state = x_from;
+      res.profile.failed_phase = std::tanh(x_from(0));
+      res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      return res;
+    };
+    const double lim = 1.0 + options.tolerance;
+    char buf[320];
+    if (initial_speed > so.max_speed * lim) {
+      std::snprintf(buf, sizeof buf, "|lambda| = %.9g above max_speed = %.9g", initial_speed, so.max_speed);
+      return refuse(buf);
+    }
+    for (int j = 0; j < D; ++j) {
+      const std::string& name = sys.dof_names()[static_cast<size_t>(j)];
+      const double v = initial_speed * dy[j], a = initial_rate * dy[j] + initial_speed * initial_speed * ddy[j];
+      if (vmax(j) < kInf && !(std::abs(v) <= vmax(j) * lim)) {
+        std::snprintf(buf, sizeof buf, "DOF '%s' moves at |v| = %.9g above vmax = %.9g (|lambda| = %.9g; the velocity "
+                      "limits allow at most %.9g there)", name.c_str(), std::abs(v), vmax(j), initial_speed,
+                      vmax(j) / std::abs(dy[j]));
+        return refuse(buf);
+      }
+      if (amax(j) < kInf && !(std::abs(a) <= amax(j) * lim)) {
+        std::snprintf(buf, sizeof buf, "DOF '%s' accelerates at |a| = %.9g above amax = %.9g (a = rate ybar' + "
+                      "lambda^2 ybar'' = %.9g x %.9g + %.9g x %.9g)", name.c_str(), std::abs(a), amax(j), initial_rate,
+                      dy[j], initial_speed * initial_speed, ddy[j]);
+        return refuse(buf);
+      }
+      if (vmax(j) < kInf && jmax(j) < kInf && v * a > 0.0) {
+        const double peak = std::abs(v) + a * a / (2.0 * jmax(j));
+        if (!(peak <= vmax(j) * lim)) {
+          std::snprintf(buf, sizeof buf, "DOF '%s' at |v| = %.9g accelerates outwards at |a| = %.9g: under jmax = %.9g "
+                        "its speed reaches at least |v| + a^2 / (2 jmax) = %.9g above vmax = %.9g", name.c_str(),
+                        std::abs(v), std::abs(a), jmax(j), peak, vmax(j));
+          return refuse(buf);
+        }
+      }
+    }
+  }
+  const SpeedProfile& rp = planner.Plan(direction, x_from, initial_speed);
   res.profile = rp;
   res.reachability_time = rp.traversal_time;
   if (!rp.ok()) {
     res.profile.status = ProfileStatus::kInfeasible;
+    if (!at_rest) res.profile.message = "without the jerk limit already: " + rp.message;
     res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return res;
   }
@@ -429,10 +509,7 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
   const PathGeometry& g = planner.geometry();
   const int ng = so.intervals, c = so.check_subdivisions;
   const double h = rp.length / ng, hf = g.step;
-  const double sgn = direction == ProfileDirection::kForward ? 1.0 : -1.0;
   const Eigen::Index M = g.state.rows();
-  RdmpSystem& rs = planner.system();
-  PathDerivatives pd(sys);
   // ybar''' on the fine grid, exact (the model's equations in Taylor2).
   Eigen::MatrixXd dddy(M, D);
   {
@@ -447,9 +524,6 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       return res;
     }
   }
-  const Eigen::VectorXd amax = limits.amax.size() ? limits.amax : Eigen::VectorXd::Constant(D, kInf);
-  const Eigen::VectorXd& vmax = limits.vmax;
-  const Eigen::VectorXd& jmax = limits.jmax;
 
   // Crossings of the stabilised LDE's kink (formulation §12.8): the path
   // reaches ybar_j = y0_d (forwards; g_d backwards), where the flip of (13)
@@ -571,15 +645,16 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
                   crossings.end());
   res.kink_rests = static_cast<int>(crossings.size());
 
-  // A zero jerk limit on a DOF the path moves: from rest its speed could
-  // never change.
+  // A zero jerk limit on a DOF the path moves: its speed could never change
+  // (from rest it cannot start, in motion it cannot come to rest).
   for (int j = 0; j < D; ++j) {
     if (jmax(j) != 0.0) continue;
     for (Eigen::Index k = 0; k < M; ++k)
       if (g.dy(k, j) != 0.0) {
         Infeasible(&res, k * hf,
                    "the jerk limit of DOF '" + sys.dof_names()[static_cast<size_t>(j)] +
-                       "' is 0 where the path moves it: from rest the speed cannot change");
+                       "' is 0 where the path moves it: the speed cannot change (from rest it cannot start, in "
+                       "motion it cannot stop)");
         return res;
       }
   }
@@ -595,7 +670,7 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     bool rest;
   };
   std::vector<Knot> knots(static_cast<size_t>(ng + 1));
-  for (int i = 0; i <= ng; ++i) knots[static_cast<size_t>(i)] = {i * h, i * c, i * c, i == 0 || i == ng};
+  for (int i = 0; i <= ng; ++i) knots[static_cast<size_t>(i)] = {i * h, i * c, i * c, (i == 0 && at_rest) || i == ng};
   const Eigen::Index K = static_cast<Eigen::Index>(crossings.size());
   Eigen::MatrixXd gy(M + 2 * K, D), gyy(M + 2 * K, D), gyyy(M + 2 * K, D);
   gy.topRows(M) = g.dy;
@@ -709,13 +784,17 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
   }
   first[static_cast<size_t>(n)] = static_cast<int>(srow.size());
 
-  // Velocity bounds on mu at the knots.
+  // Velocity bounds on mu at the knots: per DOF (ubj; inf where none) and
+  // the smallest with max_speed (ub).
   Eigen::VectorXd ub(n + 1);
+  Eigen::MatrixXd ubj = Eigen::MatrixXd::Constant(n + 1, D, kInf);
+  const double ums = std::min(so.max_speed, kIpoptInf);
   for (int i = 0; i <= n; ++i) {
-    double u = std::min(so.max_speed, kIpoptInf);
+    double u = ums;
     for (int j = 0; j < D; ++j) {
       const double v = std::abs(gy(knots[static_cast<size_t>(i)].before, j));
-      if (v > 0.0 && vmax(j) < kInf) u = std::min(u, vmax(j) / v);
+      if (v > 0.0 && vmax(j) < kInf) ubj(i, j) = vmax(j) / v;
+      u = std::min(u, ubj(i, j));
     }
     ub(i) = u;
   }
@@ -770,8 +849,13 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       }
     }
   }
-  // Tightening factors per knot: velocity, acceleration, jerk.
-  Eigen::VectorXd fv = Eigen::VectorXd::Ones(n + 1), fa = fv, fj = fv;
+  // Tightening factors per knot and DOF: velocity, acceleration, jerk. From
+  // rest a knot's factors move together (each DOF by the piece's largest
+  // excess); from a start in motion per DOF (formulation §12.8: tightening
+  // a DOF that does not exceed can leave no solution near the start).
+  const bool per_dof = !at_rest;
+  Eigen::MatrixXd fv = Eigen::MatrixXd::Ones(n + 1, D), fa = fv, fj = fv;
+  Eigen::VectorXd ubf(n + 1);  // ub tightened
   std::vector<double> rf(rows.size(), 1.0);
   auto knot_of = [&](const Row& r) { return r.piece + r.side; };
   auto piece_values = [&](const Eigen::VectorXd& x, int i, double* v) {
@@ -800,18 +884,24 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       for (int i = 0; i <= n; ++i)
         mu(i) *= std::min(1.0, std::pow(std::abs(knots[static_cast<size_t>(i)].sigma - x.sigma) / w, 2.0 / 3.0));
     }
-    t(0) = 0.0;
-    for (int i = 0; i < n; ++i) t(i + 1) = t(i) + 2.0 * hp(i) / std::max(mu(i) + mu(i + 1), 1e-300);
-    for (int i = 1; i < n; ++i)
-      if (!rest[static_cast<size_t>(i)]) a(i) = (mu(i + 1) - mu(i - 1)) / (t(i + 1) - t(i - 1));
-    x0.head(n + 1) = mu;
-    x0.segment(n + 1, n + 1) = a;
-    for (int i = 0; i < n; ++i) {
-      const double A = (a(i) - a(i + 1)) / 12.0, B = 0.5 * (mu(i) + mu(i + 1));
-      const double disc = B * B + 4.0 * A * hp(i);
-      x0(2 * n + 2 + i) =
-          disc > 0.0 && B + std::sqrt(disc) > 0.0 ? 2.0 * hp(i) / (B + std::sqrt(disc)) : hp(i) / std::max(B, 1e-300);
-    }
+    // x0 from the speeds mu: rates by central differences in time (a start
+    // in motion: its own rate), durations from the path equation.
+    auto fill = [&]() {
+      t(0) = 0.0;
+      for (int i = 0; i < n; ++i) t(i + 1) = t(i) + 2.0 * hp(i) / std::max(mu(i) + mu(i + 1), 1e-300);
+      for (int i = 1; i < n; ++i)
+        if (!rest[static_cast<size_t>(i)]) a(i) = (mu(i + 1) - mu(i - 1)) / (t(i + 1) - t(i - 1));
+      a(0) = rest[0] ? 0.0 : initial_rate;
+      x0.head(n + 1) = mu;
+      x0.segment(n + 1, n + 1) = a;
+      for (int i = 0; i < n; ++i) {
+        const double A = (a(i) - a(i + 1)) / 12.0, B = 0.5 * (mu(i) + mu(i + 1));
+        const double disc = B * B + 4.0 * A * hp(i);
+        x0(2 * n + 2 + i) =
+            disc > 0.0 && B + std::sqrt(disc) > 0.0 ? 2.0 * hp(i) / (B + std::sqrt(disc)) : hp(i) / std::max(B, 1e-300);
+      }
+    };
+    fill();
     double worst_v = 0.0, worst_a = 0.0, worst_j = 0.0;
     double v[5];
     for (const Row& r : rows) {
@@ -832,6 +922,28 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     x0.segment(n + 1, n + 1) *= s * s;
     x0.tail(n) /= s;
     for (int i = 0; i <= n; ++i) x0(i) = std::min(x0(i), ub(i));
+    if (!at_rest) {
+      // A start in motion: mu_0 is the motion's speed, not the scaled one.
+      // The offset lambda_0 - s mu_0 fades out as (1 - sigma / W)^2 over
+      // twice the phase the jerk needs to take it off at that speed
+      // (mu_ddot = +-J: a change dmu in time 2 sqrt(dmu / J), and |a_0| / J
+      // to cancel the motion's rate; J = min_j jmax_j / |ybar'_j|), at
+      // least two grid intervals, at most half the path.
+      mu = x0.head(n + 1);
+      const double dmu = std::max(0.0, initial_speed - mu(0));
+      double J = kInf;
+      for (int j = 0; j < D; ++j)
+        if (jmax(j) < kInf && gy(0, j) != 0.0) J = std::min(J, jmax(j) / std::abs(gy(0, j)));
+      const double T = J < kInf ? 2.0 * std::sqrt(dmu / J) + std::abs(initial_rate) / J : 0.0;
+      const double W = std::min(0.5 * rp.length, std::max(2.0 * h, 2.0 * initial_speed * T));
+      for (int i = 0; i <= n; ++i) {
+        const double q = std::max(0.0, 1.0 - knots[static_cast<size_t>(i)].sigma / W);
+        if (!rest[static_cast<size_t>(i)]) mu(i) = std::min(ub(i), mu(i) + q * q * dmu);
+      }
+      mu(0) = initial_speed;
+      fill();
+      if (options.print_level > 0) std::printf("jerk profile: the start's offset %.4g fades over sigma %.4g\n", dmu, W);
+    }
     if (options.print_level > 0) std::printf("jerk profile: start scaled by %.4g (v %.3g a %.3g j %.3g)\n", s, worst_v, worst_a, worst_j);
   }
   // The variables' scales (fixed over the re-solves): the start's largest
@@ -850,7 +962,13 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
   app->Options()->SetStringValue("sb", "yes");
   app->Options()->SetNumericValue("tol", options.ipopt_tolerance);
   app->Options()->SetIntegerValue("max_iter", options.max_iterations);
-  app->Options()->SetStringValue("mu_strategy", "adaptive");
+  // The barrier strategy: adaptive from rest (tuned on the test cases,
+  // formulation §12.8); monotone from a start in motion (measured on the
+  // tests' starts in motion: 98-161 Ipopt iterations a plan, against up to
+  // 2291 with the adaptive strategy, which left the nearly feasible start
+  // and wandered through restoration phases, same optimum).
+  const char* strategy = at_rest ? "adaptive" : "monotone";
+  app->Options()->SetStringValue("mu_strategy", strategy);
   app->Options()->SetStringValue("nlp_scaling_method", "user-scaling");
   if (app->Initialize() != Ipopt::Solve_Succeeded) {
     Infeasible(&res, 0.0, "Ipopt failed to initialise");
@@ -866,6 +984,7 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
   constexpr int kRefine = 8;
   std::vector<double> sub;
   std::vector<char> sub_done;
+  std::vector<double> rdof(static_cast<size_t>(3 * D));  // one piece's ratios per kind and DOF
   FixedStepIntegrator rk_check(FixedStepMethod::kRk4, hf);
   rs.SetSpeed(sgn);
   double worst = 0.0;
@@ -876,15 +995,22 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       const Row& row = rows[r];
       const int k = knot_of(row), i = row.piece;
       switch (row.kind) {
-        case RowKind::kAcceleration: rf[r] = fa(k); break;
-        case RowKind::kJerk: rf[r] = fj(k); break;
-        case RowKind::kMidVelocity: rf[r] = std::min(fv(i), fv(i + 1)); break;
-        case RowKind::kMidAcceleration: rf[r] = std::min(fa(i), fa(i + 1)); break;
-        case RowKind::kMidJerk: rf[r] = std::min(fj(i), fj(i + 1)); break;
+        case RowKind::kAcceleration: rf[r] = fa(k, row.dof); break;
+        case RowKind::kJerk: rf[r] = fj(k, row.dof); break;
+        case RowKind::kMidVelocity: rf[r] = std::min(fv(i, row.dof), fv(i + 1, row.dof)); break;
+        case RowKind::kMidAcceleration: rf[r] = std::min(fa(i, row.dof), fa(i + 1, row.dof)); break;
+        case RowKind::kMidJerk: rf[r] = std::min(fj(i, row.dof), fj(i + 1, row.dof)); break;
         default: rf[r] = 1.0;
       }
     }
-    Ipopt::SmartPtr<JerkNlp> nlp = new JerkNlp(n, hp, rest, rows, ub, fv, rf, x0, xscale);
+    for (int i = 0; i <= n; ++i) {
+      // (From rest all of a knot's factors are equal: ub(i) times it, the
+      // max_speed cap included.)
+      double u = ums * fv.row(i).minCoeff();
+      for (int j = 0; j < D; ++j) u = std::min(u, ubj(i, j) * fv(i, j));
+      ubf(i) = u;
+    }
+    Ipopt::SmartPtr<JerkNlp> nlp = new JerkNlp(n, hp, rest, rows, ubf, rf, x0, xscale, initial_speed, initial_rate);
     if (res.solves > 0) {
       // A re-solve after a tightening: from the last solution and its
       // multipliers, with a small barrier parameter (the active set barely
@@ -905,14 +1031,20 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     if (Ipopt::IsValid(app->Statistics())) res.iterations += app->Statistics()->IterationCount();
     const bool solved = nlp->success && (st == Ipopt::Solve_Succeeded || st == Ipopt::Solved_To_Acceptable_Level);
     if (!solved && res.solves == 1 && !retried) {
-      // A first solve that stalls: once more from half the speed, with the
-      // monotone barrier strategy.
+      // A first solve that stalls: once more with the other barrier
+      // strategy, from rest from half the speed; from a start in motion from
+      // the same start (halved, its first piece would have to shed half the
+      // motion's speed: one case, Angle from z = 0 at 0.99 of the velocity
+      // limits' speed accelerating outwards, was then locally infeasible for
+      // both strategies).
       retried = true;
       res.solves = 0;
-      x0.head(n + 1) *= 0.5;
-      x0.segment(n + 1, n + 1) *= 0.25;
-      x0.tail(n) *= 2.0;
-      app->Options()->SetStringValue("mu_strategy", "monotone");
+      if (at_rest) {
+        x0.head(n + 1) *= 0.5;
+        x0.segment(n + 1, n + 1) *= 0.25;
+        x0.tail(n) *= 2.0;
+      }
+      app->Options()->SetStringValue("mu_strategy", at_rest ? "monotone" : "adaptive");
       continue;
     }
     if (!solved) {
@@ -1033,9 +1165,12 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
           }
           return best;
         };
-        rv = std::max(rv, refined(0, wv));
-        ra = std::max(ra, refined(1, wa));
-        rj = std::max(rj, refined(2, wj));
+        rdof[static_cast<size_t>(j)] = refined(0, wv);
+        rdof[static_cast<size_t>(D + j)] = refined(1, wa);
+        rdof[static_cast<size_t>(2 * D + j)] = refined(2, wj);
+        rv = std::max(rv, rdof[static_cast<size_t>(j)]);
+        ra = std::max(ra, rdof[static_cast<size_t>(D + j)]);
+        rj = std::max(rj, rdof[static_cast<size_t>(2 * D + j)]);
       }
       res.velocity_ratio = std::max(res.velocity_ratio, rv);
       res.acceleration_ratio = std::max(res.acceleration_ratio, ra);
@@ -1050,10 +1185,21 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       // it is below 1 %: scaled by the excess alone, the small excesses only
       // halved per re-solve (Monotone, n = 150: 21 re-solves to 1e-7), the
       // optimum moving the overshoot to the next piece.
+      // Per DOF from a start in motion, else all of the knot's DOFs by
+      // the piece's largest excess of the kind.
       auto factor = [](double r) { return r > 1.01 ? 1.0 / r : 1.0 / (1.0 + 3.0 * (r - 1.0)); };
-      if (rv > trigger) { fv(i) *= factor(rv); fv(i + 1) *= factor(rv); tightened = true; }
-      if (ra > trigger) { fa(i) *= factor(ra); fa(i + 1) *= factor(ra); tightened = true; }
-      if (rj > trigger) { fj(i) *= factor(rj); fj(i + 1) *= factor(rj); tightened = true; }
+      const double rmax[3] = {rv, ra, rj};
+      Eigen::MatrixXd* f[3] = {&fv, &fa, &fj};
+      for (int kind = 0; kind < 3; ++kind) {
+        if (!(rmax[kind] > trigger)) continue;
+        tightened = true;
+        for (int j = 0; j < D; ++j) {
+          const double r = per_dof ? rdof[static_cast<size_t>(kind * D + j)] : rmax[kind];
+          if (!(r > trigger)) continue;
+          (*f[kind])(i, j) *= factor(r);
+          (*f[kind])(i + 1, j) *= factor(r);
+        }
+      }
     }
     if (options.print_level > 0)
       std::printf("jerk profile: solve %d (%d iterations so far): time %.9g, dense check v %.3g a %.3g j %.3g\n",

@@ -1,7 +1,7 @@
 // Jerk-limited time-optimal speed profiles (docs/formulation.md §12.8): the
 // fastest lambda(t) along a reversible DMP's path under per-DOF velocity,
-// acceleration and jerk limits, from rest to rest, forwards or backwards, as
-// a direct transcription solved by Ipopt.
+// acceleration and jerk limits, from rest (or from a given speed and rate)
+// to rest, forwards or backwards, as a direct transcription solved by Ipopt.
 //
 // The profile class: lambda(t) is a cubic Hermite in time through knots at
 // the grid's phase times sigma_i (speed mu_i = |lambda|, rate a_i = mu_dot),
@@ -29,6 +29,11 @@
 // c (mu -> c mu, a -> c^2 a, dt -> dt / c: the path constraint is invariant)
 // until every limit holds at the knots. Ipopt with user scaling (rows in
 // ratio units).
+//
+// A start in motion (formulation §12.8): mu_0 and a_0 fixed at the motion's
+// speed and rate, checked against the limits first; the start's first
+// knots blended from the motion's speed into the scaled profile; the
+// monotone barrier strategy; the dense check's tightening per DOF.
 #pragma once
 
 #include <Eigen/Core>
@@ -79,5 +84,25 @@ struct JerkProfileResult {
 /// Throws InputError for bad sizes or planner options.
 JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLimits& limits, ProfileDirection direction,
                                   const ConstVecRef& x_from, const JerkProfileOptions& options = JerkProfileOptions());
+
+/// The same from a motion in progress (formulation §12.8, "A start in
+/// motion"): at x_from with |lambda| = initial_speed and d|lambda|/dt =
+/// initial_rate (0: a motion cruising at constant speed; positive: speeding
+/// up in the direction of travel), so the profile continues the motion's
+/// speed and acceleration: lambda(0) = +-initial_speed, rate(0) =
+/// +-initial_rate, the path acceleration at the start initial_rate ybar' +
+/// initial_speed^2 ybar''. The jerk limit holds from the start on. A start
+/// the limits exclude is kInfeasible at x_from's phase, with the reason:
+/// |v| above vmax, |a| above amax (each beyond the tolerance), a DOF moving
+/// outwards at |v| + a^2 / (2 jmax) > vmax (its acceleration cannot be
+/// brought to 0 in time under its own jerk limit), a speed outside the
+/// reachability planner's controllable set (the limits cannot be met even
+/// without the jerk limit), or no solution. Throws InputError for
+/// initial_speed < 0, a non-finite value, or initial_rate < 0 at
+/// initial_speed = 0 (the speed would turn negative). (0, 0) is the plan
+/// above.
+JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLimits& limits, ProfileDirection direction,
+                                  const ConstVecRef& x_from, double initial_speed, double initial_rate,
+                                  const JerkProfileOptions& options = JerkProfileOptions());
 
 }  // namespace revdmp
