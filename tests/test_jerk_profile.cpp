@@ -674,6 +674,15 @@ TEST(JerkProfile, CliRoundTripAndInfeasibleLimits) {
   EXPECT_NE(r.out.find("accelerates outwards"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("a^2 / (2 jmax)"), std::string::npos) << r.out;
   EXPECT_FALSE(testing::Exists(bad));
+  // Without velocity limits, within amax, but under a jerk limit of 0.03 %
+  // of the peak the motion's own jerk terms (3 lambda rate ybar'' +
+  // lambda^3 ybar''', fixed at the start) leave no d2|lambda|/dt2 that keeps
+  // both DOFs within it.
+  r = testing::RunCli("profile " + m + " -o " + bad + " --vmax inf --amax 50% --jmax 0.03% --intervals 120 --from-phase 0 "
+                      "--initial-speed " + num(0.5 * ub));
+  EXPECT_EQ(r.code, 5) << r.out;
+  EXPECT_NE(r.out.find("no d2|lambda|/dt2 at the start keeps every DOF's jerk"), std::string::npos) << r.out;
+  EXPECT_FALSE(testing::Exists(bad));
   // --initial-rate belongs to the jerk-limited plan.
   r = testing::RunCli("profile " + m + " -o " + bad + " --vmax 70% --initial-speed 0.1 --initial-rate 0.5");
   EXPECT_EQ(r.code, 2) << r.out;

@@ -432,9 +432,10 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
   if (!std::isfinite(initial_rate) || (initial_speed == 0.0 && initial_rate < 0.0))
     throw InputError("jerk profile: initial rate = " + std::to_string(initial_rate) +
                      ". Violated constraint: finite, and >= 0 at initial speed 0 (the speed would turn negative)");
-  if (x_from.size() != 1 + D || !x_from.allFinite())
-    throw InputError("jerk profile: start state expected " + std::to_string(1 + D) + " finite values, got " +
+  if (x_from.size() != 1 + D)
+    throw InputError("jerk profile: start state expected " + std::to_string(1 + D) + " values, got " +
                      std::to_string(x_from.size()));
+  if (!x_from.allFinite()) throw InputError("jerk profile: start state is not finite");
   JerkProfileResult res;
   ProfileLimits va = limits;
   va.jmax.resize(0);
@@ -453,8 +454,8 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     // the acceleration needs |a| / jmax to reach 0, and the speed grows by at
     // least a^2 / (2 jmax) meanwhile (exact for that DOF alone; necessary
     // whatever the path).
-    double dy[64], ddy[64];
-    pd.At(sgn, x_from, dy, ddy, nullptr);
+    double dy[64], ddy[64], dddy0[64];
+    pd.At(sgn, x_from, dy, ddy, dddy0);
     auto refuse = [&](const std::string& why) {
       res.profile.status = ProfileStatus::kInfeasible;
       res.profile.message = "the initial state is outside the limits: " + why;
@@ -494,6 +495,37 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
           return refuse(buf);
         }
       }
+    }
+    // The jerk just after the start, j_j = mu_ddot ybar'_j + c_j with
+    // c_j = 3 lambda_0 rate ybar''_j + lambda_0^3 ybar'''_j fixed by the
+    // motion: some mu_ddot(0+) must keep every DOF within jmax (an
+    // interval per DOF; a DOF with ybar' = 0 has no say in mu_ddot).
+    double lo = -kInf, hi = kInf;
+    int jlo = -1, jhi = -1;
+    for (int j = 0; j < D; ++j) {
+      if (!(jmax(j) < kInf)) continue;
+      const std::string& name = sys.dof_names()[static_cast<size_t>(j)];
+      const double cj = 3.0 * initial_speed * initial_rate * ddy[j] + initial_speed * initial_speed * initial_speed * dddy0[j];
+      const double J = jmax(j) * lim;
+      if (dy[j] == 0.0 || !std::isfinite(cj)) {
+        if (!(std::abs(cj) <= J)) {
+          std::snprintf(buf, sizeof buf, "DOF '%s' has a jerk of |3 lambda rate ybar'' + lambda^3 ybar'''| = %.9g above "
+                        "jmax = %.9g at the start, whatever d2|lambda|/dt2 (ybar' = 0 there)", name.c_str(), std::abs(cj),
+                        jmax(j));
+          return refuse(buf);
+        }
+        continue;
+      }
+      const double e0 = (-J - cj) / dy[j], e1 = (J - cj) / dy[j];
+      if (std::min(e0, e1) > lo) { lo = std::min(e0, e1); jlo = j; }
+      if (std::max(e0, e1) < hi) { hi = std::max(e0, e1); jhi = j; }
+    }
+    if (lo > hi) {
+      std::snprintf(buf, sizeof buf, "no d2|lambda|/dt2 at the start keeps every DOF's jerk (d2|lambda|/dt2 ybar' + 3 "
+                    "lambda rate ybar'' + lambda^3 ybar''') within jmax: DOF '%s' needs it >= %.9g, DOF '%s' <= %.9g",
+                    sys.dof_names()[static_cast<size_t>(jlo)].c_str(), lo, sys.dof_names()[static_cast<size_t>(jhi)].c_str(),
+                    hi);
+      return refuse(buf);
     }
   }
   const SpeedProfile& rp = planner.Plan(direction, x_from, initial_speed);
@@ -1034,9 +1066,7 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
       // A first solve that stalls: once more with the other barrier
       // strategy, from rest from half the speed; from a start in motion from
       // the same start (halved, its first piece would have to shed half the
-      // motion's speed: one case, Angle from z = 0 at 0.99 of the velocity
-      // limits' speed accelerating outwards, was then locally infeasible for
-      // both strategies).
+      // motion's speed at once).
       retried = true;
       res.solves = 0;
       if (at_rest) {
@@ -1060,9 +1090,18 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
           const double e = std::abs(RowValue(r, v)) / r.limit;
           if (e > far) { far = e; at = knot_of(r); }
         }
+      std::string hint;
+      if (!at_rest && !crossings.empty()) {
+        // A start in motion must brake to rest at the first crossing
+        // (formulation §12.8): a likely reason when it is near.
+        char buf[200];
+        std::snprintf(buf, sizeof buf, "; from the start's speed the profile must come to rest at the first kink "
+                      "crossing, z = %.6f", PhaseZ(res.profile, crossings.front().sigma));
+        hint = buf;
+      }
       Infeasible(&res, knots[static_cast<size_t>(at)].sigma,
                  "no profile found under the jerk limits (Ipopt: " + nlp->status +
-                     "); largest limit ratio of its last point " + std::to_string(far) + " at this phase");
+                     "); largest limit ratio of its last point " + std::to_string(far) + " at this phase" + hint);
       res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       return res;
     }

@@ -95,9 +95,12 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
 /// the limits exclude is kInfeasible at x_from's phase, with the reason:
 /// |v| above vmax, |a| above amax (each beyond the tolerance), a DOF moving
 /// outwards at |v| + a^2 / (2 jmax) > vmax (its acceleration cannot be
-/// brought to 0 in time under its own jerk limit), a speed outside the
-/// reachability planner's controllable set (the limits cannot be met even
-/// without the jerk limit), or no solution. Throws InputError for
+/// brought to 0 in time under its own jerk limit), no mu_ddot(0+) that keeps
+/// every DOF's jerk within jmax (the motion fixes 3 lambda rate ybar'' +
+/// lambda^3 ybar'''), a speed outside the reachability planner's
+/// controllable set (the limits cannot be met even without the jerk limit),
+/// or no solution (the message names the first kink crossing, where the
+/// profile must be at rest). Throws InputError for
 /// initial_speed < 0, a non-finite value, or initial_rate < 0 at
 /// initial_speed = 0 (the speed would turn negative). (0, 0) is the plan
 /// above.
