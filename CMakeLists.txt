@@ -103,6 +103,7 @@ revdmp_add_library(revdmp_ceres ${REVDMP_SOLVERS_ROOT}
 revdmp_add_library(revdmp_gain_problem ${REVDMP_SOLVERS_ROOT} SOURCES ${REVDMP_SOLVERS}/gain_problem.cpp
                    LINK revdmp_core revdmp_cvode Ceres::ceres)
 revdmp_add_library(revdmp_ipopt ${REVDMP_SOLVERS_ROOT} SOURCES ${REVDMP_SOLVERS}/ipopt_gain_solver.cpp ${REVDMP_SOLVERS}/ipopt_profile.cpp ${REVDMP_SOLVERS}/jerk_profile.cpp
+                   ${REVDMP_SOLVERS}/ipopt_lock.cpp
                    LINK revdmp_gain_problem PkgConfig::IPOPT)
 revdmp_add_library(revdmp_nlopt ${REVDMP_SOLVERS_ROOT} SOURCES ${REVDMP_SOLVERS}/nlopt_gain_solver.cpp
                    LINK revdmp_gain_problem NLopt::nlopt)

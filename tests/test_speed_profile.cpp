@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <new>
+#include <thread>
 
 #include "model_fixtures.hpp"
 #include "test_util.hpp"
@@ -872,6 +873,40 @@ TEST(SpeedProfile, IpoptTranscriptionAgreesWithReachability) {
       if (n == 100) coarse_gap = gap; else EXPECT_LT(gap, coarse_gap) << "the gap shrinks with the grid";
     }
   }
+}
+
+TEST(SpeedProfile, IpoptSolvesInTwoThreadsAtOnceEqualTheSequentialSolve) {
+  // Ipopt's MUMPS (libmumps-seq) keeps global state; revdmp serialises its
+  // Ipopt applications (solvers/revdmp/solvers/ipopt_lock.hpp). Without the
+  // lock two threads abort the process ("MPI_PACK_SIZE should not be
+  // called", measured in the profile experiment with jerk cases).
+  const RdmpModel model = TwoDofModel();
+  SpeedProfileOptions so;
+  so.intervals = 100;
+  so.check_subdivisions = 1;
+  SpeedProfilePlanner planner(model, so);
+  const ProfileLimits lim = PeakLimits(planner, ProfileDirection::kForward, 0.7, 0.5);
+  const PathGeometry g = planner.geometry();
+  const IpoptProfileResult ref = SolveProfileIpopt(g, so.intervals, lim, 0.0, true, IpoptProfileOptions{});
+  ASSERT_TRUE(ref.converged) << ref.message;
+  constexpr int kSolves = 6;
+  double t[2][kSolves] = {};
+  bool ok[2][kSolves] = {};
+  auto run = [&](int w) {
+    for (int k = 0; k < kSolves; ++k) {
+      const IpoptProfileResult r = SolveProfileIpopt(g, so.intervals, lim, 0.0, true, IpoptProfileOptions{});
+      ok[w][k] = r.converged;
+      t[w][k] = r.traversal_time;
+    }
+  };
+  std::thread a(run, 0), b(run, 1);
+  a.join();
+  b.join();
+  for (int w = 0; w < 2; ++w)
+    for (int k = 0; k < kSolves; ++k) {
+      EXPECT_TRUE(ok[w][k]) << w << " " << k;
+      EXPECT_EQ(t[w][k], ref.traversal_time) << "Ipopt is deterministic: the same iterates in any thread";
+    }
 }
 
 // The off-line verification (profile_verify.hpp): a plan that passes the

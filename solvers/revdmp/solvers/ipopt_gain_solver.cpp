@@ -1,5 +1,6 @@
 // Ipopt adapter. See ipopt_gain_solver.hpp.
 #include "revdmp/solvers/ipopt_gain_solver.hpp"
+#include "revdmp/solvers/ipopt_lock.hpp"
 
 #include <IpIpoptApplication.hpp>
 #include <IpJournalist.hpp>
@@ -250,6 +251,7 @@ SolverRunSummary SolveWithIpopt(GainProblem& problem, const IpoptGainOptions& op
   const Eigen::VectorXd start = u0.cwiseMax(problem.lower()).cwiseMin(problem.upper());
 
   Ipopt::SmartPtr<GainTnlp> nlp = new GainTnlp(problem, start);
+  const auto ipopt_lock = LockIpopt();  // released after the application (ipopt_lock.hpp)
   Ipopt::SmartPtr<Ipopt::IpoptApplication> app = new Ipopt::IpoptApplication(options.print_level > 0);
   app->Options()->SetIntegerValue("print_level", options.print_level);
   app->Options()->SetStringValue("sb", "yes");

@@ -1,5 +1,6 @@
 // Ipopt transcription of the speed-profile problem. See ipopt_profile.hpp.
 #include "revdmp/solvers/ipopt_profile.hpp"
+#include "revdmp/solvers/ipopt_lock.hpp"
 
 #include <IpIpoptApplication.hpp>
 #include <IpSolveStatistics.hpp>
@@ -183,6 +184,7 @@ IpoptProfileResult SolveProfileIpopt(const PathGeometry& g, int n, const Profile
         rows.push_back({i, true, g.dy((i + 1) * m, j), g.ddy((i + 1) * m, j), lim.amax(j)});
       }
   Ipopt::SmartPtr<ProfileNlp> nlp = new ProfileNlp(n, h, ub, rows, initial_speed, end_at_rest);
+  const auto ipopt_lock = LockIpopt();  // released after the application (ipopt_lock.hpp)
   Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
   app->Options()->SetIntegerValue("print_level", options.print_level);
   app->Options()->SetStringValue("sb", "yes");

@@ -1,5 +1,6 @@
 // Jerk-limited speed profiles by Ipopt. See jerk_profile.hpp.
 #include "revdmp/solvers/jerk_profile.hpp"
+#include "revdmp/solvers/ipopt_lock.hpp"
 
 #include <IpIpoptApplication.hpp>
 #include <IpSolveStatistics.hpp>
@@ -989,6 +990,7 @@ JerkProfileResult PlanJerkProfile(SpeedProfilePlanner& planner, const ProfileLim
     xscale.tail(n) = x0.tail(n);
   }
 
+  const auto ipopt_lock = LockIpopt();  // released after the application (ipopt_lock.hpp)
   Ipopt::SmartPtr<Ipopt::IpoptApplication> app = IpoptApplicationFactory();
   app->Options()->SetIntegerValue("print_level", options.print_level);
   app->Options()->SetStringValue("sb", "yes");
