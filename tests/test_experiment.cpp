@@ -401,6 +401,38 @@ TEST_F(Experiment, ProfileVerificationRefinesTheRealDataCasesThatExceeded) {
   for (const auto& r : ReadCsv(out + "/metrics/profile.csv")) EXPECT_EQ(r.at("status"), "optimal") << r.at("demo");
 }
 
+TEST_F(Experiment, ProfileJerkCasesAreWithinEveryLimitAndNoFasterThanWithoutTheJerkLimit) {
+  // profile.jerk_demos: the jerk-limited plan (PlanJerkProfile, Ipopt) of the
+  // selected demonstrations, both directions, against the acceleration-only
+  // plan of the same grid (the other demonstration plans on the second
+  // thread meanwhile). A jerk-limited profile meets the
+  // velocity and acceleration limits, so it is no faster than their optimum
+  // on the same grid, up to the grid's discretisation (the transcription
+  // constrains knots and midpoints; the reachability plan its grid points:
+  // measured gaps of the two methods <= 0.7 % at n = 100).
+  REVDMP_REQUIRE_DATA();
+  constexpr double kGridGap = 0.01;
+  const std::string cfg = Path("profile_jerk.toml");
+  std::ofstream(cfg) << "[experiment]\nkind = \"profile\"\nmodels = [\"rdmp_two\"]\n"
+                     << "[data]\npaths = [\"" << testing::DataDir() << "/lasa\"]\nfiles = [\"Angle\"]\n"
+                     << "max_demos_per_file = 2\n"
+                     << "[profile]\nlevels = [0.7]\nintervals = 200\ncvode_check = false\nfigure_level = 0.7\n"
+                     << "jerk_demos = [\"Angle.mat#1\", \"no_such_demo\"]\njerk_intervals = 100\njerk_fraction = 0.3\n";
+  const std::string out = Run(cfg, "prof_jerk");
+  const auto rows = ReadCsv(out + "/metrics/profile_jerk.csv");
+  ASSERT_EQ(rows.size(), 2u);  // one demonstration matched, two directions
+  for (const auto& r : rows) {
+    EXPECT_EQ(r.at("demo"), "lasa/Angle.mat#1");
+    EXPECT_EQ(r.at("status"), "optimal") << r.at("direction");
+    EXPECT_EQ(r.at("intervals"), "100");
+    for (const char* k : {"velocity_ratio", "acceleration_ratio", "jerk_ratio"}) EXPECT_LE(D(r, k), 1.0 + 1e-6) << k;
+    EXPECT_GE(D(r, "t_jerk_s"), D(r, "t_accel_s") * (1.0 - kGridGap)) << r.at("direction");
+    EXPECT_NEAR(D(r, "added_pct"), 100.0 * (D(r, "t_jerk_s") / D(r, "t_accel_s") - 1.0), 1e-3);
+  }
+  EXPECT_NE(ReadAll(out + "/notes.txt").find("no demonstration matches profile.jerk_demos entry 'no_such_demo'"),
+            std::string::npos);
+}
+
 TEST_F(Experiment, ProfileBadValuesAreRejectedNamingTheKey) {
   auto error_of = [&](const std::string& extra, const std::string& models = "[\"rdmp_two\"]") {
     try {
@@ -418,6 +450,8 @@ TEST_F(Experiment, ProfileBadValuesAreRejectedNamingTheKey) {
   EXPECT_NE(error_of("check_subdivisions = 0\n").find("profile.check_subdivisions = 0"), std::string::npos);
   EXPECT_NE(error_of("intervals = 1\n").find("profile.intervals = 1"), std::string::npos);
   EXPECT_NE(error_of("check_geometry = \"exact\"\n").find("profile.check_geometry"), std::string::npos);
+  EXPECT_NE(error_of("jerk_fraction = 0\n").find("profile.jerk_fraction = 0"), std::string::npos);
+  EXPECT_NE(error_of("jerk_intervals = 1\n").find("profile.jerk_intervals = 1"), std::string::npos);
   EXPECT_NE(error_of("", "[\"sd\"]").find("experiment.models: 'sd'"), std::string::npos);
   EXPECT_NE(error_of("", "[\"rdmp_two\", \"rdmp_single\"]").find("plans for one model"), std::string::npos);
   EXPECT_FALSE(Exists(Path("bad")));

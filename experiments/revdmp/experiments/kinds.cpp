@@ -86,6 +86,9 @@ std::vector<ExperimentKind> BuiltinKinds() {
     {"max_refinements", ParamType::kInt, 3LL, {}, "Grid doublings the verification may make (a plan still outside is inexact)"},
     {"figure_demo", ParamType::kString, std::string("lasa/Angle.mat#0"), {}, "The figure's demonstration: the first whose name contains this (else the first)"},
     {"figure_level", ParamType::kFloat, 0.7, {}, "The figure's and the CVODE check's level (one of levels)"},
+    {"jerk_demos", ParamType::kStringList, std::vector<std::string>{}, {}, "Demonstrations (name substrings) also planned with a jerk limit (metrics/profile_jerk.csv): velocity and acceleration limits at figure_level, forwards and backwards"},
+    {"jerk_fraction", ParamType::kFloat, 0.3, {}, "The jerk limit: this fraction of the nominal path's peak jerk (revdmp profile --jmax P%)"},
+    {"jerk_intervals", ParamType::kInt, 200LL, {}, "Grid intervals of the jerk-limited plans"},
     };
     k.run = [](const ParamSet& p, const std::vector<DemoItem>& d, const ExperimentContext& c) { return RunProfiles(p, d, c.jobs); };
     kinds.push_back(std::move(k));

@@ -14,6 +14,8 @@
 
 #include "revdmp/error.hpp"
 #include "revdmp/experiments/experiment_internal.hpp"
+#include "revdmp/path_derivatives.hpp"
+#include "revdmp/solvers/jerk_profile.hpp"
 #include "revdmp/workflow/profile_verify.hpp"
 
 namespace revdmp {
@@ -53,9 +55,26 @@ struct Check {
   std::string status;
 };
 
+// A jerk-limited plan (profile.jerk_demos) against the acceleration-only
+// plan of the same grid.
+struct JerkCase {
+  int dir = 0, solves = 0, iterations = 0, kink_rests = 0;
+  double t_accel = NAN, t_jerk = NAN, added = NAN, v = NAN, a = NAN, j = NAN, seconds = NAN;
+  std::string status;
+};
+
+// The jerk cases' settings: velocity and acceleration limits at `level`,
+// the jerk limit at `fraction` of the nominal path's peak |d3 ybar / dsigma3| (as
+// `revdmp profile --jmax P%`), on a grid of `intervals`.
+struct JerkSettings {
+  double level = 0.7, fraction = 0.3;
+  int intervals = 200;
+};
+
 struct DemoResult {
   std::vector<Case> cases;
   std::vector<Check> checks;
+  std::vector<JerkCase> jerk;
   Eigen::MatrixXd trace;  // the figure's demonstration only
   std::string failure;    // learning
 };
@@ -82,7 +101,7 @@ ProfileLimits LimitsAt(int set, double level, const Eigen::VectorXd& vpeak, cons
 
 DemoResult RunDemo(const DemoItem& item, const ParamSet& p, ModelId id, const std::vector<double>& levels,
                    const SpeedProfileOptions& so, const ProfileVerifyOptions& verify, double figure_level, bool figure,
-                   bool check) {
+                   bool check, const JerkSettings* jerk) {
   DemoResult r;
   const ModelSet set = ModelSet::Learn(item.demo, p, {id});
   const Primitive* prim = set.Model(id);
@@ -203,6 +222,40 @@ DemoResult RunDemo(const DemoItem& item, const ParamSet& p, ModelId id, const st
         }
       }
     }
+  if (jerk) {
+    // PlanJerkProfile checks on the rolled-out fine grid (jerk_profile.hpp).
+    SpeedProfileOptions jo = so;
+    jo.intervals = jerk->intervals;
+    jo.check_geometry = CheckGeometry::kRollout;
+    jo.max_speed = kInf;
+    SpeedProfilePlanner jp(*model, jo);
+    ProfileLimits lim = LimitsAt(1, jerk->level, vpeak, apeak);
+    lim.jmax = jerk->fraction * PathJerkPeak(jp.system(), geometry[0].state, 1.0);
+    for (int d = 0; d < 2; ++d) {
+      Eigen::VectorXd x0(1 + D);
+      if (kDirections[d] == ProfileDirection::kForward) jp.system().InitialState(x0);
+      else jp.system().FinalState(x0);
+      JerkCase jc;
+      jc.dir = d;
+      const JerkProfileResult res = PlanJerkProfile(jp, lim, kDirections[d], x0);
+      jc.status = ToString(res.profile.status);
+      jc.t_accel = res.reachability_time;
+      jc.seconds = res.seconds;
+      jc.solves = res.solves;
+      jc.iterations = res.iterations;
+      jc.kink_rests = res.kink_rests;
+      if (res.profile.ok()) {
+        jc.t_jerk = res.profile.traversal_time;
+        jc.added = 100.0 * (res.profile.traversal_time / res.reachability_time - 1.0);
+        jc.v = res.velocity_ratio;
+        jc.a = res.acceleration_ratio;
+        jc.j = res.jerk_ratio_max;
+      } else {
+        jc.status += ": " + res.profile.message;
+      }
+      r.jerk.push_back(std::move(jc));
+    }
+  }
   return r;
 }
 
@@ -275,13 +328,36 @@ ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& dat
                           data[0].name);
     }
 
+  // The jerk cases: the demonstrations whose names contain one of
+  // profile.jerk_demos.
+  JerkSettings js;
+  js.level = figure_level;
+  js.fraction = p.Float("profile.jerk_fraction");
+  const long long jn = p.Int("profile.jerk_intervals");
+  if (!(js.fraction > 0.0 && std::isfinite(js.fraction)))
+    throw InputError("config: profile.jerk_fraction = " + Num(js.fraction) + ". Violated constraint: > 0 (a fraction of the peak jerk)");
+  if (jn < 2 || jn > 100000) throw InputError("config: profile.jerk_intervals = " + std::to_string(jn) + " is not in [2, 1e5]");
+  js.intervals = static_cast<int>(jn);
+  const std::vector<std::string>& jerk_demos = p.StrList("profile.jerk_demos");
+  std::vector<unsigned char> is_jerk(data.size(), 0);
+  for (const std::string& want_j : jerk_demos) {
+    bool found = false;
+    for (size_t i = 0; i < data.size() && !found; ++i)
+      if (data[i].name.find(want_j) != std::string::npos) {
+        is_jerk[i] = 1;
+        found = true;
+      }
+    if (!found) out.notes.push_back("profile: no demonstration matches profile.jerk_demos entry '" + want_j + "'");
+  }
+
   const int N = static_cast<int>(data.size());
   std::vector<DemoResult> res(static_cast<size_t>(N));
   ParallelFor(N, jobs, [&](int i) {
-    res[static_cast<size_t>(i)] = RunDemo(data[static_cast<size_t>(i)], p, id, levels, so, verify, figure_level, i == figure, check);
+    res[static_cast<size_t>(i)] = RunDemo(data[static_cast<size_t>(i)], p, id, levels, so, verify, figure_level, i == figure,
+                                          check, is_jerk[static_cast<size_t>(i)] ? &js : nullptr);
   });
 
-  Table cases, timing, checks;
+  Table cases, timing, checks, jerk_cases;
   cases.name = "profile";
   cases.header = {"demo", "model", "limits", "level", "direction", "max_speed", "nominal_s", "lambda_const",
                   "t_const_s", "t_profile_s", "saved_pct", "lambda_const_everywhere", "saved_everywhere_pct",
@@ -297,9 +373,21 @@ ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& dat
   // refined (nan otherwise).
   checks.header = {"demo",          "limits",     "level",       "direction",   "samples", "velocity_ratio",
                    "acceleration_ratio", "intervals", "refinements", "first_worst", "status"};
+  jerk_cases.name = "profile_jerk";
+  // t_accel_s: the acceleration-only plan of the same grid (PlanJerkProfile's
+  // start); added_pct: the jerk limit's cost in traversal time; the ratios:
+  // the largest at the planner's dense check; seconds: wall clock.
+  jerk_cases.header = {"demo", "level", "jerk_fraction", "direction", "intervals", "t_accel_s", "t_jerk_s", "added_pct",
+                       "velocity_ratio", "acceleration_ratio", "jerk_ratio", "kink_rests", "solves", "iterations",
+                       "seconds", "status"};
   for (int i = 0; i < N; ++i) {
     const DemoResult& r = res[static_cast<size_t>(i)];
     const std::string& name = data[static_cast<size_t>(i)].name;
+    for (const JerkCase& jc : r.jerk)
+      jerk_cases.Add({name, Num(js.level), Num(js.fraction), ToString(kDirections[jc.dir]), std::to_string(js.intervals),
+                      Num(jc.t_accel), Num(jc.t_jerk), Num(jc.added), RatioNum(jc.v), RatioNum(jc.a), RatioNum(jc.j),
+                      std::to_string(jc.kink_rests), std::to_string(jc.solves), std::to_string(jc.iterations),
+                      Num(jc.seconds), jc.status});
     if (!r.failure.empty()) {
       cases.Add({name, ToString(id), "", "", "", "", "nan", "nan", "nan", "nan", "nan", "nan", "nan", "nan", "nan", "nan",
                  "nan", "nan", "nan", "0", "0", "0", "failed: " + r.failure});
@@ -367,6 +455,7 @@ ExperimentOutput RunProfiles(const ParamSet& p, const std::vector<DemoItem>& dat
   out.metrics.push_back(std::move(cases));
   out.metrics.push_back(std::move(checks));
   out.metrics.push_back(std::move(timing));
+  if (!jerk_demos.empty()) out.metrics.push_back(std::move(jerk_cases));
   return out;
 }
 
