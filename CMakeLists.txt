@@ -122,6 +122,9 @@ revdmp_add_library(revdmp_workflow ${CMAKE_CURRENT_SOURCE_DIR}/src SOURCES ${REV
 file(GLOB REVDMP_EXPERIMENT_SOURCES CONFIGURE_DEPENDS ${REVDMP_EXPERIMENTS}/*.cpp)
 revdmp_add_library(revdmp_experiments ${CMAKE_CURRENT_SOURCE_DIR}/experiments
                    SOURCES ${REVDMP_EXPERIMENT_SOURCES} LINK revdmp_workflow)
+# The source tree the provenance records (git commit, dirty): from CMake, not __FILE__, which ccache's
+# base_dir makes relative.
+target_compile_definitions(revdmp_experiments PRIVATE REVDMP_SOURCE_TREE="${CMAKE_CURRENT_SOURCE_DIR}")
 # MuJoCo (libmujoco-dev 2.2.2): the peg-in-hole of mujoco_sim.cpp; headless, the C API only.
 find_package(mujoco 2.2 REQUIRED)
 target_link_libraries(revdmp_experiments PUBLIC mujoco::mujoco)

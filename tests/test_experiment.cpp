@@ -215,6 +215,18 @@ TEST_F(Experiment, AccuracyRunsEveryModelAndTheNaiveReversalDiverges) {
   const std::string prov = ReadAll(out + "/provenance.json");
   for (const char* k : {"\"commit\"", "\"dirty\"", "\"compiler\"", "\"sundials\"", "\"eigen\"", "\"seed\"", "\"date_utc\""})
     EXPECT_NE(prov.find(k), std::string::npos) << k;
+  // The commit is the source tree's (also when ccache's base_dir makes
+  // __FILE__ relative), whenever the tree is a git checkout.
+  std::string head;
+  if (FILE* g = popen(("git -C '" + testing::SourcePath("") + "' rev-parse HEAD 2>/dev/null").c_str(), "r")) {
+    char buf[128];
+    while (fgets(buf, sizeof buf, g)) head += buf;
+    pclose(g);
+  }
+  while (!head.empty() && (head.back() == '\n' || head.back() == '\r')) head.pop_back();
+  if (!head.empty()) {
+    EXPECT_NE(prov.find("\"commit\": \"" + head + "\""), std::string::npos) << prov;
+  }
 }
 
 TEST_F(Experiment, ReversibilityRetracesForRdmpAndNotForThePair) {

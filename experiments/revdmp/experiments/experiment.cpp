@@ -662,8 +662,13 @@ std::string RunCommand(const std::string& cmd) {
   return out;
 }
 
-// The source tree this file was compiled from (CMake passes absolute paths).
+// The source tree this file was compiled from: CMake's REVDMP_SOURCE_TREE
+// (__FILE__ is relative under ccache's base_dir), else three levels above
+// __FILE__.
 std::string SourceTree() {
+#ifdef REVDMP_SOURCE_TREE
+  return REVDMP_SOURCE_TREE;
+#else
   std::string f = __FILE__;
   for (int i = 0; i < 3; ++i) {
     const auto s = f.find_last_of('/');
@@ -671,6 +676,7 @@ std::string SourceTree() {
     f = f.substr(0, s);
   }
   return f.empty() ? "/" : f;
+#endif
 }
 
 std::string UtcNow() {
