@@ -405,7 +405,7 @@ double AccumulateForcingDerivative(int D, const double* W, const double* c, cons
 
 }  // namespace
 
-RdmpSystem::PhaseCache& RdmpSystem::CachedPhase(double s) {
+inline RdmpSystem::PhaseCache& RdmpSystem::CachedPhase(double s) {  // inline: on the step's hot path
   PhaseCache& pc = phase_cache_;
   if (!(s == pc.s)) {  // NaN never hits
     PhaseOfState(s, &pc.z, &pc.w);
