@@ -289,6 +289,68 @@ TEST_F(GradientCheck, CompressedCostKeepsCostGradientAndGaussNewtonMatrix) {
   }
 }
 
+// The same three quantities where J^T J is singular: a zero column (a
+// direction no residual sees) and a column proportional to another up to a
+// relative 1e-9 perturbation (two nearly merged centres), at random scales.
+// The normal equations' pivoted LDL^T then meets pivots at round-off level:
+// kept where they stay consistent, otherwise the block falls back to the QR
+// (qr_fallbacks). With this seed both paths occur; either must hold the cost,
+// gradient and Gauss-Newton matrix to round-off of their largest entries.
+TEST(CompressedCost, SingularGaussNewtonMatrixKeepsCostGradientAndMatrix) {
+  constexpr double kCompressionTolerance = 1e-12;
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  // r = J x + b with a fixed J (blocks of 3 and 4 columns).
+  class Linear final : public ceres::CostFunction {
+   public:
+    Linear(Eigen::MatrixXd J, Eigen::VectorXd b) : J_(std::move(J)), b_(std::move(b)) {
+      set_num_residuals(static_cast<int>(J_.rows()));
+      mutable_parameter_block_sizes()->push_back(3);
+      mutable_parameter_block_sizes()->push_back(4);
+    }
+    bool Evaluate(double const* const* x, double* r, double** jac) const override {
+      Eigen::VectorXd xv(7);
+      xv << x[0][0], x[0][1], x[0][2], x[1][0], x[1][1], x[1][2], x[1][3];
+      Eigen::Map<Eigen::VectorXd>(r, J_.rows()) = J_ * xv + b_;
+      if (jac && jac[0]) Eigen::Map<RowMat>(jac[0], J_.rows(), 3) = J_.leftCols(3);
+      if (jac && jac[1]) Eigen::Map<RowMat>(jac[1], J_.rows(), 4) = J_.rightCols(4);
+      return true;
+    }
+   private:
+    Eigen::MatrixXd J_;
+    Eigen::VectorXd b_;
+  };
+  std::srand(7);
+  long fallbacks = 0;
+  const int kTrials = 40, K = 30;
+  for (int trial = 0; trial < kTrials; ++trial) {
+    Eigen::MatrixXd J = Eigen::MatrixXd::Random(K, 7);
+    J.col(2).setZero();
+    J.col(5) = (1.0 + 1e-9 * Eigen::VectorXd::Random(K).array()).matrix().cwiseProduct(J.col(1)) *
+               std::pow(10.0, 4.0 * (std::rand() / double(RAND_MAX)) - 2.0);
+    const Eigen::VectorXd b = Eigen::VectorXd::Random(K);
+    const ceres_fit::CompressedCost compressed(new Linear(J, b));
+    double x0[3] = {0.1, -0.2, 0.3}, x1[4] = {0.5, 0.0, -0.4, 0.2};
+    const double* x[2] = {x0, x1};
+    Eigen::VectorXd rc(8);
+    RowMat j0(8, 3), j1(8, 4);
+    double* jp[2] = {j0.data(), j1.data()};
+    ASSERT_TRUE(compressed.Evaluate(x, rc.data(), jp));
+    Eigen::VectorXd xv(7);
+    xv << x0[0], x0[1], x0[2], x1[0], x1[1], x1[2], x1[3];
+    const Eigen::VectorXd r = J * xv + b;
+    Eigen::MatrixXd Jc(8, 7);
+    Jc << j0, j1;
+    const Eigen::VectorXd g = J.transpose() * r, gc = Jc.transpose() * rc;
+    const Eigen::MatrixXd H = J.transpose() * J, Hc = Jc.transpose() * Jc;
+    EXPECT_NEAR(rc.squaredNorm(), r.squaredNorm(), kCompressionTolerance * r.squaredNorm()) << trial;
+    EXPECT_LE((g - gc).cwiseAbs().maxCoeff(), kCompressionTolerance * g.cwiseAbs().maxCoeff()) << trial;
+    EXPECT_LE((H - Hc).cwiseAbs().maxCoeff(), kCompressionTolerance * H.cwiseAbs().maxCoeff()) << trial;
+    fallbacks += compressed.qr_fallbacks();
+  }
+  EXPECT_GT(fallbacks, 0);
+  EXPECT_LT(fallbacks, kTrials);
+}
+
 // At the phase centre s = 0 the gating's 1 - z^2 rounds to 1 and the Jet
 // derivative of log1p(-1) is 0 * inf = NaN although the phase carries no
 // derivative; KernelDerivatives must detect it (in the derivative parts:

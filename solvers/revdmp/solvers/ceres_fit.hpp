@@ -195,8 +195,9 @@ struct CeresFitOptions {
   /// Same derivatives to round-off, several times slower.
   bool jet_sensitivities = false;
 
-  /// Hand Ceres each residual block compressed to P + 1 rows by a QR
-  /// factorisation of its Jacobian (ceres_fit_costs.hpp, CompressedCost):
+  /// Hand Ceres each residual block compressed to P + 1 rows by a
+  /// factorisation of its Gauss-Newton matrix (ceres_fit_costs.hpp,
+  /// CompressedCost; the normal equations, or a QR where they are singular):
   /// the same cost, gradient and Gauss-Newton matrix, so the same
   /// Levenberg-Marquardt iterates to round-off, with Ceres' J'J product on
   /// P + 1 instead of K rows (K samples, P parameters of the block).

@@ -1,11 +1,13 @@
 // Residuals of the Ceres fits: the non-template parts. See ceres_fit_costs.hpp.
 #include "revdmp/solvers/ceres_fit_costs.hpp"
 
+#include <Eigen/Cholesky>
 #include <Eigen/QR>
 
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 
@@ -377,26 +379,48 @@ void RdmpDofCost::Derivs(bool step, double lambda, const DofMap& map, const doub
 
 namespace {
 
-/// dc/du and dh/du (N x N each, row i = function i) of the parametrisation,
-/// by Jets in chunks of 16 directions.
-void ParametrisationJacobian(const BasisParametrisation& bp, const double* u, const double* ell, Eigen::MatrixXd* dc_du,
-                             Eigen::MatrixXd* dh_du) {
-  using J = ceres::Jet<double, 16>;
-  const int N = bp.N;
-  dc_du->resize(N, N);
-  dh_du->resize(N, N);
-  std::vector<J> uj(static_cast<size_t>(N)), lj(uj.size()), th(uj.size()), c(uj.size()), h(uj.size());
-  for (int i = 0; i < N; ++i) lj[static_cast<size_t>(i)] = J(ell[i]);
-  for (int first = 0; first < N; first += 16) {
-    const int m = std::min(16, N - first);
-    for (int i = 0; i < N; ++i) uj[static_cast<size_t>(i)] = J(u[i]);
-    for (int d = 0; d < m; ++d) uj[static_cast<size_t>(first + d)].v[d] = 1.0;
-    bp.Evaluate(uj.data(), lj.data(), th.data(), c.data(), h.data());
-    for (int i = 0; i < N; ++i)
-      for (int d = 0; d < m; ++d) {
-        (*dc_du)(i, first + d) = c[static_cast<size_t>(i)].v[d];
-        (*dh_du)(i, first + d) = h[static_cast<size_t>(i)].v[d];
-      }
+/// The Jacobian with respect to u (row-major, rows x N) from J (row-major,
+/// columns [w_fwd | w_rev | c | h], N each): J_u = (J_c diag(dc/dtheta) +
+/// J_h diag(dh/dtheta)) dtheta/du, since c_i and h_i depend on u only through
+/// theta_i. With that_i = (theta_i + m)/(1 + 2m) = cum_i/total (the centre's
+/// share of the increments) and a_k = (1 + 2m) softplus'(u_k)/total,
+///   dtheta_i/du_k = a_k ([k < i] - that_i),
+/// so column k is a_k (sum_{i > k} M_i - sum_i that_i M_i), M = the bracket
+/// above: O(rows N) instead of the O(rows N^2) product with dc/du and dh/du
+/// (the tests compare the whole Jacobian with plain automatic differentiation).
+void ChainToIncrements(const BasisParametrisation& bp, const double* u, const double* ell, const double* theta,
+                       const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>& J, int N,
+                       double* out) {
+  using J1 = ceres::Jet<double, 1>;
+  std::vector<double> dc(static_cast<size_t>(N)), dh(dc.size()), that(dc.size()), a(dc.size());
+  double total = Softplus(bp.u0);
+  for (int k = 0; k < N; ++k) total += Softplus(u[k]);
+  for (int i = 0; i < N; ++i) {
+    const J1 th(theta[i], 0);
+    dc[static_cast<size_t>(i)] = bp.Map(th).v[0];
+    const J1 d = bp.MapDerivative(th);
+    dh[static_cast<size_t>(i)] = (exp(J1(ell[i])) / (d * d)).v[0];
+    that[static_cast<size_t>(i)] = (theta[i] + bp.margin) / (1.0 + 2.0 * bp.margin);
+    const double uk = u[i];  // softplus'(u) = 1 / (1 + e^-u)
+    const double sig = uk > 0.0 ? 1.0 / (1.0 + std::exp(-uk)) : std::exp(uk) / (1.0 + std::exp(uk));
+    a[static_cast<size_t>(i)] = (1.0 + 2.0 * bp.margin) * sig / total;
+  }
+  const Eigen::Index rows = J.rows();
+  std::vector<double> m(static_cast<size_t>(N));
+  for (Eigen::Index n = 0; n < rows; ++n) {
+    const double* jc = J.row(n).data() + 2 * N;
+    const double* jh = jc + N;
+    double mean = 0.0;
+    for (int i = 0; i < N; ++i) {
+      m[static_cast<size_t>(i)] = jc[i] * dc[static_cast<size_t>(i)] + jh[i] * dh[static_cast<size_t>(i)];
+      mean += that[static_cast<size_t>(i)] * m[static_cast<size_t>(i)];
+    }
+    double* o = out + n * N;
+    double suffix = 0.0;  // sum_{i > k} M_i
+    for (int k = N - 1; k >= 0; --k) {
+      o[k] = a[static_cast<size_t>(k)] * (suffix - mean);
+      suffix += m[static_cast<size_t>(k)];
+    }
   }
 }
 
@@ -532,9 +556,7 @@ bool RdmpDofCost::Evaluate(double const* const* p, double* r, double** jacobians
   if (jw) Eigen::Map<RowMat>(jacobians[0], num_res_, N) = Jm.middleCols(0, N);
   if (jr) Eigen::Map<RowMat>(jacobians[1], num_res_, N) = Jm.middleCols(N, N);
   if (ju) {
-    Eigen::MatrixXd dc_du, dh_du;
-    ParametrisationJacobian(pb_.basis, p[iu], p[il], &dc_du, &dh_du);
-    Eigen::Map<RowMat>(jacobians[iu], num_res_, N) = Jm.middleCols(2 * N, N) * dc_du + Jm.middleCols(3 * N, N) * dh_du;
+    ChainToIncrements(pb_.basis, p[iu], p[il], theta.data(), Jm, N, jacobians[iu]);
   }
   if (jl) {
     // h_i = exp(ell_i) / P'(theta_i)^2 and theta does not depend on ell.
@@ -548,6 +570,60 @@ bool RdmpDofCost::Evaluate(double const* const* p, double* r, double** jacobians
 // ---------------------------------------------------------------------------
 // CompressedCost
 // ---------------------------------------------------------------------------
+
+namespace {
+
+// R (cols x cols) with R^T R = A^T A and r1 with R^T r1 = A^T r from the
+// normal equations: A^T A by one symmetric rank-K update (matrix-product
+// speed, K cols^2 flops against Householder QR's 2 K cols^2), factored by the
+// pivoted LDL^T, A^T A = P^T L D L^T P, as R = D^(1/2) L^T P and
+// r1 = D^(-1/2) L^-1 P A^T r. The cost, gradient and Gauss-Newton matrix the
+// block hands Ceres are then those of A and r to round-off: R^T R = A^T A and
+// R^T r1 = A^T r (backward-stable factorisation and triangular solve), and
+// the last residual sqrt(|r|^2 - |r1|^2) makes |r~| = |r| exactly. It fails
+// (false) where that does not hold: a negative pivot (A^T A singular to
+// round-off), a zero pivot whose gradient part is not zero, |r1| > |r|, or a
+// non-finite value; the caller then uses the QR (docs/formulation.md §8.7).
+bool FactorNormalEquations(const Eigen::MatrixXd& A, const Eigen::VectorXd& r, Eigen::MatrixXd* R, Eigen::VectorXd* r1) {
+  const Eigen::Index cols = A.cols();
+  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(cols, cols);
+  G.selfadjointView<Eigen::Lower>().rankUpdate(A.transpose());
+  const Eigen::LDLT<Eigen::MatrixXd, Eigen::Lower> ldlt(G);
+  const Eigen::VectorXd& d = ldlt.vectorD();
+  Eigen::VectorXd y = ldlt.transpositionsP() * (A.transpose() * r);
+  ldlt.matrixL().solveInPlace(y);
+  // L^T P: P = T_{n-1} ... T_0 (the transpositions applied to rows in order),
+  // so the columns of L^T take the transpositions in reverse order.
+  *R = ldlt.matrixU();
+  const auto& t = ldlt.transpositionsP().indices();
+  for (Eigen::Index i = cols - 1; i >= 0; --i)
+    if (t(i) != i) R->col(i).swap(R->col(t(i)));
+  for (Eigen::Index i = 0; i < cols; ++i) {
+    if (d(i) > 0.0) {
+      const double sd = std::sqrt(d(i));
+      R->row(i) *= sd;
+      y(i) /= sd;
+    } else if (d(i) == 0.0 && y(i) == 0.0) {
+      R->row(i).setZero();  // a direction no residual sees (an exactly zero column)
+    } else {
+      return false;
+    }
+  }
+  *r1 = std::move(y);
+  return R->allFinite() && r1->allFinite() && r1->squaredNorm() <= r.squaredNorm();
+}
+
+// The same by Householder QR, A = Q [R; 0]: r1 = the first cols entries of
+// Q^T r, and r holds Q^T r afterwards (its tail is the rest). A is overwritten.
+void QrFactor(Eigen::MatrixXd* A, Eigen::VectorXd* r, Eigen::MatrixXd* R, Eigen::VectorXd* r1) {
+  const Eigen::Index cols = A->cols();
+  Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(*A);  // in place: A holds R and the reflectors
+  r->applyOnTheLeft(qr.householderQ().transpose());
+  *r1 = r->head(cols);
+  *R = A->topRows(cols).triangularView<Eigen::Upper>();
+}
+
+}  // namespace
 
 bool CompressedCost::Worthwhile(int num_residuals, const std::vector<int32_t>& block_sizes) {
   int P = 0;
@@ -599,20 +675,22 @@ bool CompressedCost::Evaluate(double const* const* p, double* r, double** jacobi
     A.middleCols(c, w) = blocks[static_cast<size_t>(b)];
     c += w;
   }
-  Eigen::HouseholderQR<Eigen::Ref<Eigen::MatrixXd>> qr(A);  // in place: A holds R and the reflectors
-  full.applyOnTheLeft(qr.householderQ().transpose());
+  Eigen::VectorXd r1;
+  Eigen::MatrixXd R;
+  const bool normal = FactorNormalEquations(A, full, &R, &r1);
+  if (!normal) QrFactor(&A, &full, &R, &r1);
   out.setZero();
-  out.head(cols) = full.head(cols);
-  out(total_) = full.tail(K - cols).norm();
+  out.head(cols) = r1;
+  out(total_) = normal ? std::sqrt(full.squaredNorm() - r1.squaredNorm()) : full.tail(K - cols).norm();
   for (int b = 0, c = 0; b < nb; ++b) {
     if (!jacobians[b]) continue;
     const int w = sizes[static_cast<size_t>(b)];
     Eigen::Map<RowMat> J(jacobians[b], total_ + 1, w);
     J.setZero();
-    // Column c + k of R: its entries above and on the diagonal (rows 0 .. c + k).
-    for (int k = 0; k < w; ++k) J.col(k).head(c + k + 1) = A.col(c + k).head(c + k + 1);
+    J.topRows(cols) = R.middleCols(c, w);
     c += w;
   }
+  fallbacks_.fetch_add(normal ? 0 : 1, std::memory_order_relaxed);
   return true;
 }
 

@@ -457,15 +457,20 @@ constexpr double kWindowExponent = 40.0;
 /// Row compression of a residual block (docs/formulation.md §8.7): wraps a
 /// cost with K residuals and P = sum of its parameter block sizes, K > P + 1,
 /// and presents P + 1 residuals instead. With the Jacobian J (K x P', the
-/// columns Ceres asks for) and its thin QR factorisation J = Q R:
-///   residuals  [Q^T r; 0; |r - Q Q^T r|]   (P' + (P - P') + 1 entries)
-///   Jacobian   [R; 0]                        (the last rows zero)
+/// columns Ceres asks for), a P' x P' matrix R with R^T R = J^T J and r1 with
+/// R^T r1 = J^T r:
+///   residuals  [r1; 0; sqrt(|r|^2 - |r1|^2)]   (P' + (P - P') + 1 entries)
+///   Jacobian   [R; 0]                            (the last rows zero)
 /// Then J~^T J~ = J^T J, J~^T r~ = J^T r and 1/2 |r~|^2 = 1/2 |r|^2, so every
 /// quantity Levenberg-Marquardt uses (cost, gradient, Gauss-Newton matrix,
 /// predicted and actual decrease, column scaling) is unchanged to round-off,
 /// while Ceres' normal-equation product J^T J (cost K P^2) runs on P + 1
-/// rows. Without Jacobians (candidate points) the residuals are
-/// [0, ..., 0, |r|]: only their norm, the cost, is meaningful there.
+/// rows. R and r1 come from the normal equations (J^T J by a symmetric
+/// rank-K update and its pivoted LDL^T, half the flops of a QR at matrix-
+/// product speed), or from the thin QR J = Q R (r1 = Q^T r) where J^T J is
+/// singular to round-off (qr_fallbacks()). Without Jacobians (candidate
+/// points) the residuals are [0, ..., 0, |r|]: only their norm, the cost, is
+/// meaningful there.
 class CompressedCost final : public ceres::CostFunction {
  public:
   /// Takes ownership of `inner`.
@@ -475,10 +480,13 @@ class CompressedCost final : public ceres::CostFunction {
   /// Whether compressing a block of K residuals and these parameter block
   /// sizes reduces the rows (K > P + 1).
   static bool Worthwhile(int num_residuals, const std::vector<int32_t>& block_sizes);
+  /// Jacobian evaluations that fell back from the normal equations to the QR.
+  long qr_fallbacks() const { return fallbacks_.load(std::memory_order_relaxed); }
 
  private:
   std::unique_ptr<ceres::CostFunction> inner_;
   int total_ = 0;  // P
+  mutable std::atomic<long> fallbacks_{0};
 };
 
 // ---- template definitions ----
