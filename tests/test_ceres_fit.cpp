@@ -173,6 +173,33 @@ Evaluated EvaluateCost(const ceres::CostFunction& cost, const std::vector<double
   return e;
 }
 
+// RdmpDofCost's trajectory values come from its own rollout on the tabulated
+// phase part of the kernel (StagePhase), with and without Jacobians; they
+// must be the reference functor's double rollout to the bit, so that every
+// Ceres evaluation sees one objective: forward, forward and backward, with
+// sub-steps (3 per sample at 0.004, one stage on the phase centre).
+TEST_F(GradientCheck, TrajectoryValuesEqualTheReferenceRolloutToTheBit) {
+  const int N = model_.basis.size();
+  for (const auto& [backward, max_step] : {std::pair{false, 0.0}, std::pair{true, 0.002}, std::pair{true, 0.004}}) {
+    const ceres_fit::RdmpDofCost cost(ceres_fit::RdmpDofCost::Kind::kTrajectory, pb_, backward, max_step);
+    const ceres_fit::RdmpTrajectoryFunctor functor(pb_, backward, max_step);
+    const int R = functor.num_residuals();
+    ASSERT_EQ(cost.num_residuals(), R);
+    std::vector<double*> blocks = {p_.wf.data()};
+    if (backward) blocks.push_back(p_.wr.data());
+    blocks.push_back(p_.u.data());
+    blocks.push_back(p_.ell.data());
+    std::vector<double> ref(static_cast<size_t>(R)), values(ref.size());
+    ASSERT_TRUE(functor(blocks.data(), ref.data()));
+    ASSERT_TRUE(cost.Evaluate(blocks.data(), values.data(), nullptr));
+    const Evaluated with_jacobian = EvaluateCost(cost, blocks, R, N);
+    for (int k = 0; k < R; ++k) {
+      EXPECT_EQ(values[static_cast<size_t>(k)], ref[static_cast<size_t>(k)]) << "max_step " << max_step << " residual " << k;
+      EXPECT_EQ(with_jacobian.r[static_cast<size_t>(k)], ref[static_cast<size_t>(k)]) << "max_step " << max_step << " residual " << k;
+    }
+  }
+}
+
 // The forward-sensitivity Jacobian of RdmpDofCost (the default) equals the
 // plain automatic derivative of the reference functor (every parameter a Jet
 // direction) and the windowed Jets of each RK4 step (the earlier path), for
@@ -184,9 +211,10 @@ Evaluated EvaluateCost(const ceres::CostFunction& cost, const std::vector<double
 // summation order differs: round-off of the chain over the steps. With 3
 // sub-steps per sample (max_step 0.004) an RK4 stage lands on the phase
 // centre s = 0 (t = T/2); there the Jet paths evaluate every derivative part
-// of that stage at s = +-kPhaseGuard (KernelDerivatives' guard), the
-// sensitivities only dF/dy and dF/df: one stage differs by O(kPhaseGuard)
-// relative, 1.2e-10 of the largest entry here, hence the looser tolerance.
+// of that stage at s = +-kPhaseGuard (KernelDerivatives' guard), while the
+// sensitivities take the phase part in double at s itself (the table): one
+// stage differs by O(kPhaseGuard) relative, 1.2e-10 of the largest entry
+// here, hence the looser tolerance.
 TEST_F(GradientCheck, SensitivityJacobianEqualsPlainAutodiffAndJets) {
   constexpr double kResidualTolerance = 1e-13;
   constexpr double kJacobianTolerance = 1e-10;

@@ -199,8 +199,119 @@ RdmpDofCost::RdmpDofCost(Kind kind, RdmpDofProblem problem, bool backward, doubl
     m->w_rev = Eigen::MatrixXd::Zero(1, W);
     shells_.push_back(std::move(m));
   }
-  if (kind_ == Kind::kTarget) target_values_ = std::make_unique<RdmpTargetFunctor>(pb_, reverse_);
-  else trajectory_values_ = std::make_unique<RdmpTrajectoryFunctor>(pb_, backward_, max_step_);
+  if (kind_ == Kind::kTarget) {
+    target_values_ = std::make_unique<RdmpTargetFunctor>(pb_, reverse_);
+    return;
+  }
+  trajectory_values_ = std::make_unique<RdmpTrajectoryFunctor>(pb_, backward_, max_step_);
+  // The stage phases of every RK4 step, with Rk4Step's arithmetic (the phase
+  // rate lambda alpha_z is constant), and what the kernel computes from them.
+  const RdmpOptions& o = sub.options;
+  const auto end = MakeGatingEnd(o.gating_support, -sub.s_start);
+  for (const DofSeries& d : pb_.series) {
+    std::vector<StagePhase> st;
+    double s = sub.s_start;
+    auto stage = [&](double sq) {
+      StagePhase ph;
+      PhaseOfState(sq, &ph.z, &ph.w);
+      ph.v = rdmp_kernel::GatingAt(end, sq, ph.z, ph.w, o.gating_m);
+      st.push_back(ph);
+    };
+    auto advance = [&](double lambda, double span) {
+      const long n = StepsFor(span, max_step_);
+      const double hs = span / static_cast<double>(n);
+      const double rate = lambda * o.alpha_z;
+      for (long i = 0; i < n; ++i) {
+        stage(s);
+        stage(s + (0.5 * hs) * rate);  // stages 2 and 3
+        stage(s + hs * rate);
+        s = s + (hs / 6.0) * (rate + 2.0 * rate + 2.0 * rate + rate);
+      }
+    };
+    const int K = static_cast<int>(d.t.size());
+    for (int k = 1; k < K; ++k) advance(d.lambda, d.t[static_cast<size_t>(k)] - d.t[static_cast<size_t>(k - 1)]);
+    if (backward_)
+      for (int k = K - 2; k >= 0; --k) advance(-d.lambda, d.t[static_cast<size_t>(k + 1)] - d.t[static_cast<size_t>(k)]);
+    stages_.push_back(std::move(st));
+  }
+}
+
+double RdmpDofCost::StageRate(const StagePhase& ph, double lambda, const DofMap& map, double y, double f, double* a,
+                              double* b) const {
+  // rdmp_kernel::Derivatives for the one DOF of the sub-model, its phase part
+  // from the table: the same functions on the same values.
+  const RdmpModel& m = *pb_.sub;
+  const RdmpOptions& o = m.options;
+  const DofAmplitude& amp = m.amplitude[0];
+  const double cl = o.speed_scales_forcing ? lambda : 1.0;
+  const double sigma = 0.5 * (1.0 + ph.z);
+  const double offset_rate = lambda * o.alpha_z * 0.5 * ph.w;
+  const double kappa_alpha = o.alpha_y * rdmp_kernel::Kappa(o.lde_form, amp.amplitude, map.S);
+  const double rate = rdmp_kernel::DofRate(o.stabilisation, lambda, amp, map, 1.0 / map.S, kappa_alpha, y, sigma,
+                                           cl * (f * ph.v * amp.amplitude), offset_rate);
+  if (a) {
+    using J2 = ceres::Jet<double, 2>;
+    const J2 yj(y, 0), fj(f, 1);
+    const J2 rj = rdmp_kernel::DofRate(o.stabilisation, lambda, amp, map, 1.0 / map.S, kappa_alpha, yj, J2(sigma),
+                                       cl * (fj * ph.v * amp.amplitude), J2(offset_rate));
+    *a = rj.v[0];
+    *b = rj.v[1];
+  }
+  return rate;
+}
+
+bool RdmpDofCost::Rollout(const double* c, const double* h, const double* wf, const double* wr, double* r) const {
+  const int N = pb_.basis.N;
+  thread_local std::vector<double> phi;
+  phi.resize(static_cast<size_t>(N));
+  int ri = 0;
+  for (size_t si = 0; si < pb_.series.size(); ++si) {
+    const DofSeries& d = pb_.series[si];
+    const StagePhase* ph = stages_[si].data();
+    const double wt = weight_scale_ / d.range;
+    const int K = static_cast<int>(d.t.size());
+    double y = d.map.y0;
+    auto emit = [&](int k, const char* what) {
+      r[ri] = (y - d.y[static_cast<size_t>(k)]) * wt;
+      if (!std::isfinite(r[ri])) {
+        pb_.log->Record(detail::SampleMessage(what, pb_.dof_name, d.source, k, d.t[static_cast<size_t>(k)]));
+        return false;
+      }
+      ++ri;
+      return true;
+    };
+    auto advance = [&](double lambda, double span) {
+      const long n = StepsFor(span, max_step_);
+      const double hs = span / static_cast<double>(n);
+      const double* w = two_terms_ && lambda < 0.0 ? wr : wf;
+      for (long st = 0; st < n; ++st, ph += 3) {
+        double k[4], f = 0.0;
+        for (int q = 0; q < 4; ++q) {
+          const double yq = q == 0 ? y : y + ((q == 3 ? 1.0 : 0.5) * hs) * k[q - 1];
+          const StagePhase& pq = ph[q == 0 ? 0 : q == 3 ? 2 : 1];
+          if (q != 2) {  // stages 2 and 3 share their phase
+            NormalisedGaussianWeights(c, h, N, pq.z, phi.data());
+            f = 0.0;
+            for (int i = 0; i < N; ++i) f += w[i] * phi[static_cast<size_t>(i)];
+          }
+          k[q] = StageRate(pq, lambda, d.map, yq, f, nullptr, nullptr);
+        }
+        y = y + (hs / 6.0) * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3]);
+      }
+    };
+    if (!emit(0, "forward rollout")) return false;
+    for (int k = 1; k < K; ++k) {
+      advance(d.lambda, d.t[static_cast<size_t>(k)] - d.t[static_cast<size_t>(k - 1)]);
+      if (!emit(k, "forward rollout")) return false;
+    }
+    if (backward_) {
+      for (int k = K - 2; k >= 0; --k) {
+        advance(-d.lambda, d.t[static_cast<size_t>(k + 1)] - d.t[static_cast<size_t>(k)]);
+        if (!emit(k, "backward rollout")) return false;
+      }
+    }
+  }
+  return true;
 }
 
 RdmpDofCost::Stats RdmpDofCost::last_stats() const {
@@ -208,15 +319,14 @@ RdmpDofCost::Stats RdmpDofCost::last_stats() const {
   return stats_;
 }
 
-void RdmpDofCost::Window(const double* c, const double* h, const double* s, int ns, int* lo, int* hi) const {
+void RdmpDofCost::Window(const double* c, const double* h, const double* z, int nz, int* lo, int* hi) const {
   const int N = pb_.basis.N;
   int a = N, b = -1;
-  for (int q = 0; q < ns; ++q) {
-    const double z = std::tanh(s[q]);
+  for (int q = 0; q < nz; ++q) {
     double emin = INFINITY;
-    for (int i = 0; i < N; ++i) emin = std::min(emin, h[i] * (z - c[i]) * (z - c[i]));
+    for (int i = 0; i < N; ++i) emin = std::min(emin, h[i] * (z[q] - c[i]) * (z[q] - c[i]));
     for (int i = 0; i < N; ++i) {
-      if (h[i] * (z - c[i]) * (z - c[i]) - emin <= kWindowExponent) {
+      if (h[i] * (z[q] - c[i]) * (z[q] - c[i]) - emin <= kWindowExponent) {
         a = std::min(a, i);
         b = std::max(b, i);
       }
@@ -278,56 +388,33 @@ void RdmpDofCost::DerivsChunk(bool step, double lambda, const DofMap& map, const
 }
 
 void RdmpDofCost::StepSensitivity(double lambda, const DofMap& map, const double* c, const double* h, const double* w,
-                                  const std::vector<Seed>& seeds, double dt, double x[2], double* A, double* B) const {
-  using J2 = ceres::Jet<double, 2>;
-  const RdmpModel& sub = *pb_.sub;
-  const RdmpModel& shell = *shells_[0];  // one basis function: phi = 1, so its forcing is exactly W[0] = f
+                                  const std::vector<Seed>& seeds, double dt, const StagePhase* ph, double* y, double* A,
+                                  double* B) const {
   const int N = pb_.basis.N;
   const int n = static_cast<int>(seeds.size());
   thread_local std::vector<double> phi, Bq, Bprev;
   phi.resize(static_cast<size_t>(N));
   Bq.resize(static_cast<size_t>(n));
   Bprev.assign(static_cast<size_t>(n), 0.0);
-  const J2 c1(0.0), h1(shell.basis.widths()(0));
-  rdmp_kernel::Params<J2> P;
-  P.centres = &c1;
-  P.widths = &h1;
-  P.alpha_y = J2(sub.options.alpha_y);
-  P.alpha_z = J2(sub.options.alpha_z);
-  P.gating_m = J2(sub.options.gating_m);
-  // RK4 with FixedStepIntegrator's arithmetic; stage q: k_q = F(s_q, y_q).
-  // With a_q = dF/dy and b_q = dF/df at the stage (the kernel in Jets on the
-  // one-function shell, seeded with y and f), and g_q = df/dtheta (the basis,
-  // analytic), dk_q/dtheta = a_q dy_q/dtheta + b_q g_q. Writing dk_q = A_q sigma + B_q:
+  // RK4 with Rk4Step's arithmetic; stage q: k_q = F(s_q, y_q, f_q). With
+  // a_q = dF/dy and b_q = dF/df at the stage (StageRate), and g_q = df/dtheta
+  // (the basis, analytic), dk_q/dtheta = a_q dy_q/dtheta + b_q g_q. Writing dk_q = A_q sigma + B_q:
   //   dy_1 = sigma, dy_2 = sigma + h/2 dk_1, dy_3 = sigma + h/2 dk_2, dy_4 = sigma + h dk_3
   //   A = 1 + h/6 (A_1 + 2 A_2 + 2 A_3 + A_4),  B = h/6 (B_1 + 2 B_2 + 2 B_3 + B_4).
   const double frac[4] = {0.0, 0.5, 0.5, 1.0};  // y_q = y + frac_q h k_{q-1}
   const double wq[4] = {1.0, 2.0, 2.0, 1.0};
-  double s_stage = x[0], y_stage = x[1], Aprev = 0.0, Asum = 0.0;
-  double kq[4][2], z = 0.0, f = 0.0, s_prev = NAN;
+  double Aprev = 0.0, Asum = 0.0, kq[4], f = 0.0;
   std::fill(B, B + n, 0.0);
   for (int q = 0; q < 4; ++q) {
-    if (q > 0) {
-      s_stage = x[0] + (frac[q] * dt) * kq[q - 1][0];
-      y_stage = x[1] + (frac[q] * dt) * kq[q - 1][1];
-    }
-    // Stages 2 and 3 share their phase (F's phase row is constant): phi and f are kept.
-    if (q != 2 || s_stage != s_prev) {
-      s_prev = s_stage;
-      z = std::tanh(s_stage);
-      NormalisedGaussianWeights(c, h, N, z, phi.data());
+    const double y_stage = q == 0 ? *y : *y + (frac[q] * dt) * kq[q - 1];
+    const StagePhase& pq = ph[q == 0 ? 0 : q == 3 ? 2 : 1];
+    if (q != 2) {  // stages 2 and 3 share their phase: phi and f are kept
+      NormalisedGaussianWeights(c, h, N, pq.z, phi.data());
       f = 0.0;
       for (int i = 0; i < N; ++i) f += w[i] * phi[static_cast<size_t>(i)];
     }
-    const J2 W1(f, 1);
-    P.weights_fwd = &W1;
-    P.weights_rev = &W1;
-    const J2 xs[2] = {J2(s_stage), J2(y_stage, 0)};
-    J2 xd[2], ph[1];
-    KernelDerivatives(shell, &map, lambda, P, xs, xd, ph);
-    kq[q][0] = xd[0].a;
-    kq[q][1] = xd[1].a;
-    const double a = xd[1].v[0], b = xd[1].v[1];
+    double a, b;
+    kq[q] = StageRate(pq, lambda, map, y_stage, f, &a, &b);
     // dy_q = (1 + frac h A_{q-1}) sigma + frac h B_{q-1}
     const double Aq = a * (1.0 + frac[q] * dt * Aprev);
     for (int d = 0; d < n; ++d) {
@@ -337,7 +424,7 @@ void RdmpDofCost::StepSensitivity(double lambda, const DofMap& map, const double
       double g;  // df/dtheta: dPhi_i/dtheta_i = Phi_i (1 - Phi_i) dlog psi_i, the others -Phi_k Phi_i dlog psi_i
       if (sd.kind == 0) g = p;
       else {
-        const double dz = z - c[i];
+        const double dz = pq.z - c[i];
         g = p * (w[i] - f) * (sd.kind == 1 ? 2.0 * h[i] * dz : -dz * dz);
       }
       Bq[static_cast<size_t>(d)] = a * (frac[q] * dt) * Bprev[static_cast<size_t>(d)] + b * g;
@@ -349,7 +436,7 @@ void RdmpDofCost::StepSensitivity(double lambda, const DofMap& map, const double
   }
   *A = 1.0 + (dt / 6.0) * Asum;
   for (int d = 0; d < n; ++d) B[d] *= dt / 6.0;
-  for (int i = 0; i < 2; ++i) x[i] = x[i] + (dt / 6.0) * (kq[0][i] + 2.0 * kq[1][i] + 2.0 * kq[2][i] + kq[3][i]);
+  *y = *y + (dt / 6.0) * (kq[0] + 2.0 * kq[1] + 2.0 * kq[2] + kq[3]);
 }
 
 void RdmpDofCost::Derivs(bool step, double lambda, const DofMap& map, const double* c, const double* h,
@@ -469,7 +556,8 @@ bool RdmpDofCost::WithJacobian(const double* c, const double* h, const double* w
       for (int k = 0; k < K; ++k) {
         const double x[2] = {sub.s_start + d.lambda * sub.options.alpha_z * d.t[static_cast<size_t>(k)], d.y[static_cast<size_t>(k)]};
         int lo, hi;
-        Window(c, h, x, 1, &lo, &hi);
+        const double z = std::tanh(x[0]);
+        Window(c, h, &z, 1, &lo, &hi);
         // The part's weights are in the w_fwd slot (block 0).
         make_seeds(lo, hi, false);
         double A;
@@ -483,20 +571,27 @@ bool RdmpDofCost::WithJacobian(const double* c, const double* h, const double* w
       continue;
     }
     // Trajectory: values and sensitivities step by step.
+    const size_t si = static_cast<size_t>(&d - pb_.series.data());
+    const StagePhase* ph = stages_[si].data();
     double x[2] = {sub.s_start, d.map.y0};
     sens.setZero();
+    auto emit = [&](int k, const char* what) {
+      r[ri] = (x[1] - d.y[static_cast<size_t>(k)]) * wt;
+      if (std::isfinite(r[ri])) return true;
+      pb_.log->Record(detail::SampleMessage(what, pb_.dof_name, d.source, k, d.t[static_cast<size_t>(k)]));
+      return false;
+    };
+    if (!emit(0, "forward rollout")) return false;
     ++ri;  // sample 0: the start, independent of the parameters
     auto advance = [&](double lambda, double span) {
       const long n = StepsFor(span, max_step_);
       const double hs = span / static_cast<double>(n);
       const bool rev_set = two_terms_ && lambda < 0.0;
       const double* w = rev_set ? wr : wf;
-      for (long st = 0; st < n; ++st) {
-        // The stage phases exactly as the RK4 step computes them.
-        const double rate = lambda * sub.options.alpha_z;
-        const double ph[3] = {x[0], x[0] + (0.5 * hs) * rate, x[0] + hs * rate};
+      for (long st = 0; st < n; ++st, ph += 3) {
+        const double z[3] = {ph[0].z, ph[1].z, ph[2].z};
         int lo, hi;
-        Window(c, h, ph, 3, &lo, &hi);
+        Window(c, h, z, 3, &lo, &hi);
         make_seeds(lo, hi, rev_set);
         double A;
         if (jets_) {
@@ -504,7 +599,7 @@ bool RdmpDofCost::WithJacobian(const double* c, const double* h, const double* w
           double k1[2], k2[2], k3[2], k4[2], tmp[2];
           Rk4Step(sub, &d.map, lambda, P, hs, x, k1, k2, k3, k4, tmp, phi.data());
         } else {
-          StepSensitivity(lambda, d.map, c, h, w, seeds, hs, x, &A, B.data());  // advances x
+          StepSensitivity(lambda, d.map, c, h, w, seeds, hs, ph, &x[1], &A, B.data());  // advances y
         }
         ++jet_steps;
         sens *= A;
@@ -513,6 +608,7 @@ bool RdmpDofCost::WithJacobian(const double* c, const double* h, const double* w
     };
     for (int k = 1; k < K; ++k) {
       advance(d.lambda, d.t[static_cast<size_t>(k)] - d.t[static_cast<size_t>(k - 1)]);
+      if (!emit(k, "forward rollout")) return false;
       Jm->row(ri) = sens.transpose() * wt;
       if (!check_row(ri, d, k, "derivative of the forward rollout")) return false;
       ++ri;
@@ -520,13 +616,13 @@ bool RdmpDofCost::WithJacobian(const double* c, const double* h, const double* w
     if (backward_) {
       for (int k = K - 2; k >= 0; --k) {
         advance(-d.lambda, d.t[static_cast<size_t>(k + 1)] - d.t[static_cast<size_t>(k)]);
+        if (!emit(k, "backward rollout")) return false;
         Jm->row(ri) = sens.transpose() * wt;
         if (!check_row(ri, d, k, "derivative of the backward rollout")) return false;
         ++ri;
       }
     }
   }
-  (void)r;
   std::lock_guard<std::mutex> lock(stats_mutex_);
   stats_.max_window = max_window;
   stats_.jet_steps = jet_steps;
@@ -535,21 +631,23 @@ bool RdmpDofCost::WithJacobian(const double* c, const double* h, const double* w
 
 bool RdmpDofCost::Evaluate(double const* const* p, double* r, double** jacobians) const {
   const int N = pb_.basis.N;
-  // Values: the reference functors in double.
-  bool ok;
-  if (kind_ == Kind::kTarget) ok = (*target_values_)(p, r);
-  else ok = (*trajectory_values_)(p, r);
-  if (!ok) return false;
-  if (!jacobians) return true;
   const int iu = layout_.u_index(), il = layout_.ell_index();
-  const bool jw = jacobians[0] != nullptr;
-  const bool jr = layout_.has_rev && jacobians[1] != nullptr;
-  const bool ju = jacobians[iu] != nullptr, jl = jacobians[il] != nullptr;
-  if (!jw && !jr && !ju && !jl) return true;
+  const bool jw = jacobians && jacobians[0] != nullptr;
+  const bool jr = jacobians && layout_.has_rev && jacobians[1] != nullptr;
+  const bool ju = jacobians && jacobians[iu] != nullptr, jl = jacobians && jacobians[il] != nullptr;
+  const bool any = jw || jr || ju || jl;
+  // Target values: the reference functor in double. Trajectory values: the
+  // rollout on the phase table (Rollout, or WithJacobian with the
+  // sensitivities), the functor's arithmetic to the bit (tested).
+  if (kind_ == Kind::kTarget) {
+    if (!(*target_values_)(p, r)) return false;
+    if (!any) return true;
+  }
   std::vector<double> theta(static_cast<size_t>(N)), c(theta.size()), h(theta.size());
   pb_.basis.Evaluate(p[iu], p[il], theta.data(), c.data(), h.data());
   const double* wf = p[0];
   const double* wr = layout_.has_rev ? p[1] : p[0];
+  if (!any) return Rollout(c.data(), h.data(), wf, wr, r);
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> Jm;
   if (!WithJacobian(c.data(), h.data(), wf, wr, r, &Jm, jw, jr, ju, ju || jl)) return false;
   using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;

@@ -369,14 +369,17 @@ class DmpTargetFunctor {
 /// residuals as RdmpTargetFunctor / RdmpTrajectoryFunctor, with the exact
 /// Jacobian organised for speed:
 ///
-///  - Values: the rollout (or target) in double with the full sub-model:
-///    bit-identical to the reference functors at T = double.
+///  - Values: the target in double with the full sub-model; the rollout in
+///    double with the kernel's phase part (phase, gating: parameter-free)
+///    tabulated once per series (StagePhase). Both bit-identical to the
+///    reference functors at T = double.
 ///  - Chain rule over steps (trajectory): the DOF's sensitivity s_n =
 ///    dy_n/dtheta obeys s_{n+1} = A_n s_n + B_n, A_n = dy_{n+1}/dy_n, B_n =
 ///    dy_{n+1}/dtheta at fixed y_n, accumulated in double. A_n and B_n come
 ///    from forward sensitivities of the RK4 stages (StepSensitivity; the
-///    equations in docs/formulation.md §8.6): the kernel's dF/dy and dF/df in
-///    Jets of size 2, df/dtheta of the normalised Gaussians analytic. With
+///    equations in docs/formulation.md §8.6): the DOF rate's dF/dy and dF/df
+///    in Jets of size 2 (StageRate), df/dtheta of the normalised Gaussians
+///    analytic. With
 ///    UseJetSensitivities, from one Jet evaluation of the whole RK4 step
 ///    seeded with y_n and the parameters acting in that step (the earlier path).
 ///  - Target: F's derivative by Jets of the kernel over the window's parameters.
@@ -389,7 +392,7 @@ class DmpTargetFunctor {
 ///    and with GradientChecker's finite differences.
 ///  - Directions: the weights, centres and widths of the window (each only if
 ///    its block is not constant); derivatives with respect to u and ell follow
-///    from the parametrisation's Jacobian (Jets of BasisParametrisation).
+///    from the parametrisation's structure (ChainToIncrements).
 class RdmpDofCost final : public ceres::CostFunction {
  public:
   enum class Kind { kTarget, kTrajectory };
@@ -420,17 +423,31 @@ class RdmpDofCost final : public ceres::CostFunction {
   bool WithJacobian(const double* c, const double* h, const double* wf, const double* wr, double* r,
                     Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>* J, bool seed_w_fwd,
                     bool seed_w_rev, bool seed_c, bool seed_h) const;
-  void Window(const double* c, const double* h, const double* s, int ns, int* lo, int* hi) const;
+  /// The basis functions [lo, hi] not negligible at any of the phases z.
+  void Window(const double* c, const double* h, const double* z, int nz, int* lo, int* hi) const;
+  /// The phase part of the kernel at one RK4 stage (PhaseOfState's z and
+  /// w = 1 - z^2, the gating v): parameter-free, so tabulated once per series
+  /// (stages_), with Rk4Step's phase arithmetic.
+  struct StagePhase {
+    double z, w, v;
+  };
+  /// A DOF's rate at a stage for position y and forcing value f, as
+  /// rdmp_kernel::Derivatives computes it; with a, b also dF/dy and dF/df.
+  double StageRate(const StagePhase& ph, double lambda, const DofMap& map, double y, double f, double* a,
+                   double* b) const;
+  /// The trajectory residuals (values only) on the phase table.
+  bool Rollout(const double* c, const double* h, const double* wf, const double* wr, double* r) const;
   /// A (state derivative, trajectory only) and B (one per seed) of one step
   /// (trajectory) or of F (target) at x.
   void Derivs(bool step, double lambda, const DofMap& map, const double* c, const double* h, const double* w, int lo,
               int hi, const std::vector<Seed>& seeds, double dt, const double x[2], double* A, double* B) const;
-  /// One RK4 step of the trajectory from x (advanced in place) with A =
-  /// dy_{n+1}/dy_n and B (one per seed) = dy_{n+1}/dtheta at fixed y_n, by
-  /// forward sensitivities: the kernel's dF/dy and dF/df from Jets of size 2
-  /// on the one-function shell, df/dtheta of f = sum_i w_i Phi_i(z) analytic.
+  /// One RK4 step of the trajectory from y (advanced in place; `ph`: the
+  /// step's three stage phases) with A = dy_{n+1}/dy_n and B (one per seed)
+  /// = dy_{n+1}/dtheta at fixed y_n, by forward sensitivities: dF/dy and
+  /// dF/df from StageRate, df/dtheta of f = sum_i w_i Phi_i(z) analytic.
   void StepSensitivity(double lambda, const DofMap& map, const double* c, const double* h, const double* w,
-                       const std::vector<Seed>& seeds, double dt, double x[2], double* A, double* B) const;
+                       const std::vector<Seed>& seeds, double dt, const StagePhase* ph, double* y, double* A,
+                       double* B) const;
   template <int S>
   void DerivsChunk(bool step, double lambda, const DofMap& map, const double* c, const double* h, const double* w,
                    int lo, int hi, const Seed* seeds, int n, double dt, const double x[2], double* A, double* B) const;
@@ -447,7 +464,8 @@ class RdmpDofCost final : public ceres::CostFunction {
   double weight_scale_ = 1.0;
   std::vector<std::shared_ptr<RdmpModel>> shells_;  // shells_[W - 1]: the sub-model with W basis functions
   std::unique_ptr<RdmpTargetFunctor> target_values_;      // the residual values (kTarget)
-  std::unique_ptr<RdmpTrajectoryFunctor> trajectory_values_;  // (kTrajectory)
+  std::unique_ptr<RdmpTrajectoryFunctor> trajectory_values_;  // (kTrajectory; the reference the tests compare with)
+  std::vector<std::vector<StagePhase>> stages_;  // per series: 3 per RK4 step (stages 2 and 3 share), forward then backward
   mutable std::mutex stats_mutex_;
   mutable Stats stats_;
 };
