@@ -490,7 +490,12 @@ class RdmpFitter {
         slot->label = "DOF '" + model_->dof_names[static_cast<size_t>(i)] + "'";
       }
       const int j0 = joint ? 0 : i, j1 = joint ? D_ : i + 1;
-      for (int j = j0; j < j1; ++j) AddDofBlocks(st, j, u, ell, slot);
+      // The data blocks first, the priors after them: Ceres' ParallelFor hands
+      // its threads every num_threads-th block, so interleaved priors would
+      // give all the data blocks to one thread.
+      std::vector<std::pair<ceres::CostFunction*, double*>> priors;
+      for (int j = j0; j < j1; ++j) AddDofBlocks(st, j, u, ell, slot, &priors);
+      for (const auto& [cost, w] : priors) slot->problem.AddResidualBlock(cost, nullptr, w);
       if (st.widths && o_.width_regularisation > 0.0) {
         slot->problem.AddResidualBlock(new PriorCost(std::sqrt(o_.width_regularisation / N_), ell_start_), nullptr, ell);
       }
@@ -547,7 +552,9 @@ class RdmpFitter {
   }
 
  private:
-  void AddDofBlocks(const Stage& st, int j, double* u, double* ell, ProblemSlot* slot) {
+  /// The DOF's data blocks; its weight priors go to `priors` (added later).
+  void AddDofBlocks(const Stage& st, int j, double* u, double* ell, ProblemSlot* slot,
+                    std::vector<std::pair<ceres::CostFunction*, double*>>* priors) {
     ceres_fit::RdmpDofProblem pb;
     pb.sub = subs_[static_cast<size_t>(j)];
     pb.basis = bp_;
@@ -561,7 +568,7 @@ class RdmpFitter {
     const double wscale = std::sqrt(o_.regularisation / (static_cast<double>(N_) * D_)) * model_->duration;
     auto prior = [&](double* w) {
       if (o_.regularisation > 0.0)
-        slot->problem.AddResidualBlock(new PriorCost(wscale, std::vector<double>(static_cast<size_t>(N_), 0.0)), nullptr, w);
+        priors->emplace_back(new PriorCost(wscale, std::vector<double>(static_cast<size_t>(N_), 0.0)), w);
     };
     if (st.objective == Stage::Objective::kTarget) {
       // One block per part; a part whose parameters are all constant is left out.
@@ -940,6 +947,7 @@ DmpModel FitDmp(const Demonstration& demo, const DmpOptions& options, FitMethod 
         lp = slot->private_blocks[1].data();
         slot->label = "DOF '" + model.dof_names[static_cast<size_t>(i)] + "'";
       }
+      std::vector<double*> prior_blocks;  // after the data blocks (see the reversible DMP's Run)
       for (int j = joint ? 0 : i; j < (joint ? D : i + 1); ++j) {
         auto* f = new ceres_fit::DmpTargetFunctor(bp, phase, target[static_cast<size_t>(j)],
                                                   model.amplitude[static_cast<size_t>(j)].amplitude, DofRange(demo, j), D,
@@ -949,12 +957,13 @@ DmpModel FitDmp(const Demonstration& demo, const DmpOptions& options, FitMethod 
         slot->data_blocks.push_back(slot->problem.AddResidualBlock(
             MaybeCompress(fo, MakeAutoDiffCost(f, {N, N, N}, f->num_residuals(), active)), nullptr,
             std::vector<double*>{wj, up, lp}));
-        if (fo.free.weights && fo.regularisation > 0.0)
-          slot->problem.AddResidualBlock(
-              new PriorCost(std::sqrt(fo.regularisation / (static_cast<double>(N) * D)), std::vector<double>(static_cast<size_t>(N), 0.0)),
-              nullptr, wj);
+        if (fo.free.weights && fo.regularisation > 0.0) prior_blocks.push_back(wj);
         if (!fo.free.weights) slot->problem.SetParameterBlockConstant(wj);
       }
+      for (double* wj : prior_blocks)
+        slot->problem.AddResidualBlock(
+            new PriorCost(std::sqrt(fo.regularisation / (static_cast<double>(N) * D)), std::vector<double>(static_cast<size_t>(N), 0.0)),
+            nullptr, wj);
       if (fo.free.widths && fo.width_regularisation > 0.0)
         slot->problem.AddResidualBlock(new PriorCost(std::sqrt(fo.width_regularisation / N), ell_start), nullptr, lp);
       if (!fo.free.centres) slot->problem.SetParameterBlockConstant(up);
