@@ -21,6 +21,8 @@ namespace revdmp::bench {
 [[maybe_unused]] static const bool kMemoryContext =
     (benchmark::AddCustomContext("revdmp_malloc", RetainFreedMemory() ? "retain freed memory" : "glibc default"), true);
 
+bool CliMemoryPolicy() { return kMemoryContext; }
+
 const std::vector<std::string>& LasaShapes() {
   static const std::vector<std::string> shapes = {
       "Angle",   "BendedLine", "CShape", "DoubleBendedLine", "GShape",         "JShape",

@@ -89,6 +89,11 @@ inline const DmpModel& SineDmp(int dofs, int basis) {
   return *p;
 }
 
+/// Links this file's static set-up (the CLI's allocator policy, the
+/// contexts) into a benchmark program that uses only the inline helpers
+/// below: a static archive's member is linked only when referenced. True.
+bool CliMemoryPolicy();
+
 /// $REVDMP_DATA_DIR (empty if unset).
 inline std::string DataDir() {
   const char* d = std::getenv("REVDMP_DATA_DIR");

@@ -5,7 +5,9 @@
 // on the same demonstration for contrast. Demonstrations: the synthetic
 // sums of sines of bench_common.hpp (3 DOF, K = 1000, T = 2.45 s) and, with
 // REVDMP_DATA_DIR, the robot3d file 3D_viapoint_1.mat (first demonstration,
-// 3 DOF, glitches repaired; its own samples). BM_FitTrajectorySinesVariant:
+// 3 DOF, glitches repaired; its own samples), and the UR log of issue 20
+// (ur_pose/task_down_2.csv, x, y, z). BM_FitTrajectoryToConvergence: the same
+// fits without the stall test, until Ceres' own tests end them. BM_FitTrajectorySinesVariant:
 // the alternatives of docs/benchmarks.md §8 on the sines (variant 1: the
 // earlier Jet derivatives, 2: DENSE_NORMAL_CHOLESKY, 3: DENSE_QR, 4: residual
 // blocks not compressed, the fit before the compression; also on robot3d).
@@ -30,6 +32,10 @@
 namespace revdmp::bench {
 namespace {
 
+// The CLI's allocator policy, as in the other benchmark programs (before
+// 2026-12-22 this program ran with glibc's default: nothing linked it).
+[[maybe_unused]] const bool kPolicy = CliMemoryPolicy();
+
 const Demonstration* RobotDemo() {
   static const Demonstration* demo = [] () -> const Demonstration* {
     if (DataDir().empty()) return nullptr;
@@ -38,6 +44,25 @@ const Demonstration* RobotDemo() {
     std::vector<std::string> notes;
     try {
       return new Demonstration(PrepareDemonstration(DataDir() + "/robot3d/3D_viapoint_1.mat", p, &notes));
+    } catch (const std::exception&) {
+      return nullptr;
+    }
+  }();
+  return demo;
+}
+
+// The UR case of issue 20: the x, y, z columns of ur_pose/task_down_2.csv
+// (880 samples), as `revdmp learn` reads a CSV of those columns.
+const Demonstration* UrDemo() {
+  static const Demonstration* demo = [] () -> const Demonstration* {
+    if (DataDir().empty()) return nullptr;
+    std::vector<std::string> notes;
+    try {
+      Demonstration d = PrepareDemonstration(DataDir() + "/ur_pose/task_down_2.csv", PrepareOptions{}, &notes);
+      d.y = d.y.leftCols(3).eval();
+      if (d.yd.size()) d.yd = d.yd.leftCols(3).eval();
+      d.dof_names.resize(3);
+      return new Demonstration(std::move(d));
     } catch (const std::exception&) {
       return nullptr;
     }
@@ -62,11 +87,16 @@ const char* VariantName(int v) {
   }
 }
 
-void RunFit(benchmark::State& state, const Demonstration& demo, FitMethod method, int variant = kDefault) {
+void RunFit(benchmark::State& state, const Demonstration& demo, FitMethod method, int variant = kDefault,
+            int max_iterations = 0) {
   RdmpOptions o;
   o.basis_count = 50;
   CeresFitOptions fo;
   fo.num_threads = static_cast<int>(state.range(0));
+  if (max_iterations > 0) {  // to convergence by Ceres' own tests: no stall test
+    fo.max_num_iterations = max_iterations;
+    fo.stall_tolerance = 0.0;
+  }
   if (variant == kJets) fo.jet_sensitivities = true;
   if (variant == kDenseNormalCholesky) fo.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
   if (variant == kDenseQr) fo.linear_solver_type = ceres::DENSE_QR;
@@ -102,6 +132,24 @@ BENCHMARK(BM_FitTrajectoryRobot3dVariant)->ArgNames({"threads", "variant"})->Arg
     ->Args({2, kUncompressed})->Iterations(1)->Repetitions(2)->UseRealTime()->MeasureProcessCPUTime()
     ->Unit(benchmark::kSecond);
 void BM_FitLsSines3x1000N50(benchmark::State& state) { RunFit(state, Sines(), FitMethod::kLeastSquares); }
+void BM_FitTrajectoryUrN50(benchmark::State& state) {
+  const Demonstration* d = UrDemo();
+  if (!d) return state.SkipWithError("REVDMP_DATA_DIR/ur_pose/task_down_2.csv not found");
+  RunFit(state, *d, FitMethod::kCeresTrajectory);
+}
+BENCHMARK(BM_FitTrajectoryUrN50)->ArgName("threads")->Arg(1)->Arg(2)->Iterations(1)->Repetitions(2)
+    ->UseRealTime()->MeasureProcessCPUTime()->Unit(benchmark::kSecond);
+// Issue 20's target: the fits run until Ceres' own tests end them (stall test
+// off, at most 2000 iterations per stage); counter converged = 1 if they did.
+// Cases: 0 the sines, 1 robot3d 3D_viapoint_1, 2 UR task_down_2 x, y, z.
+void BM_FitTrajectoryToConvergence(benchmark::State& state) {
+  const int c = static_cast<int>(state.range(1));
+  const Demonstration* d = c == 0 ? &Sines() : c == 1 ? RobotDemo() : UrDemo();
+  if (!d) return state.SkipWithError("REVDMP_DATA_DIR data not found");
+  RunFit(state, *d, FitMethod::kCeresTrajectory, kDefault, 2000);
+}
+BENCHMARK(BM_FitTrajectoryToConvergence)->ArgNames({"threads", "case"})->Args({2, 0})->Args({2, 1})->Args({2, 2})
+    ->Iterations(1)->UseRealTime()->MeasureProcessCPUTime()->Unit(benchmark::kSecond);
 
 BENCHMARK(BM_FitTrajectorySines3x1000N50)->ArgName("threads")->Arg(1)->Arg(2)->Iterations(1)->Repetitions(2)
     ->UseRealTime()->MeasureProcessCPUTime()->Unit(benchmark::kSecond);

@@ -110,7 +110,8 @@ struct CeresFitOptions {
   /// far is returned, marked as not converged. The trajectory fit with a free
   /// basis usually reaches it (its tail keeps gaining ~1 % of the objective
   /// per 10 iterations): 100 iterations of a 3-DOF, 1000-sample fit with
-  /// N = 50 take ~4 s of CPU time (bench/bench_fit.cpp, docs/benchmarks.md).
+  /// N = 50 take ~1.1 s of CPU time (0.8 s wall on 2 threads); converging
+  /// by Ceres' tests takes ~300-600 (bench/bench_fit.cpp, docs/benchmarks.md §8.3).
   int max_num_iterations = 100;
 
   /// Ceres' own test: convergence when one iteration decreases the
