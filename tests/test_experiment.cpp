@@ -99,6 +99,16 @@ class Experiment : public ::testing::Test {
     std::ofstream(path) << text;
     return path;
   }
+  // A profile config for one model on the first `demos` demonstrations of a
+  // LASA file (REVDMP_DATA_DIR), with these [profile] lines.
+  std::string LasaProfileConfig(const std::string& name, const std::string& file, int demos,
+                                const std::string& profile) {
+    const std::string path = Path(name + ".toml");
+    std::ofstream(path) << "[experiment]\nkind = \"profile\"\nmodels = [\"rdmp_two\"]\n"
+                        << "[data]\npaths = [\"" << testing::DataDir() << "/lasa\"]\nfiles = [\"" << file << "\"]\n"
+                        << "max_demos_per_file = " << demos << "\n[profile]\n" << profile;
+    return path;
+  }
   // A small config on the shipped synthetic data.
   std::string Config(const std::string& kind, const std::string& extra = "", const std::string& files = "\"pick_place\"") {
     std::ostringstream os;
@@ -391,12 +401,10 @@ TEST_F(Experiment, ProfileSavesTimeWithinTheLimits) {
 // refinements >= 1).
 TEST_F(Experiment, ProfileVerificationRefinesTheRealDataCasesThatExceeded) {
   REVDMP_REQUIRE_DATA();
-  const std::string cfg = Path("profile_real.toml");
-  std::ofstream(cfg) << "[experiment]\nkind = \"profile\"\nmodels = [\"rdmp_two\"]\n"
-                     << "[data]\npaths = [\"" << testing::DataDir() << "/lasa\"]\nfiles = [\"JShape\"]\n"
-                     << "max_demos_per_file = 4\n"
-                     << "[profile]\nlevels = [0.7]\nintervals = 1000\ncheck_subdivisions = 16\n"
-                     << "check_geometry = \"interpolated\"\nfigure_demo = \"JShape.mat#3\"\nfigure_level = 0.7\n";
+  const std::string cfg = LasaProfileConfig("profile_real", "JShape", 4,
+                                            "levels = [0.7]\nintervals = 1000\ncheck_subdivisions = 16\n"
+                                            "check_geometry = \"interpolated\"\nfigure_demo = \"JShape.mat#3\"\n"
+                                            "figure_level = 0.7\n");
   const std::string out = Run(cfg, "prof_real");
   const auto checks = ReadCsv(out + "/metrics/profile_check.csv");
   ASSERT_EQ(checks.size(), 8u);  // 4 demonstrations x 2 directions
@@ -424,12 +432,10 @@ TEST_F(Experiment, ProfileJerkCasesAreWithinEveryLimitAndNoFasterThanWithoutTheJ
   // measured gaps of the two methods <= 0.7 % at n = 100).
   REVDMP_REQUIRE_DATA();
   constexpr double kGridGap = 0.01;
-  const std::string cfg = Path("profile_jerk.toml");
-  std::ofstream(cfg) << "[experiment]\nkind = \"profile\"\nmodels = [\"rdmp_two\"]\n"
-                     << "[data]\npaths = [\"" << testing::DataDir() << "/lasa\"]\nfiles = [\"Angle\"]\n"
-                     << "max_demos_per_file = 2\n"
-                     << "[profile]\nlevels = [0.7]\nintervals = 200\ncvode_check = false\nfigure_level = 0.7\n"
-                     << "jerk_demos = [\"Angle.mat#1\", \"no_such_demo\"]\njerk_intervals = 100\njerk_fraction = 0.3\n";
+  const std::string cfg = LasaProfileConfig("profile_jerk", "Angle", 2,
+                                            "levels = [0.7]\nintervals = 200\ncvode_check = false\nfigure_level = 0.7\n"
+                                            "jerk_demos = [\"Angle.mat#1\", \"no_such_demo\"]\njerk_intervals = 100\n"
+                                            "jerk_fraction = 0.3\n");
   const std::string out = Run(cfg, "prof_jerk");
   const auto rows = ReadCsv(out + "/metrics/profile_jerk.csv");
   ASSERT_EQ(rows.size(), 2u);  // one demonstration matched, two directions
