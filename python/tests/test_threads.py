@@ -95,7 +95,7 @@ def test_the_gil_is_released(repo, tmp_path):
     calls = {
         "rollout": lambda: revdmp.rollout(m, 0.01, duration=2.0, integrator="rk4", step=5e-6),
         "System.run": lambda: m.system().run(400_000, 5e-6),
-        "learn (Ceres fit)": lambda: revdmp.learn(demo, basis=30, fit="ceres-trajectory", fit_iterations=10, threads=1),
+        "learn (Ceres fit)": lambda: revdmp.learn(demo, basis=30, fit="ceres-trajectory", fit_iterations=30, threads=1),
         "tune": lambda: revdmp.tune(demo, [10.0, 10.0], free="alpha_y"),
         "experiment": lambda: revdmp.run_experiment(str(tmp_path / "exp.toml"), out=str(tmp_path / "e"), jobs=1),
         "sweep": lambda: revdmp.run_sweep(str(tmp_path / "grid.toml"), out=str(tmp_path / "s"), jobs=1),
