@@ -36,10 +36,12 @@
 // integrator's step selection makes the computed objective a non-smooth
 // function of the parameters at the tolerance level, and its sensitivities
 // approximate the continuous problem's derivative, not the computed one's).
-// It uses rdmp_kernel::Derivatives - the formula execution uses - unchanged
-// (its dF/dy and dF/df by Jets of size 2), and its cost is predictable: for
-// K samples, one step each, 4K kernel evaluations per Jacobian plus the
-// basis derivatives of the active window.
+// It composes the kernel's own functions (rdmp_kernel::DofRate, the phase
+// and gating tabulated once: they do not depend on the parameters; dF/dy and
+// dF/df by Jets of size 2), so its residuals are the execution formula's to
+// the bit, and its cost is predictable: for K samples, one step each, 4K
+// stage evaluations per Jacobian plus the basis derivatives of the active
+// window.
 // The fit's RK4 step is at most the demonstration's sample spacing; with one
 // step per sample (the default) the discretisation error is far below the
 // fit error (checked: the report evaluates every model with CVODE, rtol 1e-8).
