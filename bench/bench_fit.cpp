@@ -36,36 +36,39 @@ namespace {
 // 2026-12-22 this program ran with glibc's default: nothing linked it).
 [[maybe_unused]] const bool kPolicy = CliMemoryPolicy();
 
-const Demonstration* RobotDemo() {
-  static const Demonstration* demo = [] () -> const Demonstration* {
-    if (DataDir().empty()) return nullptr;
+// A demonstration of REVDMP_DATA_DIR prepared as the CLI does (glitches
+// repaired if asked), cached; null without the data.
+const Demonstration* DataDemo(const std::string& file, bool repair) {
+  static std::map<std::string, std::unique_ptr<Demonstration>> cache;
+  auto it = cache.find(file);
+  if (it != cache.end()) return it->second.get();
+  std::unique_ptr<Demonstration> d;
+  if (!DataDir().empty()) {
     PrepareOptions p;
-    p.glitches = GlitchPolicy::kRepair;
+    if (repair) p.glitches = GlitchPolicy::kRepair;
     std::vector<std::string> notes;
     try {
-      return new Demonstration(PrepareDemonstration(DataDir() + "/robot3d/3D_viapoint_1.mat", p, &notes));
+      d = std::make_unique<Demonstration>(PrepareDemonstration(DataDir() + "/" + file, p, &notes));
     } catch (const std::exception&) {
-      return nullptr;
+      d.reset();
     }
-  }();
-  return demo;
+  }
+  return (cache[file] = std::move(d)).get();
 }
+
+const Demonstration* RobotDemo() { return DataDemo("robot3d/3D_viapoint_1.mat", true); }
 
 // The UR case of issue 20: the x, y, z columns of ur_pose/task_down_2.csv
 // (880 samples), as `revdmp learn` reads a CSV of those columns.
 const Demonstration* UrDemo() {
   static const Demonstration* demo = [] () -> const Demonstration* {
-    if (DataDir().empty()) return nullptr;
-    std::vector<std::string> notes;
-    try {
-      Demonstration d = PrepareDemonstration(DataDir() + "/ur_pose/task_down_2.csv", PrepareOptions{}, &notes);
-      d.y = d.y.leftCols(3).eval();
-      if (d.yd.size()) d.yd = d.yd.leftCols(3).eval();
-      d.dof_names.resize(3);
-      return new Demonstration(std::move(d));
-    } catch (const std::exception&) {
-      return nullptr;
-    }
+    const Demonstration* all = DataDemo("ur_pose/task_down_2.csv", false);
+    if (!all) return nullptr;
+    auto* d = new Demonstration(*all);
+    d->y = d->y.leftCols(3).eval();
+    if (d->yd.size()) d->yd = d->yd.leftCols(3).eval();
+    d->dof_names.resize(3);
+    return d;
   }();
   return demo;
 }
@@ -199,24 +202,6 @@ BENCHMARK(BM_TuneSlsqpSines2x200)->Iterations(1)->Repetitions(2)->UseRealTime()-
 // defaults: the whole TuneGains call as `revdmp tune` makes it. Counters: the
 // objective reached, the dense check's max |v|/v_max, the time scale, the
 // optimiser's iterations and evaluations.
-const Demonstration* DataDemo(const std::string& file, bool repair) {
-  static std::map<std::string, std::unique_ptr<Demonstration>> cache;
-  auto it = cache.find(file);
-  if (it != cache.end()) return it->second.get();
-  std::unique_ptr<Demonstration> d;
-  if (!DataDir().empty()) {
-    PrepareOptions p;
-    if (repair) p.glitches = GlitchPolicy::kRepair;
-    std::vector<std::string> notes;
-    try {
-      d = std::make_unique<Demonstration>(PrepareDemonstration(DataDir() + "/" + file, p, &notes));
-    } catch (const std::exception&) {
-      d.reset();
-    }
-  }
-  return (cache[file] = std::move(d)).get();
-}
-
 struct TuneCase {
   const char* file;
   bool repair;

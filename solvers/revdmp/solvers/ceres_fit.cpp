@@ -294,6 +294,12 @@ ceres::CostFunction* MaybeCompress(const CeresFitOptions& o, ceres::CostFunction
 struct ProblemSlot {
   ceres::Problem problem;
   std::vector<ceres::ResidualBlockId> data_blocks;
+  /// A prior (regularisation) block, added after every data block: Ceres'
+  /// ParallelFor hands thread i every num_threads-th residual block, so a
+  /// prior after each DOF's data block would give all the data blocks (the
+  /// whole cost) to one thread.
+  void AddPrior(ceres::CostFunction* cost, double* block) { priors.emplace_back(cost, block); }
+  std::vector<std::pair<ceres::CostFunction*, double*>> priors;
   std::vector<std::vector<double>> private_blocks;  // copies of shared constant blocks
   std::string label;
   ceres::Solver::Summary summary;
@@ -342,7 +348,9 @@ StageResult RunStage(const std::string& name, int num_problems, const CeresFitOp
   std::vector<std::unique_ptr<ProblemSlot>> slots(static_cast<size_t>(num_problems));
   for (int i = 0; i < num_problems; ++i) {
     slots[static_cast<size_t>(i)] = std::make_unique<ProblemSlot>();
-    build(i, slots[static_cast<size_t>(i)].get());
+    ProblemSlot& s = *slots[static_cast<size_t>(i)];
+    build(i, &s);
+    for (const auto& [cost, block] : s.priors) s.problem.AddResidualBlock(cost, nullptr, block);
   }
   const int inner_threads = num_problems == 1 ? o.num_threads : 1;
   ParallelFor(num_problems, o.num_threads, [&](int i) {
@@ -490,15 +498,9 @@ class RdmpFitter {
         slot->label = "DOF '" + model_->dof_names[static_cast<size_t>(i)] + "'";
       }
       const int j0 = joint ? 0 : i, j1 = joint ? D_ : i + 1;
-      // The data blocks first, the priors after them: Ceres' ParallelFor hands
-      // its threads every num_threads-th block, so interleaved priors would
-      // give all the data blocks to one thread.
-      std::vector<std::pair<ceres::CostFunction*, double*>> priors;
-      for (int j = j0; j < j1; ++j) AddDofBlocks(st, j, u, ell, slot, &priors);
-      for (const auto& [cost, w] : priors) slot->problem.AddResidualBlock(cost, nullptr, w);
-      if (st.widths && o_.width_regularisation > 0.0) {
-        slot->problem.AddResidualBlock(new PriorCost(std::sqrt(o_.width_regularisation / N_), ell_start_), nullptr, ell);
-      }
+      for (int j = j0; j < j1; ++j) AddDofBlocks(st, j, u, ell, slot);
+      if (st.widths && o_.width_regularisation > 0.0)
+        slot->AddPrior(new PriorCost(std::sqrt(o_.width_regularisation / N_), ell_start_), ell);
       if (!st.centres) slot->problem.SetParameterBlockConstant(u);
       if (!st.widths) slot->problem.SetParameterBlockConstant(ell);
     });
@@ -552,9 +554,7 @@ class RdmpFitter {
   }
 
  private:
-  /// The DOF's data blocks; its weight priors go to `priors` (added later).
-  void AddDofBlocks(const Stage& st, int j, double* u, double* ell, ProblemSlot* slot,
-                    std::vector<std::pair<ceres::CostFunction*, double*>>* priors) {
+  void AddDofBlocks(const Stage& st, int j, double* u, double* ell, ProblemSlot* slot) {
     ceres_fit::RdmpDofProblem pb;
     pb.sub = subs_[static_cast<size_t>(j)];
     pb.basis = bp_;
@@ -568,7 +568,7 @@ class RdmpFitter {
     const double wscale = std::sqrt(o_.regularisation / (static_cast<double>(N_) * D_)) * model_->duration;
     auto prior = [&](double* w) {
       if (o_.regularisation > 0.0)
-        priors->emplace_back(new PriorCost(wscale, std::vector<double>(static_cast<size_t>(N_), 0.0)), w);
+        slot->AddPrior(new PriorCost(wscale, std::vector<double>(static_cast<size_t>(N_), 0.0)), w);
     };
     if (st.objective == Stage::Objective::kTarget) {
       // One block per part; a part whose parameters are all constant is left out.
@@ -947,7 +947,6 @@ DmpModel FitDmp(const Demonstration& demo, const DmpOptions& options, FitMethod 
         lp = slot->private_blocks[1].data();
         slot->label = "DOF '" + model.dof_names[static_cast<size_t>(i)] + "'";
       }
-      std::vector<double*> prior_blocks;  // after the data blocks (see the reversible DMP's Run)
       for (int j = joint ? 0 : i; j < (joint ? D : i + 1); ++j) {
         auto* f = new ceres_fit::DmpTargetFunctor(bp, phase, target[static_cast<size_t>(j)],
                                                   model.amplitude[static_cast<size_t>(j)].amplitude, DofRange(demo, j), D,
@@ -957,15 +956,14 @@ DmpModel FitDmp(const Demonstration& demo, const DmpOptions& options, FitMethod 
         slot->data_blocks.push_back(slot->problem.AddResidualBlock(
             MaybeCompress(fo, MakeAutoDiffCost(f, {N, N, N}, f->num_residuals(), active)), nullptr,
             std::vector<double*>{wj, up, lp}));
-        if (fo.free.weights && fo.regularisation > 0.0) prior_blocks.push_back(wj);
+        if (fo.free.weights && fo.regularisation > 0.0)
+          slot->AddPrior(
+              new PriorCost(std::sqrt(fo.regularisation / (static_cast<double>(N) * D)), std::vector<double>(static_cast<size_t>(N), 0.0)),
+              wj);
         if (!fo.free.weights) slot->problem.SetParameterBlockConstant(wj);
       }
-      for (double* wj : prior_blocks)
-        slot->problem.AddResidualBlock(
-            new PriorCost(std::sqrt(fo.regularisation / (static_cast<double>(N) * D)), std::vector<double>(static_cast<size_t>(N), 0.0)),
-            nullptr, wj);
       if (fo.free.widths && fo.width_regularisation > 0.0)
-        slot->problem.AddResidualBlock(new PriorCost(std::sqrt(fo.width_regularisation / N), ell_start), nullptr, lp);
+        slot->AddPrior(new PriorCost(std::sqrt(fo.width_regularisation / N), ell_start), lp);
       if (!fo.free.centres) slot->problem.SetParameterBlockConstant(up);
       if (!fo.free.widths) slot->problem.SetParameterBlockConstant(lp);
     });

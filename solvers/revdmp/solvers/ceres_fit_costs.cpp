@@ -788,7 +788,7 @@ bool CompressedCost::Evaluate(double const* const* p, double* r, double** jacobi
     J.topRows(cols) = R.middleCols(c, w);
     c += w;
   }
-  fallbacks_.fetch_add(normal ? 0 : 1, std::memory_order_relaxed);
+  if (!normal) fallbacks_.fetch_add(1, std::memory_order_relaxed);
   return true;
 }
 
