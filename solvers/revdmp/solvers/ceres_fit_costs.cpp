@@ -187,19 +187,8 @@ RdmpDofCost::RdmpDofCost(Kind kind, RdmpDofProblem problem, bool backward, doubl
   weight_scale_ = (kind_ == Kind::kTarget ? sub.duration : 1.0) / std::sqrt(static_cast<double>(normalisation) * pb_.total_dofs);
   set_num_residuals(num_res_);
   for (int b = 0; b < layout_.num_blocks(); ++b) mutable_parameter_block_sizes()->push_back(N);
-  // Shells: the sub-model with W basis functions (the kernel takes the
-  // values from its Params; only the size is the shell's).
-  for (int W = 1; W <= N; ++W) {
-    auto m = std::make_shared<RdmpModel>(sub);
-    Eigen::VectorXd c(W);
-    for (int i = 0; i < W; ++i) c(i) = W > 1 ? -0.5 + static_cast<double>(i) / (W - 1) : 0.0;
-    m->basis = GaussianBasis::FromCentres(c);
-    m->options.basis_count = W;
-    m->w_fwd = Eigen::MatrixXd::Zero(1, W);
-    m->w_rev = Eigen::MatrixXd::Zero(1, W);
-    shells_.push_back(std::move(m));
-  }
   if (kind_ == Kind::kTarget) {
+    BuildShells();
     target_values_ = std::make_unique<RdmpTargetFunctor>(pb_, reverse_);
     return;
   }
@@ -236,6 +225,28 @@ RdmpDofCost::RdmpDofCost(Kind kind, RdmpDofProblem problem, bool backward, doubl
   }
 }
 
+void RdmpDofCost::BuildShells() {
+  // The sub-model with W basis functions (the kernel takes the values from
+  // its Params; only the size is the shell's).
+  const RdmpModel& sub = *pb_.sub;
+  const int N = pb_.basis.N;
+  for (int W = 1; W <= N; ++W) {
+    auto m = std::make_shared<RdmpModel>(sub);
+    Eigen::VectorXd c(W);
+    for (int i = 0; i < W; ++i) c(i) = W > 1 ? -0.5 + static_cast<double>(i) / (W - 1) : 0.0;
+    m->basis = GaussianBasis::FromCentres(c);
+    m->options.basis_count = W;
+    m->w_fwd = Eigen::MatrixXd::Zero(1, W);
+    m->w_rev = Eigen::MatrixXd::Zero(1, W);
+    shells_.push_back(std::move(m));
+  }
+}
+
+void RdmpDofCost::UseJetSensitivities(bool on) {
+  jets_ = on;
+  if (on && shells_.empty()) BuildShells();
+}
+
 double RdmpDofCost::StageRate(const StagePhase& ph, double lambda, const DofMap& map, double y, double f, double* a,
                               double* b) const {
   // rdmp_kernel::Derivatives for the one DOF of the sub-model, its phase part
@@ -261,9 +272,6 @@ double RdmpDofCost::StageRate(const StagePhase& ph, double lambda, const DofMap&
 }
 
 bool RdmpDofCost::Rollout(const double* c, const double* h, const double* wf, const double* wr, double* r) const {
-  const int N = pb_.basis.N;
-  thread_local std::vector<double> phi;
-  phi.resize(static_cast<size_t>(N));
   int ri = 0;
   for (size_t si = 0; si < pb_.series.size(); ++si) {
     const DofSeries& d = pb_.series[si];
@@ -284,20 +292,7 @@ bool RdmpDofCost::Rollout(const double* c, const double* h, const double* wf, co
       const long n = StepsFor(span, max_step_);
       const double hs = span / static_cast<double>(n);
       const double* w = two_terms_ && lambda < 0.0 ? wr : wf;
-      for (long st = 0; st < n; ++st, ph += 3) {
-        double k[4], f = 0.0;
-        for (int q = 0; q < 4; ++q) {
-          const double yq = q == 0 ? y : y + ((q == 3 ? 1.0 : 0.5) * hs) * k[q - 1];
-          const StagePhase& pq = ph[q == 0 ? 0 : q == 3 ? 2 : 1];
-          if (q != 2) {  // stages 2 and 3 share their phase
-            NormalisedGaussianWeights(c, h, N, pq.z, phi.data());
-            f = 0.0;
-            for (int i = 0; i < N; ++i) f += w[i] * phi[static_cast<size_t>(i)];
-          }
-          k[q] = StageRate(pq, lambda, d.map, yq, f, nullptr, nullptr);
-        }
-        y = y + (hs / 6.0) * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3]);
-      }
+      for (long st = 0; st < n; ++st, ph += 3) Step(lambda, d.map, c, h, w, nullptr, hs, ph, &y, nullptr, nullptr);
     };
     if (!emit(0, "forward rollout")) return false;
     for (int k = 1; k < K; ++k) {
@@ -387,11 +382,11 @@ void RdmpDofCost::DerivsChunk(bool step, double lambda, const DofMap& map, const
   }
 }
 
-void RdmpDofCost::StepSensitivity(double lambda, const DofMap& map, const double* c, const double* h, const double* w,
-                                  const std::vector<Seed>& seeds, double dt, const StagePhase* ph, double* y, double* A,
-                                  double* B) const {
+void RdmpDofCost::Step(double lambda, const DofMap& map, const double* c, const double* h, const double* w,
+                       const std::vector<Seed>* seeds, double dt, const StagePhase* ph, double* y, double* A,
+                       double* B) const {
   const int N = pb_.basis.N;
-  const int n = static_cast<int>(seeds.size());
+  const int n = seeds ? static_cast<int>(seeds->size()) : 0;
   thread_local std::vector<double> phi, Bq, Bprev;
   phi.resize(static_cast<size_t>(N));
   Bq.resize(static_cast<size_t>(n));
@@ -414,11 +409,12 @@ void RdmpDofCost::StepSensitivity(double lambda, const DofMap& map, const double
       for (int i = 0; i < N; ++i) f += w[i] * phi[static_cast<size_t>(i)];
     }
     double a, b;
-    kq[q] = StageRate(pq, lambda, map, y_stage, f, &a, &b);
+    kq[q] = StageRate(pq, lambda, map, y_stage, f, A ? &a : nullptr, &b);
+    if (!A) continue;
     // dy_q = (1 + frac h A_{q-1}) sigma + frac h B_{q-1}
     const double Aq = a * (1.0 + frac[q] * dt * Aprev);
     for (int d = 0; d < n; ++d) {
-      const Seed& sd = seeds[static_cast<size_t>(d)];
+      const Seed& sd = (*seeds)[static_cast<size_t>(d)];
       const int i = sd.index;
       const double p = phi[static_cast<size_t>(i)];
       double g;  // df/dtheta: dPhi_i/dtheta_i = Phi_i (1 - Phi_i) dlog psi_i, the others -Phi_k Phi_i dlog psi_i
@@ -434,9 +430,10 @@ void RdmpDofCost::StepSensitivity(double lambda, const DofMap& map, const double
     Aprev = Aq;
     std::swap(Bq, Bprev);
   }
+  *y = *y + (dt / 6.0) * (kq[0] + 2.0 * kq[1] + 2.0 * kq[2] + kq[3]);
+  if (!A) return;
   *A = 1.0 + (dt / 6.0) * Asum;
   for (int d = 0; d < n; ++d) B[d] *= dt / 6.0;
-  *y = *y + (dt / 6.0) * (kq[0] + 2.0 * kq[1] + 2.0 * kq[2] + kq[3]);
 }
 
 void RdmpDofCost::Derivs(bool step, double lambda, const DofMap& map, const double* c, const double* h,
@@ -599,7 +596,7 @@ bool RdmpDofCost::WithJacobian(const double* c, const double* h, const double* w
           double k1[2], k2[2], k3[2], k4[2], tmp[2];
           Rk4Step(sub, &d.map, lambda, P, hs, x, k1, k2, k3, k4, tmp, phi.data());
         } else {
-          StepSensitivity(lambda, d.map, c, h, w, seeds, hs, ph, &x[1], &A, B.data());  // advances y
+          Step(lambda, d.map, c, h, w, &seeds, hs, ph, &x[1], &A, B.data());  // advances y
         }
         ++jet_steps;
         sens *= A;

@@ -376,7 +376,7 @@ class DmpTargetFunctor {
 ///  - Chain rule over steps (trajectory): the DOF's sensitivity s_n =
 ///    dy_n/dtheta obeys s_{n+1} = A_n s_n + B_n, A_n = dy_{n+1}/dy_n, B_n =
 ///    dy_{n+1}/dtheta at fixed y_n, accumulated in double. A_n and B_n come
-///    from forward sensitivities of the RK4 stages (StepSensitivity; the
+///    from forward sensitivities of the RK4 stages (Step; the
 ///    equations in docs/formulation.md §8.6): the DOF rate's dF/dy and dF/df
 ///    in Jets of size 2 (StageRate), df/dtheta of the normalised Gaussians
 ///    analytic. With
@@ -404,8 +404,8 @@ class RdmpDofCost final : public ceres::CostFunction {
 
   /// Trajectory derivatives by the windowed Jets of the RK4 step over every
   /// seed (the earlier path, kept for comparison) instead of the forward
-  /// sensitivities of StepSensitivity. Same values and derivatives to round-off.
-  void UseJetSensitivities(bool on) { jets_ = on; }
+  /// sensitivities of Step. Same values and derivatives to round-off.
+  void UseJetSensitivities(bool on);
 
   /// Statistics of the last Jacobian evaluation (for tests and tuning).
   struct Stats {
@@ -442,12 +442,16 @@ class RdmpDofCost final : public ceres::CostFunction {
   void Derivs(bool step, double lambda, const DofMap& map, const double* c, const double* h, const double* w, int lo,
               int hi, const std::vector<Seed>& seeds, double dt, const double x[2], double* A, double* B) const;
   /// One RK4 step of the trajectory from y (advanced in place; `ph`: the
-  /// step's three stage phases) with A = dy_{n+1}/dy_n and B (one per seed)
-  /// = dy_{n+1}/dtheta at fixed y_n, by forward sensitivities: dF/dy and
-  /// dF/df from StageRate, df/dtheta of f = sum_i w_i Phi_i(z) analytic.
-  void StepSensitivity(double lambda, const DofMap& map, const double* c, const double* h, const double* w,
-                       const std::vector<Seed>& seeds, double dt, const StagePhase* ph, double* y, double* A,
-                       double* B) const;
+  /// step's three stage phases), the arithmetic of Rk4Step. With A (and
+  /// `seeds`, B: one per seed) also A = dy_{n+1}/dy_n and B = dy_{n+1}/dtheta
+  /// at fixed y_n, by forward sensitivities: dF/dy and dF/df from StageRate,
+  /// df/dtheta of f = sum_i w_i Phi_i(z) analytic. The rollout (A = null)
+  /// and the Jacobian pass share it, so their values are the same to the bit.
+  void Step(double lambda, const DofMap& map, const double* c, const double* h, const double* w,
+            const std::vector<Seed>* seeds, double dt, const StagePhase* ph, double* y, double* A, double* B) const;
+  /// The sub-models of 1..N basis functions the Jet paths evaluate
+  /// (DerivsChunk): the target kind and UseJetSensitivities only.
+  void BuildShells();
   template <int S>
   void DerivsChunk(bool step, double lambda, const DofMap& map, const double* c, const double* h, const double* w,
                    int lo, int hi, const Seed* seeds, int n, double dt, const double x[2], double* A, double* B) const;
