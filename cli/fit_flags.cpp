@@ -59,7 +59,7 @@ void FitFlags::Add(CLI::App* app, bool with_method) {
             ->capture_default_str(),
         "width_regularisation");
   ceres(app->add_option("--fit-max-step", o.max_step,
-                        "ceres-trajectory: longest RK4 step of the fit's rollout [s] (0 = one step per sample interval)")
+                        "ceres-trajectory: longest RK4 step of the fit's rollout [s] (0 = one step per sample interval; shorter when the fit notes that it reduced its integrator's error)")
             ->capture_default_str(),
         "max_step");
   ceres(app->add_flag("--fit-backward", o.fit_backward,

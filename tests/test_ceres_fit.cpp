@@ -698,6 +698,61 @@ TEST(CeresFitRealData, Robot3dPhaseCentreOnASample) {
   EXPECT_TRUE(s.usable) << s.FullReport();
 }
 
+bool HasNote(const RdmpModel& m, const std::string& text) {
+  for (const auto& n : m.info.notes)
+    if (n.find(text) != std::string::npos) return true;
+  return false;
+}
+
+// A fit of the report (formulation.md §8.9) that reduced its RK4 rollout's
+// error instead of the model's: N = 50 on 3D_viapoint_2 #5, CVODE RMSE 0.50 %
+// against 0.012 % for the fit's own rollout and 0.30 % for its ls start. The
+// step check flags it, is closer to the exact (CVODE) rollout than the fit's
+// error, and the refit at the step it names is no worse than ls.
+TEST(CeresFitRealData, StepCheckFlagsAFitThatReducedItsIntegratorsError) {
+  REVDMP_REQUIRE_DATA();
+  PrepareOptions prep;
+  prep.glitches = GlitchPolicy::kRepair;
+  prep.load.index = 5;
+  std::vector<std::string> notes;
+  const Demonstration d = PrepareDemonstration(testing::DataDir() + "/robot3d/3D_viapoint_2.mat", prep, &notes);
+  const RdmpOptions o = WithBasis(50);
+  CeresFitOptions fo;
+  CeresFitSummary s_ls, s;
+  const RdmpModel ls = FitRdmp(d, o, FitMethod::kLeastSquares, fo, &s_ls);
+  EXPECT_LT(s_ls.step_check_error_pct, 0.0);  // not a trajectory fit
+  const RdmpModel m = FitRdmp(d, o, FitMethod::kCeresTrajectory, fo, &s);
+  double shortest = INFINITY;
+  for (int k = 1; k < d.samples(); ++k) shortest = std::min(shortest, d.t(k) - d.t(k - 1));
+  EXPECT_EQ(s.step_check_max_step, 0.5 * shortest);
+  const double e_ls = TotalRmsPct(CvodeErrors(ls, d)), e_cvode = TotalRmsPct(CvodeErrors(m, d));
+  std::printf("fit %.4f%%, step check %.4f%% (steps <= %.4g s), CVODE %.4f%%, ls (CVODE) %.4f%%\n", s.final_error_pct,
+              s.step_check_error_pct, s.step_check_max_step, e_cvode, e_ls);
+  EXPECT_GT(s.step_check_error_pct, kStepCheckRatio * s.final_error_pct) << s.BriefReport();
+  EXPECT_TRUE(HasNote(m, "reduced its integrator's error")) << s.BriefReport();
+  EXPECT_LT(std::abs(std::log(s.step_check_error_pct / e_cvode)), std::abs(std::log(s.final_error_pct / e_cvode)));
+  EXPECT_GT(e_cvode, e_ls);  // the case the check is for
+
+  // What the note says: refit with the check's step until the check passes.
+  // (Two steps per sample still leave this fit room to shape its RK4 error;
+  // four do not: docs/benchmarks.md §8.4.)
+  RdmpModel fine = m;
+  CeresFitSummary s_fine = s;
+  int refits = 0;
+  while (HasNote(fine, "reduced its integrator's error") && refits < 3) {
+    const double step = s_fine.step_check_max_step;
+    fo.max_step = step;
+    fine = FitRdmp(d, o, FitMethod::kCeresTrajectory, fo, &s_fine);
+    ++refits;
+    EXPECT_EQ(s_fine.step_check_max_step, 0.5 * step);
+    std::printf("refit %d at %.4g s: fit %.4f%%, step check %.4f%%, CVODE %.4f%%\n", refits, step, s_fine.final_error_pct,
+                s_fine.step_check_error_pct, TotalRmsPct(CvodeErrors(fine, d)));
+  }
+  EXPECT_FALSE(HasNote(fine, "reduced its integrator's error")) << s_fine.BriefReport();
+  EXPECT_LE(s_fine.step_check_error_pct, kStepCheckRatio * s_fine.final_error_pct) << s_fine.BriefReport();
+  EXPECT_LT(TotalRmsPct(CvodeErrors(fine, d)), e_ls);
+}
+
 TEST(CeresFitRealData, MultiDemonstrationModelNoWorseThanStackedLs) {
   REVDMP_REQUIRE_DATA();
   const std::string path = testing::DataDir() + "/lasa/Angle.mat";

@@ -2,6 +2,7 @@
 model files both ways between the CLI and Python."""
 
 import json
+import os
 import re
 
 import numpy as np
@@ -157,3 +158,14 @@ def test_model_file_errors_carry_the_cli_message(cli, tmp_path):
     with pytest.raises(revdmp.InputError):
         synthetic_demo()  # fine
         revdmp.learn(synthetic_demo()).save(str(tmp_path / "no" / "such" / "dir.json"))
+
+
+def test_fit_notes_when_it_reduced_its_integrators_error(data_dir):
+    # docs/formulation.md §8.9: this fit's error is 0.012 % on its own RK4
+    # rollout, 0.5 % under CVODE; the note says so, and a finer fit has none.
+    demo = revdmp.load_demonstration(os.path.join(data_dir, "robot3d", "3D_viapoint_2.mat"), index=5, glitches="repair")
+    note = "reduced its integrator's error"
+    coarse = revdmp.learn(demo, basis=50, fit="ceres-trajectory")
+    assert any(note in n for n in coarse.info["notes"]), coarse.info["notes"]
+    fine = revdmp.learn(demo, basis=50, fit="ceres-trajectory", fit_max_step=0.0025)
+    assert not any(note in n for n in fine.info["notes"]), fine.info["notes"]

@@ -140,6 +140,8 @@ std::string CeresFitSummary::BriefReport() const {
      << (usable && !converged ? " (best model so far)" : "") << ", " << iterations << " iteration(s), cost "
      << initial_cost << " -> " << final_cost;
   if (initial_error_pct >= 0.0) os << ", RMS error " << initial_error_pct << "% -> " << final_error_pct << "% of range";
+  if (step_check_error_pct >= 0.0)
+    os << " (" << step_check_error_pct << "% with RK4 steps of at most " << step_check_max_step << " s)";
   os << ", " << time_seconds << " s";
   if (!message.empty()) os << ". " << message;
   return os.str();
@@ -525,6 +527,35 @@ class RdmpFitter {
   bool two_terms() const { return two_terms_; }
   int dofs() const { return D_; }
 
+  /// Half the fit's longest RK4 step: its max_step, at most the shortest
+  /// sample interval (the step with max_step = 0).
+  double CheckStep() const {
+    double shortest = INFINITY;
+    for (const auto& dof : series_)
+      for (const DofSeries& d : dof)
+        for (size_t k = 1; k < d.t.size(); ++k) shortest = std::min(shortest, d.t[k] - d.t[k - 1]);
+    return 0.5 * (o_.max_step > 0.0 ? std::min(o_.max_step, shortest) : shortest);
+  }
+
+  /// The trajectory objective's data cost of the current model with RK4
+  /// steps no longer than `max_step` (the reference functor, in double).
+  /// NaN if a rollout is not finite.
+  double TrajectoryDataCost(bool backward, double max_step) const {
+    double cost = 0.0;
+    for (int j = 0; j < D_; ++j) {
+      // A non-finite rollout here is reported as NaN, not as the fit's failure: its own log.
+      const ceres_fit::RdmpTrajectoryFunctor f(DofProblem(j, std::make_shared<NonFiniteLog>()), backward, max_step);
+      std::vector<const double*> p = {wf_[static_cast<size_t>(j)].data()};
+      if (f.layout().has_rev) p.push_back(wr_[static_cast<size_t>(j)].data());
+      p.push_back(u_.data());
+      p.push_back(ell_.data());
+      Eigen::VectorXd r(f.num_residuals());
+      if (!f(p.data(), r.data()) || !r.allFinite()) return std::nan("");
+      cost += 0.5 * r.squaredNorm();
+    }
+    return cost;
+  }
+
   /// Per-DOF RMS of the forward target residual (22) over all demonstrations
   /// (LearnInfo::residual_rms), with the kernel in double.
   std::vector<double> ForwardTargetRms() const {
@@ -554,14 +585,19 @@ class RdmpFitter {
   }
 
  private:
-  void AddDofBlocks(const Stage& st, int j, double* u, double* ell, ProblemSlot* slot) {
+  ceres_fit::RdmpDofProblem DofProblem(int j, std::shared_ptr<NonFiniteLog> log) const {
     ceres_fit::RdmpDofProblem pb;
     pb.sub = subs_[static_cast<size_t>(j)];
     pb.basis = bp_;
     pb.series = series_[static_cast<size_t>(j)];
     pb.dof_name = model_->dof_names[static_cast<size_t>(j)];
     pb.total_dofs = D_;
-    pb.log = log_;
+    pb.log = std::move(log);
+    return pb;
+  }
+
+  void AddDofBlocks(const Stage& st, int j, double* u, double* ell, ProblemSlot* slot) {
+    ceres_fit::RdmpDofProblem pb = DofProblem(j, log_);
     double* wf = wf_[static_cast<size_t>(j)].data();
     double* wr = wr_[static_cast<size_t>(j)].data();
     const bool basis_free = st.centres || st.widths;
@@ -681,6 +717,15 @@ void MarkResult(const CeresFitSummary& s, LearnInfo* info) {
   if (!s.converged)
     info->notes.push_back("the Ceres fit (" + ToString(s.method) + ") did not converge: this is the best model so far (" +
                           s.message + ")");
+  if (s.step_check_error_pct >= 0.0 && !(s.step_check_error_pct <= kStepCheckRatio * s.final_error_pct)) {
+    char buf[400];
+    std::snprintf(buf, sizeof buf,
+                  "the fit reduced its integrator's error, not the model's: RMS error %.3g%% with the fit's RK4 steps, "
+                  "%.3g%% with steps of at most %.3g s; refit with RK4 steps no longer than that (max_step, "
+                  "--fit-max-step) and check again",
+                  s.final_error_pct, s.step_check_error_pct, s.step_check_max_step);
+    info->notes.push_back(buf);
+  }
 }
 
 void RefineImpl(const std::vector<Demonstration>& demos, FitMethod method, const CeresFitOptions& o, RdmpModel* model,
@@ -734,6 +779,11 @@ void RefineImpl(const std::vector<Demonstration>& demos, FitMethod method, const
       }
     }
     Summarise(results, headline, &s);
+    if (s.objective == "trajectory") {
+      s.step_check_max_step = fitter.CheckStep();
+      const double c = fitter.TrajectoryDataCost(o.fit_backward, s.step_check_max_step);
+      s.step_check_error_pct = std::isfinite(c) ? ErrorPct(c) : INFINITY;  // a finer rollout that diverges is noted
+    }
     model->info.residual_rms = fitter.ForwardTargetRms();
   } catch (const NumericalError& e) {
     s.termination_type = ceres::FAILURE;
