@@ -32,6 +32,8 @@ SHORT = {"lwr": "lwr", "ls": "ls", "ceres-target": "c-tgt", "ceres-trajectory": 
 NEVER_WORSE_SLACK = 1e-3
 # "Clearly lower": at most this fraction of the ls error.
 CLEARLY_LOWER = 0.5
+# The fit's step check flags a model above this ratio (revdmp::kStepCheckRatio).
+STEP_CHECK_RATIO = 2.0
 
 
 def fail(msg):
@@ -65,8 +67,11 @@ def load_one(path, out):
         if key in out and key not in seen:
             fail("%s: %s occurs in an earlier CSV too" % (path, key))
         seen.add(key)
+        # step_check_pct: since the step check (CSVs before it have no such column).
         rec = out.setdefault(key, {"rmse": [], "max": [], "seconds": float(r["fit_seconds"]),
                                    "converged": r["converged"] == "1", "iterations": int(r["iterations"]),
+                                   "fit_error": float(r["fit_error_pct"]),
+                                   "step_check": float(r.get("step_check_pct") or -1.0),
                                    "status": r["status"]})
         rec["rmse"].append(float(r["rmse_pct"]))
         rec["max"].append(float(r["max_pct"]))
@@ -157,6 +162,38 @@ def never_worse(ds):
                 if b["total_rmse"] > a["total_rmse"] * (1 + NEVER_WORSE_SLACK):
                     worse.append((f, d, n, a["total_rmse"], b["total_rmse"]))
     return checked, worse, ratios
+
+
+def step_check(ds):
+    """Per N, the ceres-trajectory fits whose CVODE error is far from their
+    own RK4 error, and those the fit's step check (the model's note) flags."""
+    lines = ["| N | fits | flagged by the step check | CVODE RMSE > %g x the fit's error | both | worse than ls | "
+             "worse than ls and flagged |" % STEP_CHECK_RATIO, "|---|---|---|---|---|---|---|"]
+    have = False
+    for n in ds.bases:
+        fits = flagged = far = both = worse = worse_flagged = 0
+        for f in ds.files:
+            for d in ds.demos(f):
+                a, b = ds.single(f, d, "ls", n), ds.single(f, d, "ceres-trajectory", n)
+                if not b or not b["ok"] or b["fit_error"] <= 0:
+                    continue
+                fits += 1
+                have = have or b["step_check"] >= 0
+                fl = b["step_check"] > STEP_CHECK_RATIO * b["fit_error"]
+                fa = b["total_rmse"] > STEP_CHECK_RATIO * b["fit_error"]
+                wo = bool(a and a["ok"] and b["total_rmse"] > a["total_rmse"] * (1 + NEVER_WORSE_SLACK))
+                flagged += fl
+                far += fa
+                both += fl and fa
+                worse += wo
+                worse_flagged += wo and fl
+        if fits:
+            lines.append("| %d | %d | %d | %d | %d | %d | %d |" % (n, fits, flagged, far, both, worse, worse_flagged))
+    if not have:
+        return ""
+    return "\n".join(["**The fit's step check** (formulation.md §8.9: the fitted model rolled out with RK4 steps a quarter as "
+                      "long; flagged above %g x the fit's own error), against the CVODE evaluation:" % STEP_CHECK_RATIO,
+                      ""] + lines + [""])
 
 
 def compare(ds, n_ls, n_tr):
@@ -370,6 +407,7 @@ def main():
         for f, d, n, e1, e2 in worse[:20]:
             out.append("- %s #%d N=%d: ls %s %%, ceres-trajectory %s %%" % (f, d, n, fmt(e1, 4), fmt(e2, 4)))
         out.append("")
+        out.append(step_check(ds))
         out.append("**The claim** (\"the same error with at most half the basis functions, or clearly lower error at the "
                    "same N\"), per demonstration:")
         out.append("")

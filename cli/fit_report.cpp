@@ -123,7 +123,8 @@ std::vector<DofErrors> Evaluate(const RdmpModel& model, const Demonstration& dem
 }
 
 std::string Csv(double v) {
-  if (!std::isfinite(v)) return "nan";
+  if (std::isnan(v)) return "nan";
+  if (std::isinf(v)) return v > 0 ? "inf" : "-inf";
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.9g", v);
   return buf;
@@ -176,7 +177,8 @@ std::string RunTask(const Task& task, const std::vector<FileData>& files, const 
               "," + Csv(have ? errs[static_cast<size_t>(j)].rmse_pct() : NAN) + "," +
               Csv(have ? errs[static_cast<size_t>(j)].max_pct() : NAN) + "," + Csv(seconds) + "," +
               (fitted && fi.converged ? "1" : "0") + "," + std::to_string(fitted ? fi.iterations : 0) + "," +
-              Csv(fitted && IsCeresMethod(task.method) ? fi.final_error_pct : -1.0) + "," + Quote(st) + "\n";
+              Csv(fitted && IsCeresMethod(task.method) ? fi.final_error_pct : -1.0) + "," +
+              Csv(fitted ? summary.step_check_error_pct : -1.0) + "," + Quote(st) + "\n";
     }
   }
   return rows;
@@ -261,7 +263,7 @@ int RunFitReport(const FitReportFlags& fl) {
   for (auto& th : pool) th.join();
   if (error) std::rethrow_exception(error);
 
-  std::string csv = "file,model,demo,method,basis,dof,rmse_pct,max_pct,fit_seconds,converged,iterations,fit_error_pct,status\n";
+  std::string csv = "file,model,demo,method,basis,dof,rmse_pct,max_pct,fit_seconds,converged,iterations,fit_error_pct,step_check_pct,status\n";
   for (const auto& r : rows) csv += r;
   WriteFileAtomically(fl.out, csv);
   std::printf("%zu fits on %zu file(s) in %.1f s -> %s\n", tasks.size(), files.size(),

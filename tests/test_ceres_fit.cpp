@@ -724,7 +724,7 @@ TEST(CeresFitRealData, StepCheckFlagsAFitThatReducedItsIntegratorsError) {
   const RdmpModel m = FitRdmp(d, o, FitMethod::kCeresTrajectory, fo, &s);
   double shortest = INFINITY;
   for (int k = 1; k < d.samples(); ++k) shortest = std::min(shortest, d.t(k) - d.t(k - 1));
-  EXPECT_EQ(s.step_check_max_step, 0.5 * shortest);
+  EXPECT_EQ(s.step_check_max_step, shortest / kStepCheckRefinement);
   const double e_ls = TotalRmsPct(CvodeErrors(ls, d)), e_cvode = TotalRmsPct(CvodeErrors(m, d));
   std::printf("fit %.4f%%, step check %.4f%% (steps <= %.4g s), CVODE %.4f%%, ls (CVODE) %.4f%%\n", s.final_error_pct,
               s.step_check_error_pct, s.step_check_max_step, e_cvode, e_ls);
@@ -734,8 +734,8 @@ TEST(CeresFitRealData, StepCheckFlagsAFitThatReducedItsIntegratorsError) {
   EXPECT_GT(e_cvode, e_ls);  // the case the check is for
 
   // What the note says: refit with the check's step until the check passes.
-  // (Two steps per sample still leave this fit room to shape its RK4 error;
-  // four do not: docs/benchmarks.md §8.4.)
+  // (Two steps per sample still leave this fit room to shape its RK4 error,
+  // 0.084 % under CVODE; four do not: docs/formulation.md §8.9.)
   RdmpModel fine = m;
   CeresFitSummary s_fine = s;
   int refits = 0;
@@ -744,7 +744,7 @@ TEST(CeresFitRealData, StepCheckFlagsAFitThatReducedItsIntegratorsError) {
     fo.max_step = step;
     fine = FitRdmp(d, o, FitMethod::kCeresTrajectory, fo, &s_fine);
     ++refits;
-    EXPECT_EQ(s_fine.step_check_max_step, 0.5 * step);
+    EXPECT_EQ(s_fine.step_check_max_step, step / kStepCheckRefinement);
     std::printf("refit %d at %.4g s: fit %.4f%%, step check %.4f%%, CVODE %.4f%%\n", refits, step, s_fine.final_error_pct,
                 s_fine.step_check_error_pct, TotalRmsPct(CvodeErrors(fine, d)));
   }
@@ -908,11 +908,21 @@ TEST_F(CeresFitCli, FitReportRefusesBadInputBeforeWork) {
   std::ifstream in(Path("r.csv"));
   std::string header, row;
   std::getline(in, header);
-  EXPECT_EQ(header, "file,model,demo,method,basis,dof,rmse_pct,max_pct,fit_seconds,converged,iterations,fit_error_pct,status");
+  EXPECT_EQ(header,
+            "file,model,demo,method,basis,dof,rmse_pct,max_pct,fit_seconds,converged,iterations,fit_error_pct,step_check_pct,"
+            "status");
   int rows = 0;
   while (std::getline(in, row)) {
     ++rows;
     EXPECT_NE(row.find(",\"ok\""), std::string::npos) << row;
+    // The step check: only for ceres-trajectory (-1 otherwise), a non-negative error there.
+    std::vector<std::string> cells;
+    std::stringstream ss(row);
+    for (std::string c; std::getline(ss, c, ',');) cells.push_back(c);
+    ASSERT_GE(cells.size(), 13u) << row;
+    const double check = std::stod(cells[12]);
+    if (cells[3] == "ceres-trajectory") EXPECT_GE(check, 0.0) << row;
+    else EXPECT_EQ(check, -1.0) << row;
   }
   EXPECT_EQ(rows, 2);
 }

@@ -527,22 +527,22 @@ class RdmpFitter {
   bool two_terms() const { return two_terms_; }
   int dofs() const { return D_; }
 
-  /// Half the fit's longest RK4 step: its max_step, at most the shortest
-  /// sample interval (the step with max_step = 0).
+  /// The fit's longest RK4 step / kStepCheckRefinement: its max_step, at most
+  /// the shortest sample interval (the step with max_step = 0).
   double CheckStep() const {
     double shortest = INFINITY;
     for (const auto& dof : series_)
       for (const DofSeries& d : dof)
         for (size_t k = 1; k < d.t.size(); ++k) shortest = std::min(shortest, d.t[k] - d.t[k - 1]);
-    return 0.5 * (o_.max_step > 0.0 ? std::min(o_.max_step, shortest) : shortest);
+    return (o_.max_step > 0.0 ? std::min(o_.max_step, shortest) : shortest) / kStepCheckRefinement;
   }
 
   /// The trajectory objective's data cost of the current model with RK4
-  /// steps no longer than `max_step` (the reference functor, in double).
-  /// NaN if a rollout is not finite.
+  /// steps no longer than `max_step` (the reference functor, in double; the
+  /// DOFs on the fit's threads). NaN if a rollout is not finite.
   double TrajectoryDataCost(bool backward, double max_step) const {
-    double cost = 0.0;
-    for (int j = 0; j < D_; ++j) {
+    std::vector<double> costs(static_cast<size_t>(D_));
+    ParallelFor(D_, o_.num_threads, [&](int j) {
       // A non-finite rollout here is reported as NaN, not as the fit's failure: its own log.
       const ceres_fit::RdmpTrajectoryFunctor f(DofProblem(j, std::make_shared<NonFiniteLog>()), backward, max_step);
       std::vector<const double*> p = {wf_[static_cast<size_t>(j)].data()};
@@ -550,9 +550,10 @@ class RdmpFitter {
       p.push_back(u_.data());
       p.push_back(ell_.data());
       Eigen::VectorXd r(f.num_residuals());
-      if (!f(p.data(), r.data()) || !r.allFinite()) return std::nan("");
-      cost += 0.5 * r.squaredNorm();
-    }
+      costs[static_cast<size_t>(j)] = f(p.data(), r.data()) && r.allFinite() ? 0.5 * r.squaredNorm() : std::nan("");
+    });
+    double cost = 0.0;
+    for (double c : costs) cost += c;
     return cost;
   }
 

@@ -253,11 +253,12 @@ struct CeresFitSummary {
   double initial_error_pct = -1.0;
   double final_error_pct = -1.0;
   /// ceres-trajectory: the fitted model's final_error_pct with a rollout of
-  /// RK4 steps no longer than step_check_max_step, half the fit's (or the
-  /// shortest sample interval's) step. The fit's residuals are those of its
-  /// own rollout; above kStepCheckRatio x final_error_pct the fit has reduced
-  /// the integrator's error rather than the model's, and the model notes it
-  /// (docs/formulation.md §8.9). -1 for other methods.
+  /// RK4 steps no longer than step_check_max_step, the fit's step (max_step,
+  /// at most the shortest sample interval) / kStepCheckRefinement. The fit's
+  /// residuals are those of its own rollout; above kStepCheckRatio x
+  /// final_error_pct the fit has reduced the integrator's error rather than
+  /// the model's, and the model notes it (docs/formulation.md §8.9). -1 for
+  /// other methods.
   double step_check_error_pct = -1.0;
   double step_check_max_step = -1.0;
   double time_seconds = 0.0;
@@ -271,10 +272,16 @@ struct CeresFitSummary {
   FitInfo ToFitInfo() const;
 };
 
-/// The step check's threshold. |e_fine| <= |e_fit| + |y_h - y_h/2|, so a ratio
-/// above 2 means the rollouts at the fit's step and at half of it differ by
-/// more than the fit's own error: the integrator's error is not negligible.
+/// The step check's threshold. |e_fine| <= |e_fit| + |y_h - y_fine|, so a
+/// ratio above 2 means the rollouts at the fit's step and at the finer one
+/// differ by more than the fit's own error: the integrator's error is not
+/// negligible.
 constexpr double kStepCheckRatio = 2.0;
+/// The step check's rollout: this many times finer than the fit's. Half the
+/// step shares every other grid point, and so every stage phase, with the
+/// fit's rollout and still underestimated an exact (CVODE) error of 0.50 %
+/// as 0.38 %; a quarter gives 0.503 % (docs/formulation.md §8.9).
+constexpr int kStepCheckRefinement = 4;
 
 /// Learns a reversible DMP from one demonstration with `method`: lwr / ls are
 /// LearnRdmp with that regression; the Ceres methods start from LearnRdmp
