@@ -44,7 +44,9 @@
 // window.
 // The fit's RK4 step is at most the demonstration's sample spacing; with one
 // step per sample (the default) the discretisation error is far below the
-// fit error (checked: the report evaluates every model with CVODE, rtol 1e-8).
+// fit error (checked: the report evaluates every model with CVODE, rtol 1e-8)
+// except for some fits with many basis functions, which learn to reduce it:
+// the step check (CeresFitSummary::step_check_error_pct) notes those.
 //
 // Structure. The DOFs of a reversible DMP are independent given the shared
 // phase: every residual block is one DOF, evaluated with a one-DOF sub-model.
