@@ -531,7 +531,9 @@ TEST(ExperimentConfig, NonAsciiOnlyInsideStringsAndComments) {
       "u.toml", ".");
   EXPECT_EQ(c.params.Str("experiment.name"), "\xC3\x9C" "bung");
   for (const char* bad : {"[experiment]\n\xC3\xA4name = \"x\"\n", "[experiment]\nname\xEF\xBB\xBE = \"x\"\n",
-                          "[experiment]\nname = \"\"\"a\\\n \xC3\xA4\"\"\"\n"}) {
+                          "[experiment]\nname = \"\"\"a\\\n \xC3\xA4\"\"\"\n",
+                          // a bare value, which toml++ scans through the quotes
+                          "[experiment]\nname = 0a'''\xD2\x94'''\n", "[data]\npaths = [1, 0'''\xC3\xA4''']\n"}) {
     try {
       ParseExperimentConfig(bad, "bad.toml", ".");
       ADD_FAILURE() << "accepted: " << bad;

@@ -6,6 +6,7 @@
 #include <cctype>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <algorithm>
 #include <limits>
@@ -611,7 +612,10 @@ namespace {
 // fuzz_experiment_config). So they are refused before toml++ sees them: a
 // small lexer tracks comments and the four kinds of strings; after a
 // line-ending backslash in a multi-line basic string (where toml++ skips
-// whitespace) the first character must be ASCII too.
+// whitespace) the first character must be ASCII too. And toml++ scans a bare
+// value (number, date, boolean, inf, nan) with that whitespace test up to a
+// value terminator, through quotes (`x = 0a'''` and U+0494 reached it; found by
+// fuzz_experiment_config), so such a value must be ASCII up to its terminator.
 void PrecheckNonAscii(const std::string& text, const std::string& origin) {
   enum class St { kNormal, kComment, kBasic, kLiteral, kMlBasic, kMlLiteral } st = St::kNormal;
   long line = 1;
@@ -622,6 +626,8 @@ void PrecheckNonAscii(const std::string& text, const std::string& origin) {
   // builds (found by fuzz_experiment_config). Table headers are not values.
   std::string open;  // stack of '[' and '{'
   bool in_value = false;
+  bool expect_value = false;  // after '=', and after '[' or ',' in an array: a value starts next
+  auto blank = [](char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\n'; };
   auto bad_closer = [&](char c) {
     throw InputError(origin + ":" + std::to_string(line) + ": TOML syntax error: unexpected '" + std::string(1, c) +
                      "'" + (open.empty() ? std::string() : " (expected '" + std::string(1, open.back() == '[' ? ']' : '}') + "')"));
@@ -635,9 +641,23 @@ void PrecheckNonAscii(const std::string& text, const std::string& origin) {
         if (static_cast<unsigned char>(c) >= 0x80)
           throw InputError(origin + ":" + std::to_string(line) +
                            ": TOML syntax error: a non-ASCII character outside a string or comment");
+        if (expect_value && !blank(c)) {
+          expect_value = false;
+          if (std::strchr("\"'[{]},#", c) == nullptr) {  // a bare value
+            for (size_t j = i; j < n && !blank(text[j]) && std::strchr("]},#", text[j]) == nullptr; ++j)
+              if (static_cast<unsigned char>(text[j]) >= 0x80)
+                throw InputError(origin + ":" + std::to_string(line) +
+                                 ": TOML syntax error: a non-ASCII character in a value (strings are quoted)");
+          }
+        }
+        if (c == '=') expect_value = true;
+        if (c == ',' && !open.empty() && open.back() == '[') expect_value = true;
         if (c == '\n' && open.empty()) in_value = false;
         if (c == '=' && open.empty()) in_value = true;
-        if ((c == '[' || c == '{') && (in_value || !open.empty())) open.push_back(c);
+        if ((c == '[' || c == '{') && (in_value || !open.empty())) {
+          open.push_back(c);
+          expect_value = c == '[';
+        }
         if (c == ']' && !open.empty()) {
           if (open.back() != '[') bad_closer(c);
           open.pop_back();
